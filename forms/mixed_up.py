@@ -1,0 +1,50 @@
+"""Mixed u–p formulation with PPP stabilization, seed eqs. 1, 2, 11–17.
+
+Momentum (eq. 13), σ = s + p I with s the deviator from W(b̄):
+
+    ∫_{Vₜ} (s + p I) : ∇ₜη dVₜ = ∫_{Vₙ} (μ dev b̄ / Jₙ + det f · p I) f⁻ᵀ : ∇ₙη dVₙ
+
+Pressure (eqs. 15–17), on the current volume, with U'(J) the volumetric pressure:
+
+    ∫_{Vₜ} q (U'(J) − p)/κ dVₜ − (αs/μ) ∫_{Vₜ} (p − Π₀p)(q − Π₀q) dVₜ = 0
+
+The stabilization enters with the sign that makes the pressure block negative definite,
+as in PPP-stabilized Stokes (Bochev et al.). The small-strain limit reads
+σ = 2μ dev ε + p I, ∫ q (tr ε − p/κ) − (αs/μ) s(p, q).
+"""
+
+import ufl
+
+from .kinematics import dU, dev, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .ppp import projection_term
+
+
+def _finite(du, b_n, J_n):
+    f = step_gradient(du)
+    J = ufl.det(f) * J_n
+    return f, J, isochoric(left_cauchy_green(f, b_n), J)
+
+
+def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, **_):
+    """Momentum + stabilized pressure residual of the step."""
+    if kinematics == "linear":
+        eps = small_strain(U_n + du)
+        sigma = 2 * mu * dev(eps) + p * ufl.Identity(3)
+        R_u = ufl.inner(sigma, small_strain(v)) * dx1
+        R_p = ufl.tr(eps) * q * dx1 - p * q / kappa * dx2 - projection_term(p, q, dx1, dx2, alpha / mu)
+        return R_u + R_p
+    f, J, b_bar = _finite(du, b_n, J_n)
+    jf = ufl.det(f)  # dVₜ / dVₙ, constant per P1 element
+    P = (kirchhoff_deviator(b_bar, mu) / J_n + jf * p * ufl.Identity(3)) * ufl.inv(f).T
+    R_u = ufl.inner(P, ufl.grad(v)) * dx1
+    R_p = (jf * dU(J, kappa) / kappa * q * dx1 - jf * p * q / kappa * dx2
+           - projection_term(p, q, dx1, dx2, jf * alpha / mu))
+    return R_u + R_p
+
+
+def cauchy(du, p, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, **_):
+    """Cauchy stress σ = s + p I [MPa] (for output)."""
+    if kinematics == "linear":
+        return 2 * mu * dev(small_strain(U_n + du)) + p * ufl.Identity(3)
+    _f, J, b_bar = _finite(du, b_n, J_n)
+    return kirchhoff_deviator(b_bar, mu) / J + p * ufl.Identity(3)

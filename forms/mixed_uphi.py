@@ -1,0 +1,53 @@
+"""Mixed u–φ formulation with PPP stabilization, seed eqs. 3–5, 18–23.
+
+φ is the independent volumetric deformation; the stress is evaluated with
+F̆ = (φ/J)^(1/3) F (eq. 5), so b̆ = (φ/J)^(2/3) b, det F̆ = φ and b̄ is unchanged:
+
+    σ̆ = τ̆ / φ,  τ̆ = φ U'(φ) I + μ dev b̄,
+    ∫_{Vₜ} σ̆ : ∇ₜη dVₜ = ∫_{Vₙ} (det f) σ̆ f⁻ᵀ : ∇ₙη dVₙ           (eq. 20)
+
+Constraint (eq. 4 on the reference volume, scaled by κ so both rows carry stress units):
+
+    κ ∫_{V₀} q (J − φ) dV₀ − αs (κ²/μ) ∫_{Vₜ} (φ − Π₀φ)(q − Π₀q) dVₜ = 0    (eqs. 19, 23)
+
+Note on eq. 23: with p = κφ the stabilization αs/μ of the pressure (eq. 17) becomes
+αs κ²/μ on φ; this makes u–φ and u–p coincide in the small-strain limit, where
+σ = 2μ dev ε + κφ I and the constraint is κ ∫ q (tr ε − φ).
+"""
+
+import ufl
+
+from .kinematics import dU, dev, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .ppp import projection_term
+
+
+def _finite(du, b_n, J_n):
+    f = step_gradient(du)
+    J = ufl.det(f) * J_n
+    return f, J, isochoric(left_cauchy_green(f, b_n), J)
+
+
+def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, **_):
+    """Momentum + stabilized volumetric-constraint residual of the step."""
+    if kinematics == "linear":
+        eps = small_strain(U_n + du)
+        sigma = 2 * mu * dev(eps) + kappa * phi * ufl.Identity(3)
+        R_u = ufl.inner(sigma, small_strain(v)) * dx1
+        R_phi = (kappa * (ufl.tr(eps) * q * dx1 - phi * q * dx2)
+                 - projection_term(phi, q, dx1, dx2, alpha * kappa**2 / mu))
+        return R_u + R_phi
+    f, J, b_bar = _finite(du, b_n, J_n)
+    jf = ufl.det(f)
+    sigma = dU(phi, kappa) * ufl.Identity(3) + kirchhoff_deviator(b_bar, mu) / phi
+    R_u = ufl.inner(jf * sigma * ufl.inv(f).T, ufl.grad(v)) * dx1
+    R_phi = (kappa * J / J_n * q * dx1 - kappa * phi / J_n * q * dx2
+             - projection_term(phi, q, dx1, dx2, jf * alpha * kappa**2 / mu))
+    return R_u + R_phi
+
+
+def cauchy(du, phi, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, **_):
+    """Cauchy stress σ̆ [MPa] (for output)."""
+    if kinematics == "linear":
+        return 2 * mu * dev(small_strain(U_n + du)) + kappa * phi * ufl.Identity(3)
+    _f, _J, b_bar = _finite(du, b_n, J_n)
+    return dU(phi, kappa) * ufl.Identity(3) + kirchhoff_deviator(b_bar, mu) / phi

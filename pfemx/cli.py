@@ -1,0 +1,87 @@
+"""Command line: ``pfemx run SCENE --out DIR``, ``pfemx check SCENE``, ``pfemx plot CSV``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["main"]
+
+
+def _run_args(p):
+    p.add_argument("scene", help="scene file (TOML), see docs/scenes.md")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value, e.g. --set material.E=70 --set 'geometry.divisions=[8,8,1]'")
+    p.add_argument("--quiet", action="store_true", help="no progress line per step")
+
+
+def _overrides(items):
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"pfemx: --set expects KEY=VALUE, got '{item}'")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = value  # a bare word is a string
+    return out
+
+
+def _cmd_run(a) -> int:
+    from . import load_scene, run
+
+    scene = load_scene(a.scene)
+    if a.set:
+        scene = scene.replace(**_overrides(a.set))
+    result = run(scene, a.out, progress=not a.quiet)
+    return 0 if result.completed else 3
+
+
+def _cmd_check(a) -> int:
+    from . import load_scene
+
+    s = load_scene(a.scene)
+    print(f"{a.scene}: valid; effects: {', '.join(s.effects)}; formulation {s.formulation.type} "
+          f"({s.formulation.kinematics}); {len(s.bcs)} conditions on {len(s.regions)} regions")
+    return 0
+
+
+def _cmd_plot(a) -> int:
+    from .io.plot import plot_history
+
+    print(plot_history(a.csv, a.x, a.y, a.out))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pfemx`` command; returns the exit status (2: bad scene, 3: failed run)."""
+    from .scene import SceneError
+
+    parser = argparse.ArgumentParser(prog="pfemx", description="PFEM solver for large-deformation solids")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="run a scene")
+    _run_args(p)
+    p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("check", help="validate a scene without computing")
+    p.add_argument("scene")
+    p.set_defaults(func=_cmd_check)
+    p = sub.add_parser("plot", help="plot history columns to PNG")
+    p.add_argument("csv", nargs="+", help="history.csv file(s)")
+    p.add_argument("--x", required=True)
+    p.add_argument("--y", required=True, action="append")
+    p.add_argument("--out", required=True, help="PNG file")
+    p.set_defaults(func=_cmd_plot)
+    a = parser.parse_args(argv)
+    try:
+        return a.func(a)
+    except SceneError as err:
+        print(f"pfemx: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

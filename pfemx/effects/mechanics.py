@@ -1,0 +1,244 @@
+"""The mechanical effect: fields, residual, Dirichlet conditions and the per-step update.
+
+Fields on P1 tetrahedra (seed §2.3): the step's displacement increment Δu, plus p (u–p) or
+φ (u–φ) when the formulation asks for them — a displacement-only scene builds no scalar
+field. History (finite kinematics only): bₙ = Fₙ Fₙᵀ and Jₙ per cell (DG0: P1 gradients are
+constant per cell, so one Gauss point holds them exactly). The particles are the mesh nodes:
+after a converged step they move by Δu (updated Lagrangian, seed §2.1 step 5).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import basix.ufl
+import numpy as np
+import ufl
+
+from .._dolfinx import MPI, PETSc, fem, mesh
+from ..geometry import Body
+from ..regions import locate_region_facets
+from ..scene.schema import Scene
+
+__all__ = ["Mechanics"]
+
+_FORMS = {"u": "displacement", "u-p": "mixed_up", "u-phi": "mixed_uphi"}
+_SCALAR = {"u": None, "u-p": "p", "u-phi": "phi"}
+
+
+def _forms(kind: str):
+    return importlib.import_module(f"pfemx.forms.{_FORMS[kind]}")
+
+
+class Mechanics:
+    """Builds what the scene's formulation needs on one mesh; ``registry`` records each space."""
+
+    def __init__(self, scene: Scene, body: Body, registry: dict):
+        self.scene, self.body, self.registry = scene, body, registry
+        m = self.mesh = body.mesh
+        f = scene.formulation
+        self.kinematics = f.kinematics
+        self.scalar_name = _SCALAR[f.type]
+        cell = m.basix_cell()
+        Pu = basix.ufl.element("Lagrange", cell, 1, shape=(3,))
+        if self.scalar_name is None:
+            self.W = fem.functionspace(m, Pu)
+        else:
+            Pp = basix.ufl.element("Lagrange", cell, 1)
+            self.W = fem.functionspace(m, basix.ufl.mixed_element([Pu, Pp]))
+        registry["w"] = self.W
+        self.Wu = self.W if self.scalar_name is None else self.W.sub(0)
+        if self.scalar_name is None:
+            self.Vu = self.W
+            self.u_map = np.arange(self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts,
+                                   dtype=np.int32)
+            self.u_map = np.arange(3 * len(self.u_map), dtype=np.int32)
+        else:
+            self.Vu, maps = self.Wu.collapse()
+            self.u_map = np.asarray(maps[0] if isinstance(maps, list) else maps)  # Vu (unrolled) → W
+        registry["u_total"] = self.Vu
+        self.w = fem.Function(self.W, name="w")
+        self.U = fem.Function(self.Vu, name="u")  # total displacement [mm]
+        self.du_prev = np.zeros_like(self.U.x.array)
+        if self.scalar_name is not None:
+            self.Vs, smap = self.W.sub(1).collapse()
+            self.s_map = np.asarray(smap[0] if isinstance(smap, list) else smap)
+            if self.scalar_name == "phi":
+                self.w.x.array[self.s_map] = 1.0 if self.kinematics == "finite" else 0.0
+        mat = scene.material
+        self.mu = fem.Constant(m, PETSc.ScalarType(mat.mu))
+        self.kappa = fem.Constant(m, PETSc.ScalarType(mat.kappa))
+        self.alpha = fem.Constant(m, PETSc.ScalarType(f.stabilization))
+        self.b_n = self.J_n = None
+        if self.kinematics == "finite":
+            Q = fem.functionspace(m, basix.ufl.element("DG", cell, 0, shape=(3, 3)))
+            Q0 = fem.functionspace(m, basix.ufl.element("DG", cell, 0))
+            registry["b_n"], registry["J_n"] = Q, Q0
+            self.b_n = fem.Function(Q, name="b_n")
+            self.b_n.interpolate(lambda x: np.tile(np.eye(3).reshape(9, 1), x.shape[1]))
+            self.J_n = fem.Function(Q0, name="J_n")
+            self.J_n.x.array[:] = 1.0
+        self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
+        self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
+        self._geometry_map()
+        self._build_bcs()
+
+    # ---------------------------------------------------------------- weak form
+    def split(self, w):
+        """(Δu, scalar) UFL parts of a mixed function (scalar is None for displacement-only)."""
+        if self.scalar_name is None:
+            return w, None
+        du, s = ufl.split(w)
+        return du, s
+
+    def _kw(self):
+        return dict(kinematics=self.kinematics, b_n=self.b_n, J_n=self.J_n, U_n=self.U, mu=self.mu,
+                    kappa=self.kappa, alpha=self.alpha, dx1=self.dx1, dx2=self.dx2)
+
+    def residual(self):
+        """Internal-force residual of the step (seed eqs. 11–12 / 18–19 or the displacement form)."""
+        du, s = self.split(self.w)
+        v, q = self.split(ufl.TestFunction(self.W))
+        F = _forms(self.scene.formulation.type)
+        if s is None:
+            return F.residual(du, v, **self._kw())
+        return F.residual(du, s, v, q, **self._kw())
+
+    def cauchy_now(self):
+        """σ [MPa] of the converged state (call after :meth:`commit`: Δu = 0 there)."""
+        _du, s = self.split(self.w)
+        zero = fem.Function(self.Vu)  # Δu = 0: the state just committed
+        F = _forms(self.scene.formulation.type)
+        return F.cauchy(zero, **self._kw()) if s is None else F.cauchy(zero, s, **self._kw())
+
+    def step_jacobian_det(self):
+        """det f of the step, per cell (finite kinematics): must stay > 0."""
+        du, _ = self.split(self.w)
+        return ufl.det(ufl.Identity(3) + ufl.grad(du))
+
+    # ---------------------------------------------------------------- geometry map
+    def _geometry_map(self):
+        """Map geometry nodes → Vu blocks: particles are the nodes, so nodal fields map exactly."""
+        gdofs = self.mesh.geometry.dofmaps[0]
+        vdofs = self.Vu.dofmap.list
+        self.g2v = np.empty(self.mesh.geometry.x.shape[0], dtype=np.int32)
+        self.g2v[gdofs.ravel()] = vdofs.ravel()
+
+    def nodal(self, array_unrolled: np.ndarray, bs: int) -> np.ndarray:
+        """A Vu-ordered array (blocks of ``bs``) as values at geometry nodes, shape (nodes, bs)."""
+        return array_unrolled.reshape(-1, bs)[self.g2v]
+
+    # ---------------------------------------------------------------- Dirichlet conditions
+    def _build_bcs(self):
+        m, s = self.mesh, self.scene
+        fdim = m.topology.dim - 1
+        self.facets = {name: locate_region_facets(self.body, r) for name, r in s.regions.items()}
+        self.bcs, self._bc_updates = [], []
+        for bc in s.bcs:
+            if bc.type in ("traction", "pressure"):
+                continue
+            comps = {bc.normal: None} if bc.type == "symmetry" else bc.components
+            for i, fn in comps.items():
+                sub = self.Wu.sub(i)
+                Vi, _ = sub.collapse()
+                region = s.regions[bc.region]
+                if region.kind == "point":
+                    from ..regions import region_marker
+                    dofs = fem.locate_dofs_geometrical((sub, Vi), region_marker(region))
+                else:
+                    dofs = fem.locate_dofs_topological((sub, Vi), fdim, self.facets[bc.region])
+                if m.comm.allreduce(len(dofs[0]), op=MPI.SUM) == 0:
+                    from ..scene import SceneError
+                    raise SceneError(f"regions.{bc.region}", "selects no particle of the mesh")
+                g = fem.Function(Vi)
+                self.bcs.append(fem.dirichletbc(g, dofs, sub))
+                self._bc_updates.append((g, i, fn, bc.type))
+        self.registry["bc_spaces"] = len(self._bc_updates)
+
+    def update_bcs(self, t_new: float, dt: float):
+        """Set the increment Δu prescribed on each condition for the step ending at ``t_new``."""
+        for g, i, fn, kind in self._bc_updates:
+            if kind == "symmetry":
+                g.x.array[:] = 0.0
+                continue
+            Vi = g.function_space
+            x = Vi.tabulate_dof_coordinates().T  # current positions (3, n)
+            tmp = fem.Function(Vi)
+            Ucomp = []
+            for j in range(3):
+                tmp.interpolate(self.U.sub(j))
+                Ucomp.append(tmp.x.array.copy())
+            X = x - np.array(Ucomp)  # reference positions of the particles
+            if kind == "displacement":
+                g.x.array[:] = fn(t_new, X) - Ucomp[i]
+            else:  # velocity [mm/s]: midpoint rule, exact for v linear in t
+                g.x.array[:] = fn(t_new - 0.5 * dt, X) * dt
+
+    # ---------------------------------------------------------------- step life cycle
+    def predict(self, dt: float, dt_prev: float | None):
+        """Initial guess: previous increment scaled to the new step (or zero), then the BC values."""
+        du = self.du_prev * (dt / dt_prev) if (self.scene.solver.predictor == "previous" and dt_prev) else 0.0
+        self.w.x.array[self.u_map] = du
+        for bc in self.bcs:
+            bc.set(self.w.x.array)
+        self.w.x.scatter_forward()
+
+    def commit(self):
+        """Accept the step: update history (bₙ, Jₙ), total displacement, and move the particles."""
+        du = self.w.x.array[self.u_map].copy()
+        if self.kinematics == "finite":
+            if not hasattr(self, "_history_update"):  # compiled once per mesh
+                f = ufl.Identity(3) + ufl.grad(self.split(self.w)[0])
+                pts = self.b_n.function_space.element.interpolation_points
+                self._history_update = (
+                    fem.Expression(f * self.b_n * f.T, pts), fem.Expression(ufl.det(f) * self.J_n, pts),
+                    fem.Function(self.b_n.function_space), fem.Function(self.J_n.function_space))
+            eb, ej, tmpb, tmpj = self._history_update
+            tmpb.interpolate(eb)
+            tmpj.interpolate(ej)
+            self.b_n.x.array[:] = tmpb.x.array
+            self.J_n.x.array[:] = tmpj.x.array
+            self.mesh.geometry.x[:, :3] += self.nodal(du, 3)
+        self.U.x.array[:] += du
+        self.U.x.scatter_forward()
+        self.du_prev = du
+        self.w.x.array[self.u_map] = 0.0
+        self.w.x.scatter_forward()
+
+    def region_dofs(self, name: str) -> list[np.ndarray]:
+        """Owned W dofs of each displacement component on a region (for reactions)."""
+        fdim = self.mesh.topology.dim - 1
+        n_owned = self.W.dofmap.index_map.size_local * self.W.dofmap.index_map_bs
+        out = []
+        for i in range(3):
+            d = fem.locate_dofs_topological(self.Wu.sub(i), fdim, self.facets[name])
+            out.append(d[d < n_owned])
+        return out
+
+    def scalar_nodal(self) -> np.ndarray | None:
+        """p [MPa] or φ [-] at the geometry nodes, or None."""
+        if self.scalar_name is None:
+            return None
+        vals = self.w.x.array[self.s_map]
+        gdofs = self.mesh.geometry.dofmaps[0]
+        g2s = np.empty(self.mesh.geometry.x.shape[0], dtype=np.int32)
+        g2s[gdofs.ravel()] = self.Vs.dofmap.list.ravel()
+        return vals[g2s]
+
+    def strain_energy(self):
+        """Stored energy ∫_{V₀} ψ dV₀ [N·mm] of the converged state (UFL form, Δu = 0)."""
+        from ..forms import kinematics as k
+
+        if self.kinematics == "linear":
+            eps = k.small_strain(self.U)
+            lmbda = self.kappa - 2 * self.mu / 3
+            return (0.5 * lmbda * ufl.tr(eps) ** 2 + self.mu * ufl.inner(eps, eps)) * self.dx1
+        J = self.J_n
+        b_bar = k.isochoric(self.b_n, J)
+        return (k.W(b_bar, self.mu) + k.U(J, self.kappa)) / J * self.dx1
+
+
+def cell_count(m: mesh.Mesh) -> int:
+    """Global number of cells."""
+    im = m.topology.index_map(m.topology.dim)
+    return im.size_global

@@ -1,0 +1,67 @@
+"""Surface loads effect (seed eq. 14): tractions and follower pressures on named regions.
+
+Built only when a scene has a ``traction`` or ``pressure`` condition. Load values are
+``fem.Constant`` updated each step, so the form compiles once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+
+from .._dolfinx import PETSc, fem, mesh
+from ..forms import loads
+
+__all__ = ["SurfaceLoads"]
+
+
+class SurfaceLoads:
+    """Residual terms −∫ t·η da and ∫ p n·η da on the regions that carry them."""
+
+    def __init__(self, mech, registry: dict):
+        self.mech = mech
+        m = mech.mesh
+        s = mech.scene
+        items = [bc for bc in s.bcs if bc.type in ("traction", "pressure")]
+        fdim = m.topology.dim - 1
+        facets, tags = [], []
+        self.terms = []
+        for k, bc in enumerate(items, start=1):
+            f = mech.facets[bc.region]
+            facets.append(f)
+            tags.append(np.full(len(f), k, dtype=np.int32))
+        allf = np.concatenate(facets) if facets else np.empty(0, np.int32)
+        allt = np.concatenate(tags) if tags else np.empty(0, np.int32)
+        order = np.argsort(allf, kind="stable")
+        # a facet in two loaded regions keeps one tag: regions of one load type should not overlap
+        uf, first = np.unique(allf[order], return_index=True)
+        mt = mesh.meshtags(m, fdim, uf, allt[order][first])
+        self.ds = ufl.Measure("ds", domain=m, subdomain_data=mt, metadata={"quadrature_degree": 2})
+        for k, bc in enumerate(items, start=1):
+            if bc.type == "traction":
+                c = fem.Constant(m, np.zeros(3, dtype=PETSc.ScalarType))
+            else:
+                c = fem.Constant(m, PETSc.ScalarType(0.0))
+            self.terms.append((bc, c, k))
+        registry["surface_loads"] = len(self.terms)
+
+    def residual(self):
+        """Sum of the load terms (residual sign: internal − external)."""
+        du, _ = self.mech.split(self.mech.w)
+        v, _ = self.mech.split(ufl.TestFunction(self.mech.W))
+        kin = self.mech.kinematics
+        R = 0
+        for bc, c, k in self.terms:
+            if bc.type == "traction":
+                R += loads.traction(c, v, du, self.ds(k), kin)
+            else:
+                R += loads.pressure(c, v, du, self.ds(k), kin)
+        return R
+
+    def update(self, t_new: float):
+        """Load values at the end of the step (t_new [s])."""
+        for bc, c, _k in self.terms:
+            if bc.type == "traction":
+                c.value[:] = [fn(t_new) for fn in bc.vector]
+            else:
+                c.value = bc.scalar(t_new)

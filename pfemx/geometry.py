@@ -1,0 +1,86 @@
+"""Initial bodies of a scene as DOLFINx tetrahedral meshes (lengths in mm).
+
+``box`` and ``mapped_box`` use DOLFINx's structured 6-tetrahedra split of each hexahedron;
+``cylinder`` and ``gmsh`` go through gmsh on rank 0 and are distributed by DOLFINx.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ._dolfinx import MPI, io, mesh
+from .scene.schema import AXES, Geometry
+
+__all__ = ["Body", "create_body"]
+
+
+@dataclass
+class Body:
+    """A mesh with the gmsh facet tags and physical names it came with (if any)."""
+
+    mesh: mesh.Mesh
+    facet_tags: mesh.MeshTags | None = None
+    physical: dict[str, int] | None = None
+
+
+def _trilinear(corners: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Map unit-cube points ``xi`` (n, 3) onto the hexahedron with ``corners`` (8, 3), x fastest."""
+    s, t, u = xi[:, 0:1], xi[:, 1:2], xi[:, 2:3]
+    w = [(1 - s) * (1 - t) * (1 - u), s * (1 - t) * (1 - u), (1 - s) * t * (1 - u), s * t * (1 - u),
+         (1 - s) * (1 - t) * u, s * (1 - t) * u, (1 - s) * t * u, s * t * u]
+    return sum(wi * c for wi, c in zip(w, corners))
+
+
+def _from_gmsh_model(comm, gmsh, gdim=3) -> Body:
+    data = io.gmsh.model_to_mesh(gmsh.model, comm, 0, gdim=gdim)
+    physical = {name: grp.tag for name, grp in data.physical_groups.items() if grp.dim == gdim - 1}
+    return Body(data.mesh, data.facet_tags, physical)
+
+
+def create_body(comm: MPI.Comm, g: Geometry, base_dir: str = ".") -> Body:
+    """Build the initial mesh of a :class:`~pfemx.scene.schema.Geometry`."""
+    if g.type == "box":
+        m = mesh.create_box(comm, [list(g.lower), list(g.upper)], list(g.divisions), mesh.CellType.tetrahedron)
+        return Body(m)
+    if g.type == "mapped_box":
+        m = mesh.create_box(comm, [[0, 0, 0], [1, 1, 1]], list(g.divisions), mesh.CellType.tetrahedron)
+        x = m.geometry.x
+        x[:, :] = _trilinear(np.asarray(g.corners), x.copy())
+        return Body(m)
+    import gmsh
+
+    gmsh_was_on = gmsh.isInitialized()
+    if not gmsh_was_on:
+        gmsh.initialize(interruptible=False)
+    gmsh.option.setNumber("General.Terminal", 0)
+    try:
+        if comm.rank == 0:
+            gmsh.model.add("pfemx")
+            if g.type == "cylinder":
+                d = [0.0, 0.0, 0.0]
+                d[AXES[g.axis]] = g.length
+                vol = gmsh.model.occ.addCylinder(0, 0, 0, *d, g.radius)
+                gmsh.model.occ.synchronize()
+                gmsh.model.addPhysicalGroup(3, [vol], 1, "body")
+            else:
+                path = Path(g.file) if Path(g.file).is_absolute() else Path(base_dir) / g.file
+                if not path.is_file():
+                    raise FileNotFoundError(f"scene key 'geometry.file': no file at '{path}'")
+                gmsh.open(str(path))
+                if not gmsh.model.getPhysicalGroups(3):
+                    gmsh.model.addPhysicalGroup(3, [t for _, t in gmsh.model.getEntities(3)], 1, "body")
+            if g.size > 0:
+                gmsh.option.setNumber("Mesh.MeshSizeMax", g.size)
+                gmsh.option.setNumber("Mesh.MeshSizeMin", 0.5 * g.size)
+            if gmsh.model.mesh.getNodes()[0].size == 0 or g.type == "cylinder" or g.size > 0:
+                gmsh.model.mesh.generate(3)
+        body = _from_gmsh_model(comm, gmsh)
+    finally:
+        if comm.rank == 0 and "pfemx" in gmsh.model.list():
+            gmsh.model.remove()
+        if not gmsh_was_on:
+            gmsh.finalize()
+    return body

@@ -1,0 +1,70 @@
+"""Field output as a ParaView time series whose mesh may change at every step (PFEM).
+
+Each output writes one ``.vtu`` piece per rank (meshio) and a ``.pvtu`` that joins them;
+``fields.pvd`` lists every output with its time and is rewritten atomically after each,
+so the series is readable at any moment, also after a failed run.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+__all__ = ["FieldSeries"]
+
+
+class FieldSeries:
+    """Appends snapshots ``(time, points, tets, point_data, cell_data)`` to ``DIR/fields.pvd``."""
+
+    def __init__(self, out: Path, comm):
+        self.out, self.comm = Path(out), comm
+        self.dir = self.out / "fields"
+        if comm.rank == 0:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        comm.Barrier()
+        self.entries: list[tuple[float, str]] = []
+
+    def write(self, step: int, t: float, points: np.ndarray, tets: np.ndarray,
+              point_data: dict[str, np.ndarray], cell_data: dict[str, np.ndarray]) -> None:
+        """Write one snapshot; every array must be finite (a NaN field is never written)."""
+        for name, a in {**point_data, **cell_data}.items():
+            if not np.all(np.isfinite(a)):
+                raise FloatingPointError(f"field '{name}' holds NaN/Inf at step {step}: not written")
+        stem = f"step_{step:06d}"
+        piece = f"{stem}_r{self.comm.rank}.vtu"
+        meshio.write(self.dir / piece, meshio.Mesh(
+            points.astype(np.float64), [("tetra", tets.astype(np.int64))],
+            point_data={k: np.ascontiguousarray(v, dtype=np.float64) for k, v in point_data.items()},
+            cell_data={k: [np.ascontiguousarray(v, dtype=np.float64)] for k, v in cell_data.items()}),
+            binary=True)
+        self.comm.Barrier()
+        if self.comm.rank == 0:
+            self._write_pvtu(stem, point_data, cell_data)
+            self.entries.append((t, f"fields/{stem}.pvtu"))
+            self._write_pvd()
+        self.comm.Barrier()
+
+    def _write_pvtu(self, stem, point_data, cell_data):
+        def arrays(data):
+            return "".join(
+                f'      <PDataArray type="Float64" Name="{k}" NumberOfComponents="{1 if v.ndim == 1 else v.shape[1]}"/>\n'
+                for k, v in data.items())
+        pieces = "".join(f'    <Piece Source="{stem}_r{r}.vtu"/>\n' for r in range(self.comm.size))
+        text = ('<?xml version="1.0"?>\n<VTKFile type="PUnstructuredGrid" version="1.0" '
+                'byte_order="LittleEndian" header_type="UInt64">\n  <PUnstructuredGrid GhostLevel="0">\n'
+                f"    <PPointData>\n{arrays(point_data)}    </PPointData>\n"
+                f"    <PCellData>\n{arrays(cell_data)}    </PCellData>\n"
+                '    <PPoints>\n      <PDataArray type="Float64" NumberOfComponents="3"/>\n    </PPoints>\n'
+                f"{pieces}  </PUnstructuredGrid>\n</VTKFile>\n")
+        (self.dir / f"{stem}.pvtu").write_text(text)
+
+    def _write_pvd(self):
+        rows = "".join(f'    <DataSet timestep="{t!r}" part="0" file="{f}"/>\n' for t, f in self.entries)
+        text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                f"{rows}  </Collection>\n</VTKFile>\n")
+        tmp = self.out / "fields.pvd.tmp"
+        tmp.write_text(text)
+        os.replace(tmp, self.out / "fields.pvd")

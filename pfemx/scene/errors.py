@@ -1,0 +1,77 @@
+"""The one error type a bad scene raises, naming the key and where it is."""
+
+from __future__ import annotations
+
+import re
+
+__all__ = ["SceneError", "locate_key"]
+
+
+class SceneError(ValueError):
+    """A scene is wrong: names the dotted key, the file and line if known, and what was expected."""
+
+    def __init__(self, key: str, message: str, *, source: str | None = None, line: int | None = None):
+        self.key = key
+        self.source = source
+        self.line = line
+        where = ""
+        if source is not None:
+            where = f" ({source}" + (f", line {line}" if line is not None else "") + ")"
+        super().__init__(f"scene key '{key}'{where}: {message}")
+
+
+_HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+
+
+def locate_key(text: str | None, key: str) -> int | None:
+    """Best-effort 1-based line of a dotted key in TOML text (tomllib keeps no positions).
+
+    ``bc[1].region`` means the ``region`` key of the second ``[[bc]]`` table. The search
+    walks to the key's table (header or inline table) and returns the line assigning the
+    last part, or the table's own line when the key is missing.
+    """
+    if not text:
+        return None
+    tokens = re.findall(r"([^.\[\]]+)|\[(\d+)\]", key)
+    names = [(n, int(i) if i else None) for n, i in tokens]
+    # fold indices onto the preceding name: [("bc", 1), ("region", None)]
+    path: list[tuple[str, int | None]] = []
+    for n, i in names:
+        if n:
+            path.append((n, None))
+        elif path:
+            path[-1] = (path[-1][0], i)
+    if not path:
+        return None
+    lines = text.splitlines()
+    leaf = path[-1][0]
+    assign = re.compile(rf"(^|[{{,])\s*\"?{re.escape(leaf)}\"?\s*=")
+    # find the deepest table header that is a prefix of the path
+    best_line, best_depth, count = None, -1, {}
+    section_of_line: list[str] = []
+    section = ""
+    for ln in lines:
+        m = _HEADER.match(ln)
+        if m:
+            section = m.group(1).strip()
+        section_of_line.append(section)
+    for depth in range(len(path), 0, -1):
+        name = ".".join(p for p, _ in path[:depth])
+        index = path[depth - 1][1]
+        seen = -1
+        for i, ln in enumerate(lines):
+            m = _HEADER.match(ln)
+            if m and m.group(1).strip() == name:
+                seen += 1
+                if index is None or seen == index:
+                    best_line, best_depth = i, depth
+                    break
+        if best_line is not None:
+            break
+    start = best_line + 1 if best_line is not None else 0
+    for i in range(start, len(lines)):
+        if i > start and _HEADER.match(lines[i]) and best_line is not None:
+            break
+        if assign.search(lines[i]) and (best_line is not None or section_of_line[i] == ""):
+            return i + 1
+    return best_line + 1 if best_line is not None else None

@@ -1,0 +1,484 @@
+"""Scene: the typed, validated content of a scene file (see ``docs/scenes.md``).
+
+Units are the seed's: mm, s, N, MPa, K; density in N·s²/mm⁴. Nothing here imports
+DOLFINx, so a bad scene fails in milliseconds, before any computation.
+
+The scene declares its physics by its sections: ``[material]`` and ``[formulation]`` give
+the mechanics; later effects (``[thermal]``, ``[plasticity]``, ``[dynamics]``,
+``[contact]``, ``[remesh]``) enter the same way and the driver builds only those present.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SceneError, locate_key
+from .expressions import ScalarFunction, parse_scalar_function
+
+__all__ = [
+    "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Scene",
+    "Solver", "TimeStepping", "scene_from_dict",
+]
+
+#: sections a later version fills in; a scene naming one gets a clear error, not silence
+PLANNED_SECTIONS = {
+    "thermal": "thermal coupling", "plasticity": "J2 plasticity", "dynamics": "Newmark dynamics",
+    "contact": "rigid tools and contact", "remesh": "PFEM remeshing",
+}
+TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output"}
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Initial body. ``type``: box | mapped_box | cylinder | gmsh. Lengths in mm."""
+
+    type: str
+    lower: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    upper: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    divisions: tuple[int, int, int] = (1, 1, 1)
+    corners: tuple[tuple[float, float, float], ...] | None = None
+    radius: float = 0.0
+    length: float = 0.0
+    axis: str = "z"
+    size: float = 0.0
+    file: str | None = None
+
+
+@dataclass(frozen=True)
+class Region:
+    """A named set of boundary facets/particles: one of plane, box, physical, point, all."""
+
+    name: str
+    kind: str
+    axis: str | None = None
+    value: float | None = None
+    lower: tuple[float, float, float] | None = None
+    upper: tuple[float, float, float] | None = None
+    physical: str | int | None = None
+    point: tuple[float, float, float] | None = None
+    tol: float = 1e-8
+
+
+@dataclass(frozen=True)
+class Material:
+    """Elastic law. ``neo_hookean``: uncoupled U(J) = κ/2 (½(J²−1) − ln J), W = μ/2 (tr b̄ − 3)
+    (seed eq. 30); ``linear_elastic``: Hooke. E, μ, κ in MPa, density in N·s²/mm⁴."""
+
+    law: str
+    E: float
+    nu: float
+    density: float | None = None
+
+    @property
+    def mu(self) -> float:
+        """Shear modulus μ = E / (2(1+ν)) [MPa]."""
+        return self.E / (2.0 * (1.0 + self.nu))
+
+    @property
+    def kappa(self) -> float:
+        """Bulk modulus κ = E / (3(1−2ν)) [MPa]."""
+        return self.E / (3.0 * (1.0 - 2.0 * self.nu))
+
+    @property
+    def lmbda(self) -> float:
+        """Lamé λ = κ − 2μ/3 [MPa]."""
+        return self.kappa - 2.0 * self.mu / 3.0
+
+
+@dataclass(frozen=True)
+class Formulation:
+    """``type``: u | u-p | u-phi (seed eqs. 1–4, 11–23); ``kinematics``: finite | linear;
+    ``stabilization``: αs of the PPP term (seed eq. 10)."""
+
+    type: str = "u-p"
+    kinematics: str = "finite"
+    stabilization: float = 1.0
+
+
+@dataclass(frozen=True)
+class BoundaryCondition:
+    """One condition on one region. ``type``: displacement | velocity | symmetry | traction | pressure.
+
+    ``components`` maps axis index → function of (t, X) for displacement [mm] / velocity [mm/s];
+    ``vector`` is a traction [MPa] per axis; ``scalar`` a follower pressure [MPa].
+    """
+
+    region: str
+    type: str
+    components: dict[int, ScalarFunction] = field(default_factory=dict)
+    vector: tuple[ScalarFunction, ScalarFunction, ScalarFunction] | None = None
+    scalar: ScalarFunction | None = None
+    normal: int | None = None
+
+
+@dataclass(frozen=True)
+class TimeStepping:
+    """Pseudo-time or time [s]: ``end``, first ``dt``, bounds and cutback control."""
+
+    end: float
+    dt: float
+    dt_min: float
+    dt_max: float
+    max_cutbacks: int = 6
+    growth: float = 1.5
+    easy_iterations: int = 5
+    start: float = 0.0
+
+
+@dataclass(frozen=True)
+class Solver:
+    """SNES Newton with line search; ``linear``: mumps | gamg | custom (then ``petsc`` holds all)."""
+
+    rtol: float = 1e-8
+    atol: float = 1e-8
+    stol: float = 0.0
+    max_it: int = 25
+    linesearch: str = "basic"
+    linear: str = "mumps"
+    predictor: str = "previous"
+    petsc: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Output:
+    """What is written: fields every ``interval`` steps (0: last only), probes, reactions."""
+
+    interval: int = 1
+    fields: bool = True
+    probes: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    reactions: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene. Build with :func:`pfemx.load_scene` or :func:`scene_from_dict`."""
+
+    title: str
+    geometry: Geometry
+    regions: dict[str, Region]
+    material: Material
+    formulation: Formulation
+    bcs: tuple[BoundaryCondition, ...]
+    time: TimeStepping
+    solver: Solver
+    output: Output
+    raw: dict = field(compare=False, repr=False, default_factory=dict)
+    source: str | None = field(compare=False, default=None)
+    base_dir: str = field(compare=False, default=".")
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """Names of the physical effects this scene declares (what the driver builds)."""
+        eff = ["mechanics"]
+        if any(bc.type in ("traction", "pressure") for bc in self.bcs):
+            eff.append("surface_loads")
+        return tuple(eff)
+
+    def replace(self, **changes) -> Scene:
+        """A new validated scene with dotted keys changed, e.g. ``replace(**{"material.E": 70})``."""
+        raw = copy.deepcopy(self.raw)
+        for dotted, value in changes.items():
+            node = raw
+            parts = dotted.split(".")
+            for p in parts[:-1]:
+                node = node.setdefault(p, {})
+            node[parts[-1]] = value
+        return scene_from_dict(raw, source=self.source, base_dir=self.base_dir)
+
+
+# ----------------------------------------------------------------------------------------
+class _Reader:
+    """Checks values and raises SceneError with the dotted key, source file and line."""
+
+    def __init__(self, text: str | None, source: str | None):
+        self.text, self.source = text, source
+
+    def fail(self, key: str, message: str):
+        raise SceneError(key, message, source=self.source, line=locate_key(self.text, key))
+
+    def table(self, d: dict, key: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
+        if not isinstance(d, dict):
+            self.fail(key, f"expected a table, got {type(d).__name__}")
+        for k in d:
+            if k not in allowed:
+                self.fail(f"{key}.{k}" if key else k, f"unknown key; expected one of {sorted(allowed)}")
+        for k in required:
+            if k not in d:
+                self.fail(f"{key}.{k}" if key else k, "is required but missing")
+        return d
+
+    def number(self, d: dict, key: str, name: str, default=None, *, positive=False, nonneg=False,
+               integer=False):
+        full = f"{key}.{name}"
+        if name not in d:
+            if default is None:
+                self.fail(full, "is required but missing")
+            return default
+        v = d[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(full, f"expected a {'whole ' if integer else ''}number, got {type(v).__name__} {v!r}")
+        if integer and not float(v).is_integer():
+            self.fail(full, f"expected a whole number, got {v!r}")
+        if not math.isfinite(v):
+            self.fail(full, f"expected a finite number, got {v!r}")
+        if positive and v <= 0:
+            self.fail(full, f"must be > 0, got {v!r}")
+        if nonneg and v < 0:
+            self.fail(full, f"must be >= 0, got {v!r}")
+        return int(v) if integer else float(v)
+
+    def choice(self, d: dict, key: str, name: str, options: tuple[str, ...], default=None) -> str:
+        full = f"{key}.{name}"
+        if name not in d:
+            if default is None:
+                self.fail(full, f"is required but missing; expected one of {list(options)}")
+            return default
+        v = d[name]
+        if not isinstance(v, str) or v not in options:
+            self.fail(full, f"expected one of {list(options)}, got {v!r}")
+        return v
+
+    def vector(self, v, full: str, n: int = 3, *, integer=False, positive=False) -> tuple:
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(full, f"expected a list of {n} numbers, got {v!r}")
+        for a in v:
+            if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a):
+                self.fail(full, f"expected a list of {n} numbers, got {v!r}")
+            if integer and not float(a).is_integer():
+                self.fail(full, f"expected whole numbers, got {v!r}")
+            if positive and a <= 0:
+                self.fail(full, f"entries must be > 0, got {v!r}")
+        return tuple(int(a) for a in v) if integer else tuple(float(a) for a in v)
+
+    def function(self, v, full: str, *, allow_space: bool) -> ScalarFunction:
+        try:
+            return parse_scalar_function(v, allow_space=allow_space, key=full)
+        except ValueError as err:
+            self.fail(full, str(err))
+
+
+def _geometry(r: _Reader, d: dict) -> Geometry:
+    key = "geometry"
+    kind = r.choice(r.table(d, key, {"type", "lower", "upper", "divisions", "corners", "radius",
+                                     "length", "axis", "size", "file"}, {"type"}),
+                    key, "type", ("box", "mapped_box", "cylinder", "gmsh"))
+    if kind in ("box", "mapped_box"):
+        divisions = r.vector(d.get("divisions"), f"{key}.divisions", integer=True, positive=True)
+        if kind == "box":
+            lower = r.vector(d.get("lower"), f"{key}.lower")
+            upper = r.vector(d.get("upper"), f"{key}.upper")
+            if any(u <= lo for lo, u in zip(lower, upper)):
+                r.fail(f"{key}.upper", f"must exceed 'lower' in every axis, got lower={lower} upper={upper}")
+            return Geometry(kind, lower=lower, upper=upper, divisions=divisions)
+        c = d.get("corners")
+        if not isinstance(c, list) or len(c) != 8:
+            r.fail(f"{key}.corners", "expected 8 corner points [[x,y,z], ...] ordered like a unit cube's "
+                   "(x fastest, then y, then z)")
+        corners = tuple(r.vector(p, f"{key}.corners") for p in c)
+        return Geometry(kind, divisions=divisions, corners=corners)
+    if kind == "cylinder":
+        return Geometry(kind, radius=r.number(d, key, "radius", positive=True),
+                        length=r.number(d, key, "length", positive=True),
+                        axis=r.choice(d, key, "axis", tuple(AXES), "z"),
+                        size=r.number(d, key, "size", positive=True))
+    f = d.get("file")
+    if not isinstance(f, str) or not f.endswith((".geo", ".msh")):
+        r.fail(f"{key}.file", f"expected a path to a .geo or .msh file, got {f!r}")
+    size = r.number(d, key, "size", 0.0, nonneg=True)
+    return Geometry(kind, file=f, size=size)
+
+
+def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
+    key = f"regions.{name}"
+    r.table(d, key, {"plane", "box", "physical", "point", "all", "tol"})
+    kinds = [k for k in ("plane", "box", "physical", "point", "all") if k in d]
+    if len(kinds) != 1:
+        r.fail(key, f"give exactly one selector of plane, box, physical, point, all; got {kinds or 'none'}")
+    tol = r.number(d, key, "tol", 1e-8, positive=True)
+    kind = kinds[0]
+    v = d[kind]
+    if kind == "plane":
+        r.table(v, f"{key}.plane", {"axis", "value"}, {"axis", "value"})
+        axis = r.choice(v, f"{key}.plane", "axis", tuple(AXES))
+        return Region(name, kind, axis=axis, value=r.number(v, f"{key}.plane", "value"), tol=tol)
+    if kind == "box":
+        r.table(v, f"{key}.box", {"lower", "upper"}, {"lower", "upper"})
+        return Region(name, kind, lower=r.vector(v["lower"], f"{key}.box.lower"),
+                      upper=r.vector(v["upper"], f"{key}.box.upper"), tol=tol)
+    if kind == "physical":
+        if geometry.type != "gmsh":
+            r.fail(f"{key}.physical", f"a physical group needs geometry.type = 'gmsh', not '{geometry.type}'")
+        if isinstance(v, bool) or not isinstance(v, (str, int)):
+            r.fail(f"{key}.physical", f"expected a physical group name or tag, got {v!r}")
+        return Region(name, kind, physical=v, tol=tol)
+    if kind == "point":
+        return Region(name, kind, point=r.vector(v, f"{key}.point"), tol=tol)
+    if v is not True:
+        r.fail(f"{key}.all", f"expected true, got {v!r}")
+    return Region(name, kind, tol=tol)
+
+
+def _material(r: _Reader, d: dict) -> Material:
+    key = "material"
+    r.table(d, key, {"law", "E", "nu", "density"}, {"law", "E", "nu"})
+    law = r.choice(d, key, "law", ("neo_hookean", "linear_elastic"))
+    E = r.number(d, key, "E", positive=True)
+    nu = r.number(d, key, "nu")
+    if not -1.0 < nu < 0.5:
+        r.fail(f"{key}.nu", f"Poisson's ratio must lie in (-1, 0.5) for the compressible law "
+               f"'{law}' (use a mixed formulation with nu close to 0.5 for near-incompressibility), got {nu}")
+    density = r.number(d, key, "density", -1.0)
+    if "density" in d and density <= 0:
+        r.fail(f"{key}.density", f"must be > 0 [N s^2/mm^4], got {density}")
+    return Material(law, E, nu, None if density < 0 else density)
+
+
+def _formulation(r: _Reader, d: dict, material: Material) -> Formulation:
+    key = "formulation"
+    r.table(d, key, {"type", "kinematics", "stabilization"}, {"type"})
+    kind = r.choice(d, key, "type", ("u", "u-p", "u-phi"))
+    kin = r.choice(d, key, "kinematics", ("finite", "linear"), "finite")
+    if kin == "finite" and material.law == "linear_elastic":
+        r.fail(f"{key}.kinematics", "the law 'linear_elastic' is the small-strain limit: "
+               "use kinematics = 'linear', or material.law = 'neo_hookean' for finite strain")
+    alpha = r.number(d, key, "stabilization", 1.0, nonneg=True)
+    return Formulation(kind, kin, alpha)
+
+
+_COMPONENTS = {"displacement": ("ux", "uy", "uz"), "velocity": ("vx", "vy", "vz")}
+
+
+def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCondition:
+    key = f"bc[{i}]"
+    r.table(d, key, {"region", "type", "ux", "uy", "uz", "vx", "vy", "vz", "value", "normal"},
+            {"region", "type"})
+    region = d["region"]
+    if not isinstance(region, str) or region not in regions:
+        r.fail(f"{key}.region", f"unknown region {region!r}; defined regions: {sorted(regions)}")
+    kind = r.choice(d, key, "type", ("displacement", "velocity", "symmetry", "traction", "pressure"))
+    allowed = {"region", "type"} | {
+        "displacement": set(_COMPONENTS["displacement"]), "velocity": set(_COMPONENTS["velocity"]),
+        "symmetry": {"normal"}, "traction": {"value"}, "pressure": {"value"}}[kind]
+    for k in d:
+        if k not in allowed:
+            r.fail(f"{key}.{k}", f"not a key of a '{kind}' condition; expected {sorted(allowed - {'region', 'type'})}")
+    if kind in _COMPONENTS:
+        comps = {j: r.function(d[c], f"{key}.{c}", allow_space=True)
+                 for j, c in enumerate(_COMPONENTS[kind]) if c in d}
+        if not comps:
+            r.fail(key, f"a '{kind}' condition needs at least one of {list(_COMPONENTS[kind])}")
+        return BoundaryCondition(region, kind, components=comps)
+    if kind == "symmetry":
+        reg = regions[region]
+        if "normal" in d:
+            normal = AXES[r.choice(d, key, "normal", tuple(AXES))]
+        elif reg.kind == "plane":
+            normal = AXES[reg.axis]
+        else:
+            r.fail(f"{key}.normal", f"region '{region}' is not a plane: give normal = 'x', 'y' or 'z'")
+        return BoundaryCondition(region, kind, normal=normal)
+    if "value" not in d:
+        r.fail(f"{key}.value", "is required but missing")
+    if regions[region].kind == "point":
+        r.fail(f"{key}.region", f"a {kind} acts on a surface; region '{region}' is a point")
+    if kind == "traction":
+        v = d["value"]
+        if not isinstance(v, list) or len(v) != 3:
+            r.fail(f"{key}.value", f"a traction needs [tx, ty, tz] (numbers or formulas in t) [MPa], got {v!r}")
+        vec = tuple(r.function(c, f"{key}.value", allow_space=False) for c in v)
+        return BoundaryCondition(region, kind, vector=vec)
+    return BoundaryCondition(region, kind, scalar=r.function(d["value"], f"{key}.value", allow_space=False))
+
+
+def _time(r: _Reader, d: dict) -> TimeStepping:
+    key = "time"
+    r.table(d, key, {"start", "end", "dt", "dt_min", "dt_max", "max_cutbacks", "growth",
+                     "easy_iterations"}, {"end", "dt"})
+    start = r.number(d, key, "start", 0.0)
+    end = r.number(d, key, "end")
+    if end <= start:
+        r.fail(f"{key}.end", f"must be > time.start ({start}), got {end}")
+    dt = r.number(d, key, "dt", positive=True)
+    max_cut = r.number(d, key, "max_cutbacks", 6, nonneg=True, integer=True)
+    dt_min = r.number(d, key, "dt_min", dt * 0.5 ** max_cut, positive=True)
+    dt_max = r.number(d, key, "dt_max", dt, positive=True)
+    if not dt_min <= dt <= dt_max:
+        r.fail(f"{key}.dt", f"must satisfy dt_min <= dt <= dt_max, got {dt_min} <= {dt} <= {dt_max}")
+    growth = r.number(d, key, "growth", 1.5)
+    if growth < 1.0:
+        r.fail(f"{key}.growth", f"must be >= 1, got {growth}")
+    easy = r.number(d, key, "easy_iterations", 5, positive=True, integer=True)
+    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start)
+
+
+def _solver(r: _Reader, d: dict) -> Solver:
+    key = "solver"
+    r.table(d, key, {"rtol", "atol", "stol", "max_it", "linesearch", "linear", "predictor", "petsc"})
+    petsc = d.get("petsc", {})
+    if not isinstance(petsc, dict):
+        r.fail(f"{key}.petsc", f"expected a table of PETSc options, got {type(petsc).__name__}")
+    for k, v in petsc.items():
+        if isinstance(v, (dict, list)):
+            r.fail(f"{key}.petsc.{k}", f"a PETSc option takes a scalar value, got {v!r}")
+    return Solver(
+        rtol=r.number(d, key, "rtol", 1e-8, positive=True), atol=r.number(d, key, "atol", 1e-8, positive=True),
+        stol=r.number(d, key, "stol", 0.0, nonneg=True),
+        max_it=r.number(d, key, "max_it", 25, positive=True, integer=True),
+        linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), "bt"),
+        linear=r.choice(d, key, "linear", ("mumps", "gamg", "custom"), "mumps"),
+        predictor=r.choice(d, key, "predictor", ("previous", "zero"), "previous"),
+        petsc={str(k): v for k, v in petsc.items()})
+
+
+def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
+    key = "output"
+    r.table(d, key, {"interval", "fields", "probes", "reactions"})
+    fields = d.get("fields", True)
+    if not isinstance(fields, bool):
+        r.fail(f"{key}.fields", f"expected true or false, got {fields!r}")
+    probes = d.get("probes", {})
+    r.table(probes, f"{key}.probes", set(probes))
+    pr = {n: r.vector(p, f"{key}.probes.{n}") for n, p in probes.items()}
+    reactions = d.get("reactions", [])
+    if not isinstance(reactions, list):
+        r.fail(f"{key}.reactions", f"expected a list of region names, got {reactions!r}")
+    for name in reactions:
+        if name not in regions:
+            r.fail(f"{key}.reactions", f"unknown region {name!r}; defined regions: {sorted(regions)}")
+    return Output(r.number(d, key, "interval", 1, nonneg=True, integer=True), fields, pr, tuple(reactions))
+
+
+def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
+                    base_dir: str = ".") -> Scene:
+    """Validate a scene given as a (TOML-shaped) dict; raises :class:`SceneError` on the first fault."""
+    r = _Reader(text, source)
+    for k in raw:
+        if k in PLANNED_SECTIONS:
+            r.fail(k, f"declares {PLANNED_SECTIONS[k]}, which this version of pfemx does not provide yet")
+        if k not in TOP_KEYS:
+            r.fail(k, f"unknown section; expected one of {sorted(TOP_KEYS)}")
+    for k in ("geometry", "material", "formulation", "time"):
+        if k not in raw:
+            r.fail(k, "section is required but missing")
+    title = raw.get("title", Path(source).stem if source else "scene")
+    if not isinstance(title, str):
+        r.fail("title", f"expected a string, got {title!r}")
+    geometry = _geometry(r, raw["geometry"])
+    regions_raw = raw.get("regions", {})
+    r.table(regions_raw, "regions", set(regions_raw))
+    regions = {n: _region(r, n, v, geometry) for n, v in regions_raw.items()}
+    material = _material(r, raw["material"])
+    formulation = _formulation(r, raw["formulation"], material)
+    bcs_raw = raw.get("bc", [])
+    if not isinstance(bcs_raw, list):
+        r.fail("bc", "expected an array of tables [[bc]]")
+    bcs = tuple(_bc(r, i, b, regions) for i, b in enumerate(bcs_raw))
+    time = _time(r, raw["time"])
+    solver = _solver(r, raw.get("solver", {}))
+    output = _output(r, raw.get("output", {}), regions)
+    return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
+                 raw=copy.deepcopy(raw), source=source, base_dir=base_dir)

@@ -1,0 +1,148 @@
+"""PETSc SNES (Newton with line search) on one DOLFINx form pair, with timed callbacks.
+
+The residual and Jacobian callbacks are DOLFINx's own (``dolfinx.fem.petsc``); wrapping
+them splits a step's wall time into assembly and linear solve for ``history.csv``.
+A residual evaluated on an inverted element (det f ≤ 0) or holding NaN is set to NaN so
+SNES reports divergence and the step is cut back rather than accepted.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._dolfinx import PETSc, fem, petsc
+from ..scene.schema import Solver
+
+__all__ = ["NewtonResult", "StepSolver", "petsc_options"]
+
+_LINEAR = {
+    "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
+    "gamg": {"ksp_type": "gmres", "ksp_rtol": 1e-10, "pc_type": "gamg", "ksp_max_it": 1000},
+    "custom": {},
+}
+
+
+def petsc_options(s: Solver) -> dict:
+    """The SNES/KSP options a :class:`~pfemx.scene.schema.Solver` section stands for."""
+    opts = {"snes_type": "newtonls", "snes_linesearch_type": s.linesearch, "snes_rtol": s.rtol,
+            "snes_atol": s.atol, "snes_stol": s.stol, "snes_max_it": s.max_it,
+            "snes_max_funcs": 10 * s.max_it + 50}
+    opts.update(_LINEAR[s.linear])
+    opts.update(s.petsc)
+    return opts
+
+
+@dataclass
+class NewtonResult:
+    """Outcome of one SNES solve: ``residuals`` holds ‖R‖ per Newton iterate (0 first)."""
+
+    converged: bool
+    reason: int
+    iterations: int
+    residuals: np.ndarray
+    linear_iterations: int
+
+
+class StepSolver:
+    """SNES for ``F(w) = 0`` with Jacobian ``J``; ``admissible(w)`` vetoes a state (e.g. inverted cells)."""
+
+    def __init__(self, F, J, w: fem.Function, bcs, options: Solver, *, prefix: str,
+                 timers: dict[str, float], admissible: Callable[[], bool] | None = None):
+        self.w, self.bcs, self.timers, self.admissible = w, bcs, timers, admissible
+        self.F, self.J = fem.form(F), fem.form(J)
+        self.A = petsc.create_matrix(self.J)
+        self.b = petsc.create_vector(w.function_space)
+        self.x = petsc.create_vector(w.function_space)
+        snes = PETSc.SNES().create(w.function_space.mesh.comm)
+        snes.setFunction(self._residual, self.b)
+        snes.setJacobian(self._jacobian, self.A)
+        snes.setOptionsPrefix(prefix)
+        opts = PETSc.Options()
+        opts.prefixPush(prefix)
+        self._keys = petsc_options(options)
+        for k, v in self._keys.items():
+            opts[k] = v
+        opts.prefixPop()
+        snes.setFromOptions()
+        snes.getKSP().setFromOptions()
+        opts.prefixPush(prefix)
+        for k in self._keys:
+            del opts[k]
+        opts.prefixPop()
+        self._max_it = int(self._keys["snes_max_it"])
+        self._rtol, self._atol, self._stol = options.rtol, options.atol, options.stol
+        self.force_scale = 0.0  # largest initial residual seen: the run's force scale [N]
+        self._r0 = 0.0
+        snes.setConvergenceTest(self._converged)
+        self.snes = snes
+
+    def _converged(self, snes, it, norms):
+        """‖R‖ ≤ atol, or ‖R‖ ≤ rtol · max(‖R₀‖ of this step, force scale of the run).
+
+        Measuring the relative tolerance against the run's force scale (like Abaqus'
+        time-averaged force) rather than this step's first residual keeps a good predictor
+        (tiny ‖R₀‖) from demanding convergence below round-off on stiff, nearly
+        incompressible systems.
+        """
+        xnorm, ynorm, fnorm = norms
+        R = PETSc.SNES.ConvergedReason
+        if not np.isfinite(fnorm):
+            return R.DIVERGED_FNORM_NAN
+        if it == 0:
+            self._r0 = fnorm
+            scale = self.force_scale  # earlier steps only: a step may start converged
+        else:
+            scale = max(self._r0, self.force_scale)
+        if fnorm <= self._atol:
+            return R.CONVERGED_FNORM_ABS
+        if scale > 0 and fnorm <= self._rtol * scale:
+            return R.CONVERGED_FNORM_RELATIVE
+        if it > 0 and self._stol > 0 and ynorm <= self._stol * xnorm:
+            return R.CONVERGED_SNORM_RELATIVE
+        if it >= self._max_it:
+            return R.DIVERGED_MAX_IT
+        return R.ITERATING
+
+    def _residual(self, snes, x, b):
+        t0 = time.perf_counter()
+        petsc.assemble_residual(snes, x, b, self.w, self.F, self.J, self.bcs)
+        if self.admissible is not None and not self.admissible():
+            b.set(np.nan)
+        self.timers["assembly"] = self.timers.get("assembly", 0.0) + time.perf_counter() - t0
+
+    def _jacobian(self, snes, x, A, P):
+        t0 = time.perf_counter()
+        petsc.assemble_jacobian(snes, x, A, P, self.w, self.J, None, self.bcs)
+        self.timers["assembly"] = self.timers.get("assembly", 0.0) + time.perf_counter() - t0
+
+    def solve(self) -> NewtonResult:
+        """Newton from the current ``w``; on failure ``w`` holds the last iterate (caller restores)."""
+        t0 = time.perf_counter()
+        asm0 = self.timers.get("assembly", 0.0)
+        self.w.x.petsc_vec.copy(self.x)
+        self.snes.setConvergenceHistory(length=self._max_it + 1, reset=True)
+        try:
+            self.snes.solve(None, self.x)
+        except PETSc.Error:
+            pass  # a KSP or factorization error is a failed step; the reason below says so
+        self.x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        self.x.copy(self.w.x.petsc_vec)
+        self.w.x.scatter_forward()
+        reason = self.snes.getConvergedReason()
+        rnorm, lits = self.snes.getConvergenceHistory()
+        wall = time.perf_counter() - t0
+        self.timers["solve"] = self.timers.get("solve", 0.0) + wall - (self.timers.get("assembly", 0.0) - asm0)
+        ok = reason > 0 and np.all(np.isfinite(self.w.x.array))
+        if ok:
+            self.force_scale = max(self.force_scale, self._r0)
+        return NewtonResult(bool(ok), int(reason), int(self.snes.getIterationNumber()), np.array(rnorm),
+                            int(np.sum(lits)))
+
+    def destroy(self):
+        """Free the PETSc objects of this mesh (matters over many remeshes)."""
+        for o in (self.snes, self.A, self.b, self.x):
+            o.destroy()
