@@ -10,6 +10,10 @@ Constraint (eq. 4 on the reference volume, scaled by κ so both rows carry stres
 
     κ ∫_{V₀} q (J − φ) dV₀ − αs (κ²/μ) ∫_{Vₜ} (φ − Π₀φ)(q − Π₀q) dVₜ = 0    (eqs. 19, 23)
 
+The projection term is evaluated on φ − 1 (identical, as it vanishes on constants): with
+φ ≈ 1 and the large weight κ²/μ, evaluating it on φ itself loses the small difference
+∫φq dx₂ − ∫φq dx₁ to cancellation and leaves a residual floor far above round-off.
+
 Note on eq. 23: with p = κφ the stabilization αs/μ of the pressure (eq. 17) becomes
 αs κ²/μ on φ; this makes u–φ and u–p coincide in the small-strain limit, where
 σ = 2μ dev ε + κφ I and the constraint is κ ∫ q (tr ε − φ).
@@ -33,15 +37,15 @@ def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1,
         eps = small_strain(U_n + du)
         sigma = 2 * mu * dev(eps) + kappa * phi * ufl.Identity(3)
         R_u = ufl.inner(sigma, small_strain(v)) * dx1
-        R_phi = (kappa * (ufl.tr(eps) * q * dx1 - phi * q * dx2)
-                 - projection_term(phi, q, dx1, dx2, alpha * kappa**2 / mu))
+        R_phi = (mu * (ufl.tr(eps) * q * dx1 - phi * q * dx2)
+                 - projection_term(phi, q, dx1, dx2, alpha * kappa))
         return R_u + R_phi
     f, J, b_bar = _finite(du, b_n, J_n)
     jf = ufl.det(f)
     sigma = dU(phi, kappa) * ufl.Identity(3) + kirchhoff_deviator(b_bar, mu) / phi
     R_u = ufl.inner(jf * sigma * ufl.inv(f).T, ufl.grad(v)) * dx1
-    R_phi = (kappa * J / J_n * q * dx1 - kappa * phi / J_n * q * dx2
-             - projection_term(phi, q, dx1, dx2, jf * alpha * kappa**2 / mu))
+    R_phi = (mu * J / J_n * q * dx1 - mu * phi / J_n * q * dx2
+             - projection_term(phi - 1, q, dx1, dx2, jf * alpha * kappa))
     return R_u + R_phi
 
 

@@ -27,6 +27,7 @@ from .geometry import create_body
 from .io import FieldSeries, HistoryWriter
 from .scene import Scene
 from .solver import StepControl, StepFailure, StepSolver
+from .solver.snes import reason_name
 
 __all__ = ["Result", "run"]
 
@@ -121,7 +122,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
     F = mech.residual() + (loads.residual() if loads is not None else 0)
     J = ufl.derivative(F, mech.w)
-    forms_built = ["residual", "jacobian"]
+    forms_built = ["residual", "jacobian"] + (["surface_loads"] if loads is not None else [])
     timers = dict.fromkeys(PHASES, 0.0)
 
     admissible = None
@@ -140,7 +141,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     probes = _Probes(mech, scene.output.probes)
     reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
     energy_form = fem.form(mech.strain_energy())
-    forms_built.append("strain_energy")
+    volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
+    forms_built += ["strain_energy", "volume"]
     stress = None
     if out is not None and scene.output.fields:
         Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
@@ -156,7 +158,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     for name in scene.output.reactions:
         columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
     columns += list(probes.values())
-    columns += ["strain_energy"] + [f"t_{p}" for p in PHASES] + ["t_step"]
+    columns += ["strain_energy", "volume"] + [f"t_{p}" for p in PHASES] + ["t_step"]
     history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
     series = FieldSeries(out, comm) if stress is not None else None
 
@@ -164,6 +166,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         vec = petsc.assemble_vector(solver.F)
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         arr = vec.getArray(readonly=True)
+        # at equilibrium this vector holds the support reactions: the run's force scale
+        solver.force_scale = max(solver.force_scale, vec.norm())
         res = {}
         for name, dofs in reaction_dofs.items():
             for c, d in zip("xyz", dofs):
@@ -171,8 +175,10 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         vec.destroy()
         return res
 
-    def energy() -> float:
-        return float(comm.allreduce(fem.assemble_scalar(energy_form), op=MPI.SUM))
+    def integral(form) -> float:
+        return float(comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM))
+
+    initial_volume = integral(volume_form)
 
     def write_fields(step: int, t: float):
         t0 = time.perf_counter()
@@ -220,7 +226,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             if not res.converged:
                 mech.w.x.array[:] = backup
                 mech.w.x.scatter_forward()
-                why = f"SNES reason {res.reason} after {res.iterations} iterations"
+                why = f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
                 if progress and comm.rank == 0:
                     log.info(f"  step at t = {control.t:.6g} with dt = {dt:.3g} failed ({why}): cutting back")
                 control.reject(dt, why)
@@ -237,7 +243,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             control.accept(dt, res.iterations)
             dt_prev = dt
             row.update(probes.values())
-            row["strain_energy"] = energy()
+            row["strain_energy"] = integral(energy_form)
+            row["volume"] = integral(volume_form)  # current volume [mm³] (the mesh moved)
             row["residual_history"] = res.residuals
             write_now = series is not None and scene.output.interval > 0 and step % scene.output.interval == 0
             if series is not None and (write_now or control.finished):
@@ -268,7 +275,9 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "cutbacks": control.total_cutbacks, "newton_iterations": total_newton,
         "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
         "effects": list(scene.effects), "spaces": sorted(k for k, v in registry.items() if hasattr(v, "mesh")),
-        "forms": forms_built, "cells": n_cells, "particles": n_particles, "dofs": n_dofs, "ranks": comm.size,
+        "fields": ["u"] + ([mech.scalar_name] if mech.scalar_name else []),
+        "history_fields": [n for n in ("b_n", "J_n") if n in registry],
+        "forms": forms_built, "cells": n_cells, "particles": n_particles, "initial_volume": initial_volume, "dofs": n_dofs, "ranks": comm.size,
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in PHASES},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),

@@ -162,13 +162,14 @@ class Mechanics:
                 g.x.array[:] = 0.0
                 continue
             Vi = g.function_space
-            x = Vi.tabulate_dof_coordinates().T  # current positions (3, n)
+            x = Vi.tabulate_dof_coordinates().T  # mesh positions (3, n)
             tmp = fem.Function(Vi)
             Ucomp = []
             for j in range(3):
                 tmp.interpolate(self.U.sub(j))
                 Ucomp.append(tmp.x.array.copy())
-            X = x - np.array(Ucomp)  # reference positions of the particles
+            # reference positions: the mesh moves with the particles only under finite kinematics
+            X = x - np.array(Ucomp) if self.kinematics == "finite" else x
             if kind == "displacement":
                 g.x.array[:] = fn(t_new, X) - Ucomp[i]
             else:  # velocity [mm/s]: midpoint rule, exact for v linear in t

@@ -16,7 +16,12 @@ def scene_from_text(text: str, *, source: str | None = None, base_dir: str = "."
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        line = getattr(err, "lineno", None)
+        line = getattr(err, "lineno", None)  # Python >= 3.14; older ones only say it in the text
+        if line is None:
+            import re
+
+            m = re.search(r"at line (\d+)", str(err))
+            line = int(m.group(1)) if m else None
         raise SceneError("<toml>", f"not valid TOML: {err}", source=source, line=line) from None
     return scene_from_dict(raw, source=source, text=text, base_dir=base_dir)
 

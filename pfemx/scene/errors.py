@@ -20,7 +20,8 @@ class SceneError(ValueError):
         super().__init__(f"scene key '{key}'{where}: {message}")
 
 
-_HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+# a table header names keys (letters first), so a row of a multi-line array "[1, 2, 3]" is none
+_HEADER = re.compile(r"^\s*\[\[?\s*([A-Za-z_\"][A-Za-z0-9_\-.\" ]*?)\s*\]\]?\s*(#.*)?$")
 
 
 def locate_key(text: str | None, key: str) -> int | None:
@@ -44,8 +45,6 @@ def locate_key(text: str | None, key: str) -> int | None:
     if not path:
         return None
     lines = text.splitlines()
-    leaf = path[-1][0]
-    assign = re.compile(rf"(^|[{{,])\s*\"?{re.escape(leaf)}\"?\s*=")
     # find the deepest table header that is a prefix of the path
     best_line, best_depth, count = None, -1, {}
     section_of_line: list[str] = []
@@ -68,10 +67,24 @@ def locate_key(text: str | None, key: str) -> int | None:
                     break
         if best_line is not None:
             break
-    start = best_line + 1 if best_line is not None else 0
-    for i in range(start, len(lines)):
-        if i > start and _HEADER.match(lines[i]) and best_line is not None:
-            break
-        if assign.search(lines[i]) and (best_line is not None or section_of_line[i] == ""):
-            return i + 1
-    return best_line + 1 if best_line is not None else None
+    # walk the remaining parts in order (inline tables: `right = { plane = { axis = ...`)
+    rest = [p for p, _ in path[best_depth:]] if best_line is not None else [p for p, _ in path]
+    line = best_line + 1 if best_line is not None else 0
+    pos = 0
+    found = best_line
+    for part in rest:
+        pat = re.compile(rf"(^|[{{,])\s*\"?{re.escape(part)}\"?\s*=")
+        hit = None
+        for i in range(line, len(lines)):
+            if i > line and _HEADER.match(lines[i]):
+                break
+            if best_line is None and section_of_line[i] != "" and part == rest[0]:
+                continue  # a top-level key lives above the first header
+            m = pat.search(lines[i], pos if i == line else 0)
+            if m:
+                hit = (i, m.end())
+                break
+        if hit is None:
+            return found + 1 if found is not None else None
+        found, (line, pos) = hit[0], hit
+    return found + 1 if found is not None else None

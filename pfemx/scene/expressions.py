@@ -83,7 +83,13 @@ def parse_scalar_function(value, *, allow_space: bool, key: str) -> ScalarFuncti
         raise ValueError(f"formula '{value}' does not parse: {err.msg}") from None
     allowed = {"t"} | set(_CONSTS) | ({"x", "y", "z"} if allow_space else set())
     uses_space = False
+    called = {id(n.func) for n in ast.walk(tree) if isinstance(n, ast.Call)}
     for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and (isinstance(node.value, bool)
+                                               or not isinstance(node.value, (int, float))):
+            raise ValueError(f"formula '{value}' holds the constant {node.value!r}; only numbers are allowed")
+        if isinstance(node, ast.Name) and node.id in _FUNCS and id(node) not in called:
+            raise ValueError(f"formula '{value}' names the function '{node.id}' without calling it")
         if not isinstance(node, _NODES):
             raise ValueError(f"formula '{value}' uses {type(node).__name__}, which is not allowed")
         if isinstance(node, ast.Call) and not (isinstance(node.func, ast.Name) and node.func.id in _FUNCS):

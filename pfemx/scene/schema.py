@@ -137,7 +137,7 @@ class Solver:
     atol: float = 1e-8
     stol: float = 0.0
     max_it: int = 25
-    linesearch: str = "basic"
+    linesearch: str = "basic"  # full Newton steps; see docs/scenes.md on "bt"
     linear: str = "mumps"
     predictor: str = "previous"
     petsc: dict = field(default_factory=dict)
@@ -428,7 +428,7 @@ def _solver(r: _Reader, d: dict) -> Solver:
         rtol=r.number(d, key, "rtol", 1e-8, positive=True), atol=r.number(d, key, "atol", 1e-8, positive=True),
         stol=r.number(d, key, "stol", 0.0, nonneg=True),
         max_it=r.number(d, key, "max_it", 25, positive=True, integer=True),
-        linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), "bt"),
+        linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), "basic"),
         linear=r.choice(d, key, "linear", ("mumps", "gamg", "custom"), "mumps"),
         predictor=r.choice(d, key, "predictor", ("previous", "zero"), "previous"),
         petsc={str(k): v for k, v in petsc.items()})
@@ -441,13 +441,13 @@ def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
     if not isinstance(fields, bool):
         r.fail(f"{key}.fields", f"expected true or false, got {fields!r}")
     probes = d.get("probes", {})
-    r.table(probes, f"{key}.probes", set(probes))
+    r.table(probes, f"{key}.probes", set(probes) if isinstance(probes, dict) else set())
     pr = {n: r.vector(p, f"{key}.probes.{n}") for n, p in probes.items()}
     reactions = d.get("reactions", [])
     if not isinstance(reactions, list):
         r.fail(f"{key}.reactions", f"expected a list of region names, got {reactions!r}")
     for name in reactions:
-        if name not in regions:
+        if not isinstance(name, str) or name not in regions:
             r.fail(f"{key}.reactions", f"unknown region {name!r}; defined regions: {sorted(regions)}")
     return Output(r.number(d, key, "interval", 1, nonneg=True, integer=True), fields, pr, tuple(reactions))
 
@@ -469,7 +469,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
         r.fail("title", f"expected a string, got {title!r}")
     geometry = _geometry(r, raw["geometry"])
     regions_raw = raw.get("regions", {})
-    r.table(regions_raw, "regions", set(regions_raw))
+    r.table(regions_raw, "regions", set(regions_raw) if isinstance(regions_raw, dict) else set())
     regions = {n: _region(r, n, v, geometry) for n, v in regions_raw.items()}
     material = _material(r, raw["material"])
     formulation = _formulation(r, raw["formulation"], material)

@@ -17,7 +17,15 @@ import numpy as np
 from .._dolfinx import PETSc, fem, petsc
 from ..scene.schema import Solver
 
-__all__ = ["NewtonResult", "StepSolver", "petsc_options"]
+__all__ = ["NewtonResult", "StepSolver", "petsc_options", "reason_name"]
+
+
+def reason_name(reason: int) -> str:
+    """PETSc's name of a SNES converged/diverged reason, e.g. ``DIVERGED_FNORM_NAN``."""
+    for k, v in vars(PETSc.SNES.ConvergedReason).items():
+        if not k.startswith("_") and v == reason and k != "ITERATING":
+            return k
+    return str(reason)
 
 _LINEAR = {
     "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
@@ -75,7 +83,7 @@ class StepSolver:
         opts.prefixPop()
         self._max_it = int(self._keys["snes_max_it"])
         self._rtol, self._atol, self._stol = options.rtol, options.atol, options.stol
-        self.force_scale = 0.0  # largest initial residual seen: the run's force scale [N]
+        self.force_scale = 0.0  # largest converged force norm (reactions + loads) so far [N], set by the driver
         self._r0 = 0.0
         snes.setConvergenceTest(self._converged)
         self.snes = snes
@@ -137,8 +145,6 @@ class StepSolver:
         wall = time.perf_counter() - t0
         self.timers["solve"] = self.timers.get("solve", 0.0) + wall - (self.timers.get("assembly", 0.0) - asm0)
         ok = reason > 0 and np.all(np.isfinite(self.w.x.array))
-        if ok:
-            self.force_scale = max(self.force_scale, self._r0)
         return NewtonResult(bool(ok), int(reason), int(self.snes.getIterationNumber()), np.array(rnorm),
                             int(np.sum(lits)))
 

@@ -58,9 +58,12 @@ class StepControl:
         self.consecutive_cutbacks += 1
         self.total_cutbacks += 1
         new = 0.5 * dt
-        if self.consecutive_cutbacks > self.ts.max_cutbacks or new < self.ts.dt_min * (1 - 1e-12):
-            raise StepFailure(
-                f"step from t = {self.t:.6g} s failed ({why}) after {self.consecutive_cutbacks - 1} "
-                f"cutback(s) down to dt = {dt:.3g} s (time.max_cutbacks = {self.ts.max_cutbacks}, "
-                f"time.dt_min = {self.ts.dt_min:.3g})")
-        self.dt = new
+        if self.consecutive_cutbacks > self.ts.max_cutbacks:
+            limit = f"{self.ts.max_cutbacks} consecutive cutbacks used (time.max_cutbacks)"
+        elif new < self.ts.dt_min * (1 - 1e-12):
+            limit = f"halving dt = {dt:.3g} s would go below time.dt_min = {self.ts.dt_min:.3g} s"
+        else:
+            self.dt = new
+            return
+        raise StepFailure(f"step from t = {self.t:.6g} s with dt = {dt:.3g} s failed ({why}); "
+                          f"no cutback left: {limit}")

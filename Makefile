@@ -1,0 +1,34 @@
+# pfemx — the two commands a newcomer needs: `make demo` and `make test`.
+# Both create .venv (Python >= 3.12) with the DOLFINx 0.11 wheel and pfemx, if not there yet.
+PYTHON ?= $(shell scripts/find-python)
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.pfemx-installed
+
+.PHONY: install demo test test-slow bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -n "$(PYTHON)" || { echo "no Python >= 3.12 found"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e ".[wheel,dev]"
+	@touch $@
+
+# main demo: Cook's membrane, three formulations, table + PNG in results/cook
+demo: $(STAMP)
+	$(BIN)/python demos/cook_membrane/demo_cook.py --out results/cook
+
+# whole default suite, serial, plus the tests that launch `mpiexec -n 2`
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -ra
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -ra -m slow
+
+bench: $(STAMP)
+	$(BIN)/python bench/cook_cost.py --out results/bench
+
+clean:
+	rm -rf $(VENV) results

@@ -1,0 +1,39 @@
+"""Small scenes shared by the tests (built as dicts, validated like files)."""
+
+from __future__ import annotations
+
+import copy
+
+from pfemx.scene import scene_from_dict
+
+BLOCK = {
+    "title": "block",
+    "geometry": {"type": "box", "lower": [0, 0, 0], "upper": [1, 1, 1], "divisions": [2, 2, 2]},
+    "regions": {
+        "x0": {"plane": {"axis": "x", "value": 0.0}}, "x1": {"plane": {"axis": "x", "value": 1.0}},
+        "y0": {"plane": {"axis": "y", "value": 0.0}}, "z0": {"plane": {"axis": "z", "value": 0.0}},
+        "surface": {"all": True},
+    },
+    "material": {"law": "neo_hookean", "E": 1000.0, "nu": 0.3},
+    "formulation": {"type": "u-p"},
+    "time": {"end": 1.0, "dt": 0.25},
+    "output": {"fields": False},
+}
+
+
+def uniaxial(formulation: str, stretch: float = 2.0, *, dt: float = 0.25, nu: float = 0.3, **time) -> dict:
+    """Unit cube on three symmetry planes, face x = 1 pulled to ``stretch``; reactions on x = 1."""
+    d = copy.deepcopy(BLOCK)
+    d["material"]["nu"] = nu
+    d["formulation"]["type"] = formulation
+    d["bc"] = [{"region": r, "type": "symmetry"} for r in ("x0", "y0", "z0")]
+    d["bc"].append({"region": "x1", "type": "displacement", "ux": f"{stretch - 1.0}*t"})
+    d["time"] = {"end": 1.0, "dt": dt, **time}
+    d["output"]["reactions"] = ["x1"]
+    d["output"]["probes"] = {"corner": [1.0, 1.0, 1.0]}
+    return d
+
+
+def scene(d: dict):
+    """Validate a scene dict."""
+    return scene_from_dict(copy.deepcopy(d))

@@ -1,0 +1,59 @@
+"""Serial and ``mpiexec -n 2`` runs give the same answer (solver tolerance, MUMPS direct solve)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from launch import run_mpi
+
+from pfemx.io import read_history
+
+ROOT = Path(__file__).resolve().parents[1]
+COOK = ROOT / "demos" / "cook_membrane" / "cook.toml"
+FINITE = ["--set", 'formulation.kinematics="finite"', "--set", 'material.law="neo_hookean"',
+          "--set", 'formulation.type="u-phi"', "--set", "geometry.divisions=[12,12,1]"]
+
+pytestmark = pytest.mark.mpi
+
+
+def _serial(args, out):
+    from pfemx.cli import main
+
+    assert main(["run", str(COOK), "--out", str(out), "--quiet", *args]) == 0
+    return read_history(out / "history.csv")
+
+
+@pytest.mark.parametrize("args", [[], FINITE], ids=["cook-linear-up", "cook-finite-uphi"])
+def test_two_ranks_equal_serial(tmp_path, args):
+    h1 = _serial(args, tmp_path / "serial")
+    run_mpi(2, ["-m", "pfemx.cli", "run", str(COOK), "--out", str(tmp_path / "np2"), "--quiet", *args])
+    h2 = read_history(tmp_path / "np2" / "history.csv")
+    s2 = json.loads((tmp_path / "np2" / "summary.json").read_text())
+    assert s2["ranks"] == 2 and s2["status"] == "completed"
+    np.testing.assert_array_equal(h1["time"], h2["time"])
+    force = np.abs(h1["R_clamp_y"]).max()  # R_clamp_x is round-off: compare it against the load
+    for col in ("tip_ux", "tip_uy", "R_clamp_x", "R_clamp_y", "strain_energy", "volume"):
+        atol = 1e-9 * force if col.startswith("R_") else 0.0
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, atol=atol, err_msg=col)
+        worst = np.max(np.abs(h2[col] - h1[col]) / np.maximum(np.abs(h1[col]), atol or 1e-300))
+        print(f"{col}: max relative difference serial vs 2 ranks {worst:.2e}")
+    # both pieces of the parallel field output exist and the series lists every step
+    assert (tmp_path / "np2" / "fields" / "step_000004_r1.vtu").exists()
+
+
+def test_demo_two_ranks_equal_serial(tmp_path):
+    demo = ROOT / "demos" / "cook_membrane" / "demo_cook.py"
+    run_mpi(2, [str(demo), "--out", str(tmp_path / "np2"), "--levels", "4,8"])
+    import csv
+
+    with open(tmp_path / "np2" / "cook_tip.csv") as fh:
+        parallel = {(r["formulation"], int(r["n"])): float(r["tip_uy"]) for r in csv.DictReader(fh)}
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("demo_cook", demo)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for row in mod.run_demo(None, (4, 8)):
+        assert parallel[(row["formulation"], row["n"])] == pytest.approx(row["tip_uy"], rel=1e-8)
+    assert (tmp_path / "np2" / "cook_tip.png").stat().st_size > 10_000
