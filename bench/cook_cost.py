@@ -92,7 +92,7 @@ def main():
         w.writeheader()
         w.writerows(rows)
     plot(rows, out / "cook_cost.png")
-    print(f"| case | formulation | n | dofs | tip [mm] | error | wall [s] | time / u |")
+    print("| case | formulation | n | dofs | tip [mm] | error | wall [s] | time / u |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['case']} | {r['formulation']} | {r['n']} | {r['dofs']} | {r['tip_uy']:.4f} | "

@@ -6,6 +6,6 @@ the deformation of the step is ``f = I + grad(du)``. Quadrature degrees are expl
 one point for P1 gradient terms, two for P1×P1 mass-like terms (the PPP term, eq. 17).
 """
 
-from . import displacement, kinematics, loads, mixed_uphi, mixed_up, ppp
+from . import displacement, kinematics, loads, mixed_up, mixed_uphi, ppp
 
 __all__ = ["displacement", "kinematics", "loads", "mixed_up", "mixed_uphi", "ppp"]

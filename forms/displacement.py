@@ -10,7 +10,7 @@ plausible stress). Small-strain limit: ∫ σ(ε) : ε(η) dV with Hooke's σ.
 
 import ufl
 
-from .kinematics import dU, dev, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .kinematics import dev, dU, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
 
 
 def kirchhoff(du, b_n, J_n, mu, kappa):

@@ -15,7 +15,7 @@ as in PPP-stabilized Stokes (Bochev et al.). The small-strain limit reads
 
 import ufl
 
-from .kinematics import dU, dev, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .kinematics import dev, dU, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 

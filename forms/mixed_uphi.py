@@ -21,7 +21,7 @@ Note on eq. 23: with p = κφ the stabilization αs/μ of the pressure (eq. 17) 
 
 import ufl
 
-from .kinematics import dU, dev, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .kinematics import dev, dU, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 

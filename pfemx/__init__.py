@@ -13,7 +13,7 @@ Use from Python::
 
 __version__ = "0.1.0"
 
-from .scene import Scene, SceneError, load_scene, scene_from_dict, scene_from_text  # noqa: E402
+from .scene import Scene, SceneError, load_scene, scene_from_dict, scene_from_text
 
 
 def run(scene, out=None, **kwargs):

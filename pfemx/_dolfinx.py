@@ -10,10 +10,10 @@ try:  # PyPI wheel route
 except ImportError:  # Debian python3-dolfinx route
     pass
 
-import dolfinx  # noqa: E402
-from dolfinx import fem, io, mesh  # noqa: E402
-from dolfinx.fem import petsc  # noqa: E402
-from mpi4py import MPI  # noqa: E402
-from petsc4py import PETSc  # noqa: E402
+import dolfinx
+from dolfinx import fem, io, mesh
+from dolfinx.fem import petsc
+from mpi4py import MPI
+from petsc4py import PETSc
 
 __all__ = ["MPI", "PETSc", "dolfinx", "fem", "io", "mesh", "petsc"]

@@ -51,11 +51,20 @@ class Result:
         return self.summary["status"] == "completed"
 
 
+class _ProgressHandler(logging.Handler):
+    """Progress lines to whatever ``sys.stdout`` is at the time (terminal, Jupyter, pytest)."""
+
+    def emit(self, record):
+        import sys
+
+        print(self.format(record), file=sys.stdout, flush=True)
+
+
 def _ensure_progress_handler():
-    if not log.handlers and not logging.getLogger().handlers:
-        h = logging.StreamHandler()
-        h.setFormatter(logging.Formatter("%(message)s"))
-        log.addHandler(h)
+    """Print progress unless the user gave the "pfemx" logger handlers of their own."""
+    if not log.handlers:
+        log.addHandler(_ProgressHandler())
+        log.propagate = False
     if log.level == logging.NOTSET:
         log.setLevel(logging.INFO)
 

@@ -8,7 +8,6 @@ of :func:`pfemx.scene.errors.locate_key`.
 from __future__ import annotations
 
 import re
-import sys
 from pathlib import Path
 
 import numpy as np

@@ -46,7 +46,7 @@ def locate_key(text: str | None, key: str) -> int | None:
         return None
     lines = text.splitlines()
     # find the deepest table header that is a prefix of the path
-    best_line, best_depth, count = None, -1, {}
+    best_line, best_depth = None, -1
     section_of_line: list[str] = []
     section = ""
     for ln in lines:

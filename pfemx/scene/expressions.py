@@ -52,7 +52,7 @@ class ScalarFunction:
                 names.update(x=x[0], y=x[1], z=x[2])
             elif self.uses_space:
                 raise ValueError(f"'{self.text}' depends on x, y, z: give the points")
-            value = eval(self._code, {"__builtins__": {}, **_FUNCS}, names)  # noqa: S307 (whitelisted AST)
+            value = eval(self._code, {"__builtins__": {}, **_FUNCS}, names)
         if x is not None:
             return np.broadcast_to(np.asarray(value, dtype=float), (x.shape[1],)).copy()
         return float(value)

@@ -179,14 +179,28 @@ class Scene:
         return tuple(eff)
 
     def replace(self, **changes) -> Scene:
-        """A new validated scene with dotted keys changed, e.g. ``replace(**{"material.E": 70})``."""
+        """A new validated scene with dotted keys changed, e.g. ``replace(**{"material.E": 70})``.
+
+        Entries of ``[[bc]]`` are addressed by index: ``replace(**{"bc.1.ux": "0.5*t"})``.
+        """
         raw = copy.deepcopy(self.raw)
         for dotted, value in changes.items():
             node = raw
             parts = dotted.split(".")
-            for p in parts[:-1]:
-                node = node.setdefault(p, {})
-            node[parts[-1]] = value
+            for i, p in enumerate(parts):
+                last = i == len(parts) - 1
+                if isinstance(node, list):  # "bc.1.ux": an entry of an array of tables
+                    if not p.isdigit() or int(p) >= len(node):
+                        raise SceneError(dotted, f"'{p}' is not an index of the {len(node)} entries there")
+                    p = int(p)
+                    if last:
+                        node[p] = value
+                    else:
+                        node = node[p]
+                elif last:
+                    node[p] = value
+                else:
+                    node = node.setdefault(p, {})
         return scene_from_dict(raw, source=self.source, base_dir=self.base_dir)
 
 
