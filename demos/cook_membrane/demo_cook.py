@@ -55,14 +55,24 @@ def run_demo(out: Path | None = None, levels=(4, 8, 16, 32), fields_level: int |
             rows.append({"formulation": f, "n": n, "dofs": r.summary["dofs"], "tip_uy": tip,
                          "error": abs(tip - ref) / ref, "wall_s": wall})
     return rows
+
+
+def run_finite(n: int = 16, steps: int = 8) -> dict[str, dict]:
+    """Finite-strain Cook (Neo-Hookean, same E, ν): load–tip curves, where u–p and u–φ differ."""
+    curves = {}
+    for f in FORMULATIONS:
+        r = pfemx.run(cook_scene(n, f, kinematics="finite", steps=steps), progress=False)
+        curves[f] = {"load": 100.0 * r.history["time"], "tip_uy": r.history["tip_uy"],
+                     "newton": r.history["newton_iterations"]}
+    return curves
 # -
 
 
 # ## Post-processing: table and plot
 
 # +
-def write_outputs(rows: list[dict], out: Path) -> None:
-    """CSV table and a PNG of tip displacement against mesh divisions."""
+def write_outputs(rows: list[dict], curves: dict, out: Path) -> None:
+    """CSV table and a PNG: tip displacement against mesh divisions, and finite-strain curves."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,17 +83,26 @@ def write_outputs(rows: list[dict], out: Path) -> None:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
+    style = {"u": "o-", "u-p": "s-", "u-phi": "^--"}
     for f in FORMULATIONS:
         rs = [r for r in rows if r["formulation"] == f]
-        ax.plot([r["n"] for r in rs], [r["tip_uy"] for r in rs], "o-", label=f)
-    ax.axhline(COOK_REFERENCE["incompressible"], color="k", ls="--", lw=1, label="reference 8.0 mm")
+        ax.plot([r["n"] for r in rs], [r["tip_uy"] for r in rs], style[f], label=f, mfc="none")
+    ax.axhline(COOK_REFERENCE["incompressible"], color="k", ls=":", lw=1, label="reference 8.0 mm")
     ax.set_xscale("log", base=2)
     ax.set_xlabel("elements per side n (n × n × 1 hexahedra, 6 tets each)")
     ax.set_ylabel("tip vertical displacement [mm]")
-    ax.set_title("Cook's membrane, ν = 0.4999: P1 locks, mixed P1–P1 + PPP converge")
+    ax.set_title("small strain, ν = 0.4999 (u–p ≡ u–φ here)")
     ax.grid(True, alpha=0.3)
     ax.legend()
+    for f, c in curves.items():
+        bx.plot(c["tip_uy"], c["load"], style[f], label=f, mfc="none")
+    bx.set_xlabel("tip vertical displacement [mm]")
+    bx.set_ylabel("applied shear force [N per mm thickness]")
+    bx.set_title("finite strain, Neo-Hookean, n = 16")
+    bx.grid(True, alpha=0.3)
+    bx.legend()
+    fig.suptitle("Cook's membrane: P1 locks, mixed P1–P1 + PPP does not")
     fig.tight_layout()
     fig.savefig(out / "cook_tip.png")
     plt.close(fig)
@@ -103,8 +122,9 @@ if __name__ == "__main__":
     levels = tuple(int(v) for v in a.levels.split(","))
     out = Path(a.out)
     rows = run_demo(out, levels, fields_level=levels[-1])
+    curves = run_finite()
     if MPI.COMM_WORLD.rank == 0:
-        write_outputs(rows, out)
+        write_outputs(rows, curves, out)
         print(f"{'formulation':>11} {'n':>4} {'dofs':>7} {'tip [mm]':>9} {'error':>7} {'wall [s]':>8}")
         for r in rows:
             print(f"{r['formulation']:>11} {r['n']:>4} {r['dofs']:>7} {r['tip_uy']:9.4f} "
@@ -112,4 +132,6 @@ if __name__ == "__main__":
         finest = {r["formulation"]: r["tip_uy"] for r in rows if r["n"] == levels[-1]}
         assert finest["u"] < 0.5 * COOK_REFERENCE["incompressible"], "P1 should lock"
         assert finest["u-p"] > finest["u"] and finest["u-phi"] > finest["u"]
+        print("finite strain, n = 16, tip at 100 N: "
+              + ", ".join(f"{f} {c['tip_uy'][-1]:.4f} mm" for f, c in curves.items()))
         print(f"results in {out}/ (cook_tip.csv, cook_tip.png, fields of n = {levels[-1]} in */fields.pvd)")
