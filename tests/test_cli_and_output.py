@@ -2,7 +2,7 @@
 
 import json
 import subprocess
-import sys
+import sysconfig
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -54,7 +54,8 @@ def test_check_and_bad_scene_exit_code(tmp_path, capsys):
 
 
 def test_console_script_is_installed(tmp_path):
-    exe = Path(sys.executable).parent / "pfemx"
+    # pip puts scripts in the scheme's scripts dir: the venv's bin/, /usr/local/bin for Debian's Python
+    exe = Path(sysconfig.get_path("scripts")) / "pfemx"
     p = subprocess.run([str(exe), "check", str(COOK)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
 

@@ -1,0 +1,131 @@
+"""J2 return map on arrays (no mesh): hardening laws, consistency, objectivity, isochoric flow,
+and the derivatives of Δγ that make the UFL tangent consistent."""
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from pfemx.materials.hardening import JohnsonCook, LinearHardening, Voce
+from pfemx.materials.j2 import SQ23, deviator_norm, radial_return
+
+E, NU = 206.9e3, 0.29
+MU, KAPPA = E / (2 * (1 + NU)), E / (3 * (1 - 2 * NU))
+LAWS = {
+    "linear": LinearHardening(sigma_y=450.0, H=129.24),
+    "voce": Voce(sigma_y=450.0, K_inf=715.0, delta=16.93, H=129.24, w0=0.002, wh=0.002),
+    "johnson_cook": JohnsonCook(A=782.7, B=498.4, n=0.28, C=0.028, m=1.0, eps_dot_0=1e-4, theta_melt=1873.15),
+}
+THETA, DT = 350.0, 1e-3
+
+
+def _random_trial(rng, n, amplitude):
+    """Isochoric b̄ with random deviatoric stretch and rotation (det = 1)."""
+    A = amplitude * rng.standard_normal((n, 3, 3))
+    A = 0.5 * (A + A.transpose(0, 2, 1))
+    A -= np.trace(A, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+    w, V = np.linalg.eigh(A)
+    return np.einsum("nij,nj,nkj->nik", V, np.exp(2 * w), V)
+
+
+def _uniaxial_driver(law, stretches, dt):
+    """Homogeneous uniaxial Kirchhoff stress: for each axial stretch find the lateral one with τ₂₂ = 0."""
+    be = np.eye(3)[None].copy()
+    J_n, lam_n, ep = 1.0, 1.0, np.zeros(1)
+    out = []
+    for lam in stretches:
+        def state(lt):
+            f = np.diag([lam / lam_n, lt, lt])
+            J = J_n * np.linalg.det(f)
+            b_tr = f @ be[0] @ f.T
+            rm = radial_return((J ** (-2 / 3) * b_tr)[None], ep, mu=MU, law=law, theta=THETA, dt=dt)
+            tau = rm.s[0] + KAPPA / 2 * (J**2 - 1) * np.eye(3)
+            return tau, rm, J, f
+
+        lt = brentq(lambda x: state(x)[0][1, 1], 0.5, 1.5, xtol=1e-15)
+        tau, rm, J, f = state(lt)
+        be = (J ** (2 / 3) * rm.b_bar)
+        J_n, lam_n, ep = J, lam, rm.ep
+        out.append((tau[0, 0], rm.ep[0], rm.plastic[0], np.linalg.det(rm.b_bar[0])))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_uniaxial_tension_follows_the_hardening_law(name):
+    law = LAWS[name]
+    res = _uniaxial_driver(law, np.linspace(1.0005, 1.5, 60), DT)
+    tau, ep, plastic, det = res.T
+    assert plastic[-1] == 1.0 and ep[-1] > 0.3
+    sy, _ = law(ep, np.zeros_like(ep), DT, THETA)
+    on = plastic == 1.0
+    if name == "johnson_cook":  # rate term: σ_y at the step's own plastic rate Δē/Δt
+        dep = np.diff(np.concatenate([[0.0], ep]))
+        sy, _ = law(ep - dep, dep, DT, THETA)
+    np.testing.assert_allclose(tau[on], sy[on], rtol=1e-10)
+    np.testing.assert_allclose(det, 1.0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_consistency_objectivity_and_isochoric_flow(name):
+    law = LAWS[name]
+    rng = np.random.default_rng(1)
+    b = _random_trial(rng, 400, 0.0025)
+    ep_n = rng.uniform(0, 0.5, 400)
+    rm = radial_return(b, ep_n, mu=MU, law=law, theta=THETA, dt=DT)
+    assert 50 < rm.plastic.sum() < 400  # both branches exercised
+    f = deviator_norm(rm.s, MU) - SQ23 * rm.sigma_y
+    on = rm.plastic == 1.0
+    assert np.all(np.abs(f[on]) <= 1e-9 * rm.sigma_y[on])
+    sy0, _ = law(ep_n, np.zeros(400), DT, THETA)
+    assert np.all(deviator_norm(rm.s, MU)[~on] <= SQ23 * sy0[~on] * (1 + 1e-12))
+    np.testing.assert_allclose(np.linalg.det(rm.b_bar), 1.0, atol=1e-13)
+    np.testing.assert_allclose(rm.s, MU * (rm.b_bar - np.trace(rm.b_bar, axis1=1, axis2=2)[:, None, None] / 3
+                                            * np.eye(3)), atol=1e-9 * MU)
+    # superposed rigid rotation: stress rotates, ēᵖ unchanged
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    rq = radial_return(q @ b @ q.T, ep_n, mu=MU, law=law, theta=THETA, dt=DT)
+    np.testing.assert_allclose(rq.ep, rm.ep, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rq.s, q @ rm.s @ q.T, atol=1e-9 * MU)
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_multiplier_derivatives_match_finite_differences(name):
+    law = LAWS[name]
+    rng = np.random.default_rng(2)
+    b = _random_trial(rng, 200, 0.01)
+    ep_n = rng.uniform(0.01, 0.4, 200)
+    rm = radial_return(b, ep_n, mu=MU, law=law, theta=THETA, dt=DT, tol=1e-14)
+    on = rm.plastic == 1.0
+    assert on.sum() > 20
+    I_bar = np.trace(b, axis1=1, axis2=2)[:, None, None] / 3
+    dev = b - I_bar * np.eye(3)
+    h = 1e-7
+    # S alone: scale the deviator; M alone: shift the spherical part
+    gp = radial_return(I_bar * np.eye(3) + (1 + h) * dev, ep_n, mu=MU, law=law, theta=THETA, dt=DT, tol=1e-14)
+    gm = radial_return(I_bar * np.eye(3) + (1 - h) * dev, ep_n, mu=MU, law=law, theta=THETA, dt=DT, tol=1e-14)
+    dS = gp.S - gm.S
+    np.testing.assert_allclose(((gp.dgamma - gm.dgamma) / dS)[on], rm.dg_dS[on], rtol=1e-6)
+    # Δγ → 0 at points just at yield: compare there against the scale of the derivative
+    eps = 1e-7
+    gp = radial_return(b + eps * np.eye(3), ep_n, mu=MU, law=law, theta=THETA, dt=DT, tol=1e-14)
+    gm = radial_return(b - eps * np.eye(3), ep_n, mu=MU, law=law, theta=THETA, dt=DT, tol=1e-14)
+    np.testing.assert_allclose(((gp.dgamma - gm.dgamma) / (gp.M - gm.M))[on], rm.dg_dM[on], rtol=1e-6,
+                               atol=1e-6 * np.abs(rm.dg_dM[on]).max())
+
+
+def test_hardening_derivatives():
+    ep = np.linspace(0.01, 1.0, 50)
+    dep = np.full(50, 0.01)
+    for law in LAWS.values():
+        _, d = law(ep, dep, DT, THETA)
+        h = 1e-7
+        fd = (law(ep, dep + h, DT, THETA)[0] - law(ep, dep - h, DT, THETA)[0]) / (2 * h)
+        np.testing.assert_allclose(d, fd, rtol=1e-6)
+
+
+def test_seed_voce_special_case():
+    """With wh = w0, the law is the seed's eq. 35 as printed."""
+    v = LAWS["voce"]
+    ep = np.linspace(0, 1, 11)
+    th = 400.0
+    eq35 = (715.0 - (715.0 - 450.0) * np.exp(-16.93 * ep) + 129.24 * ep) * (1 - 0.002 * (th - 293.15))
+    np.testing.assert_allclose(v(ep, 0 * ep, DT, th)[0], eq35, rtol=1e-14)
