@@ -2,7 +2,7 @@
 
 Finite strain, updated Lagrangian (seed eq. 1 with p eliminated):
 
-    ∫_{Vₙ} P : ∇ₙη dVₙ = ext,   P = τ f⁻ᵀ / Jₙ,   τ = J U'(J) I + μ dev b̄,
+    ∫_{Vₙ} P : ∇ₙη dVₙ = ext,   P = τ f⁻ᵀ / Jₙ,   τ = τ_vol(J) I + τ_dev(b̄ᵉ),
 
 with b = f bₙ fᵀ, J = det f · Jₙ (sign kept so an inverted element gives NaN, not a
 plausible stress). Small-strain limit: ∫ σ(ε) : ε(η) dV with Hooke's σ.
@@ -10,30 +10,34 @@ plausible stress). Small-strain limit: ∫ σ(ε) : ε(η) dV with Hooke's σ.
 
 import ufl
 
-from .kinematics import dev, dU, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .kinematics import dev, isochoric, left_cauchy_green, small_strain, step_gradient
 
 
-def kirchhoff(du, b_n, J_n, mu, kappa):
-    """τ at the end of the step and J; seed eq. 30 for the uncoupled Neo-Hookean energy [MPa]."""
+def kirchhoff(du, b_n, J_n, tau_dev, tau_vol):
+    """τ = τ_vol(J) I + τ_dev(b̄ᵉ_tr) at the end of the step, and J (seed eq. 30) [MPa].
+
+    ``tau_dev`` maps the isochoric trial b̄ᵉ to the Kirchhoff deviator (elastic: μ dev b̄ᵉ;
+    J2: the returned deviator), ``tau_vol`` maps J to J U'(J) (plus thermal expansion).
+    """
     f = step_gradient(du)
     J = ufl.det(f) * J_n
     b_bar = isochoric(left_cauchy_green(f, b_n), J)
-    return J * dU(J, kappa) * ufl.Identity(3) + kirchhoff_deviator(b_bar, mu), J
+    return tau_vol(J) * ufl.Identity(3) + tau_dev(b_bar), J
 
 
-def residual(du, v, *, kinematics, b_n, J_n, U_n, mu, kappa, dx1, **_):
+def residual(du, v, *, kinematics, b_n, J_n, U_n, mu, kappa, dx1, tau_dev=None, tau_vol=None, **_):
     """Internal virtual work of the step [N·mm]."""
     if kinematics == "linear":
         return ufl.inner(cauchy(du, kinematics=kinematics, U_n=U_n, mu=mu, kappa=kappa), small_strain(v)) * dx1
-    tau, _J = kirchhoff(du, b_n, J_n, mu, kappa)
+    tau, _J = kirchhoff(du, b_n, J_n, tau_dev, tau_vol)
     f = step_gradient(du)
     return ufl.inner(tau * ufl.inv(f).T / J_n, ufl.grad(v)) * dx1
 
 
-def cauchy(du, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, **_):
+def cauchy(du, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, tau_dev=None, tau_vol=None, **_):
     """Cauchy stress σ [MPa] (for output)."""
     if kinematics == "linear":
         eps = small_strain(U_n + du)
         return 2 * mu * dev(eps) + kappa * ufl.tr(eps) * ufl.Identity(3)
-    tau, J = kirchhoff(du, b_n, J_n, mu, kappa)
+    tau, J = kirchhoff(du, b_n, J_n, tau_dev, tau_vol)
     return tau / J

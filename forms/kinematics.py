@@ -56,3 +56,16 @@ def kirchhoff_deviator(b_bar, mu):
 def small_strain(u):
     """ε = sym ∇u (small-strain limit)."""
     return ufl.sym(ufl.grad(u))
+
+
+def elastic_deviator(mu):
+    """τ_dev(b̄ᵉ) = μ dev b̄ᵉ: the hyperelastic Kirchhoff deviator (seed eq. 30)."""
+    return lambda b_bar: kirchhoff_deviator(b_bar, mu)
+
+
+def volumetric_kirchhoff(kappa, thermal_pressure=None):
+    """τ_vol(J) = J U'(J) − 3ακ(θ − θ_ref) [MPa]; the second term (``thermal_pressure``) comes from
+    the coupling energy M(θ, J) = −3ακ(θ − θ_ref) ln J of seed eq. 31."""
+    if thermal_pressure is None:
+        return lambda J: J * dU(J, kappa)
+    return lambda J: J * dU(J, kappa) - thermal_pressure

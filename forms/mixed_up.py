@@ -2,11 +2,12 @@
 
 Momentum (eq. 13), σ = s + p I with s the deviator from W(b̄):
 
-    ∫_{Vₜ} (s + p I) : ∇ₜη dVₜ = ∫_{Vₙ} (μ dev b̄ / Jₙ + det f · p I) f⁻ᵀ : ∇ₙη dVₙ
+    ∫_{Vₜ} (s + p I) : ∇ₜη dVₜ = ∫_{Vₙ} (τ_dev(b̄ᵉ) / Jₙ + det f · p I) f⁻ᵀ : ∇ₙη dVₙ
 
-Pressure (eqs. 15–17), on the current volume, with U'(J) the volumetric pressure:
+Pressure (eqs. 15–17), on the current volume, with τ_vol(J)/J = U'(J) (minus the thermal
+expansion term when thermal coupling is on) the constitutive pressure:
 
-    ∫_{Vₜ} q (U'(J) − p)/κ dVₜ − (αs/μ) ∫_{Vₜ} (p − Π₀p)(q − Π₀q) dVₜ = 0
+    ∫_{Vₜ} q (τ_vol(J)/J − p)/κ dVₜ − (αs/μ) ∫_{Vₜ} (p − Π₀p)(q − Π₀q) dVₜ = 0
 
 The stabilization enters with the sign that makes the pressure block negative definite,
 as in PPP-stabilized Stokes (Bochev et al.). The small-strain limit reads
@@ -15,7 +16,7 @@ as in PPP-stabilized Stokes (Bochev et al.). The small-strain limit reads
 
 import ufl
 
-from .kinematics import dev, dU, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .kinematics import dev, isochoric, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 
@@ -25,7 +26,8 @@ def _finite(du, b_n, J_n):
     return f, J, isochoric(left_cauchy_green(f, b_n), J)
 
 
-def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, **_):
+def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, tau_dev=None, tau_vol=None,
+             **_):
     """Momentum + stabilized pressure residual of the step."""
     if kinematics == "linear":
         eps = small_strain(U_n + du)
@@ -35,16 +37,16 @@ def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, d
         return R_u + R_p
     f, J, b_bar = _finite(du, b_n, J_n)
     jf = ufl.det(f)  # dVₜ / dVₙ, constant per P1 element
-    P = (kirchhoff_deviator(b_bar, mu) / J_n + jf * p * ufl.Identity(3)) * ufl.inv(f).T
+    P = (tau_dev(b_bar) / J_n + jf * p * ufl.Identity(3)) * ufl.inv(f).T
     R_u = ufl.inner(P, ufl.grad(v)) * dx1
-    R_p = (jf * dU(J, kappa) / kappa * q * dx1 - jf * p * q / kappa * dx2
+    R_p = (jf * tau_vol(J) / J / kappa * q * dx1 - jf * p * q / kappa * dx2
            - projection_term(p, q, dx1, dx2, jf * alpha / mu))
     return R_u + R_p
 
 
-def cauchy(du, p, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, **_):
+def cauchy(du, p, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, tau_dev=None, **_):
     """Cauchy stress σ = s + p I [MPa] (for output)."""
     if kinematics == "linear":
         return 2 * mu * dev(small_strain(U_n + du)) + p * ufl.Identity(3)
     _f, J, b_bar = _finite(du, b_n, J_n)
-    return kirchhoff_deviator(b_bar, mu) / J + p * ufl.Identity(3)
+    return tau_dev(b_bar) / J + p * ufl.Identity(3)

@@ -3,7 +3,7 @@
 φ is the independent volumetric deformation; the stress is evaluated with
 F̆ = (φ/J)^(1/3) F (eq. 5), so b̆ = (φ/J)^(2/3) b, det F̆ = φ and b̄ is unchanged:
 
-    σ̆ = τ̆ / φ,  τ̆ = φ U'(φ) I + μ dev b̄,
+    σ̆ = τ̆ / φ,  τ̆ = τ_vol(φ) I + τ_dev(b̄ᵉ)   (elastic: φ U'(φ) I + μ dev b̄ᵉ),
     ∫_{Vₜ} σ̆ : ∇ₜη dVₜ = ∫_{Vₙ} (det f) σ̆ f⁻ᵀ : ∇ₙη dVₙ           (eq. 20)
 
 Constraint (eq. 4 on the reference volume, scaled by κ so both rows carry stress units):
@@ -21,7 +21,7 @@ Note on eq. 23: with p = κφ the stabilization αs/μ of the pressure (eq. 17) 
 
 import ufl
 
-from .kinematics import dev, dU, isochoric, kirchhoff_deviator, left_cauchy_green, small_strain, step_gradient
+from .kinematics import dev, isochoric, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 
@@ -31,7 +31,8 @@ def _finite(du, b_n, J_n):
     return f, J, isochoric(left_cauchy_green(f, b_n), J)
 
 
-def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, **_):
+def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, tau_dev=None,
+             tau_vol=None, **_):
     """Momentum + stabilized volumetric-constraint residual of the step."""
     if kinematics == "linear":
         eps = small_strain(U_n + du)
@@ -42,16 +43,16 @@ def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1,
         return R_u + R_phi
     f, J, b_bar = _finite(du, b_n, J_n)
     jf = ufl.det(f)
-    sigma = dU(phi, kappa) * ufl.Identity(3) + kirchhoff_deviator(b_bar, mu) / phi
+    sigma = (tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi
     R_u = ufl.inner(jf * sigma * ufl.inv(f).T, ufl.grad(v)) * dx1
     R_phi = (mu * J / J_n * q * dx1 - mu * phi / J_n * q * dx2
              - projection_term(phi - 1, q, dx1, dx2, jf * alpha * kappa))
     return R_u + R_phi
 
 
-def cauchy(du, phi, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, **_):
+def cauchy(du, phi, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, tau_dev=None, tau_vol=None, **_):
     """Cauchy stress σ̆ [MPa] (for output)."""
     if kinematics == "linear":
         return 2 * mu * dev(small_strain(U_n + du)) + kappa * phi * ufl.Identity(3)
     _f, _J, b_bar = _finite(du, b_n, J_n)
-    return dU(phi, kappa) * ufl.Identity(3) + kirchhoff_deviator(b_bar, mu) / phi
+    return (tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi

@@ -23,6 +23,9 @@ import ufl
 from . import __version__
 from ._dolfinx import MPI, PETSc, fem, petsc
 from .effects import Mechanics, SurfaceLoads
+from .effects.plasticity import J2Plasticity
+from .effects.thermal import Thermal
+from .forms.kinematics import volumetric_kirchhoff
 from .geometry import create_body
 from .io import FieldSeries, HistoryWriter
 from .scene import Scene
@@ -128,11 +131,24 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     registry: dict = {}
     body = create_body(comm, scene.geometry, scene.base_dir)
     mech = Mechanics(scene, body, registry)
+    plastic = None
+    if "plasticity" in scene.effects:
+        plastic = mech.plasticity = J2Plasticity(mech, registry)
+    thermal = None
+    if "thermal" in scene.effects:
+        thermal = Thermal(mech, registry)
+        if thermal.thermal_pressure is not None:
+            mech.tau_vol = volumetric_kirchhoff(mech.kappa, thermal.thermal_pressure)
+        if plastic is not None:
+            plastic.theta_cell = thermal.theta_cell
     loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
     F = mech.residual() + (loads.residual() if loads is not None else 0)
     J = ufl.derivative(F, mech.w)
     forms_built = ["residual", "jacobian"] + (["surface_loads"] if loads is not None else [])
-    timers = dict.fromkeys(PHASES, 0.0)
+    if thermal is not None:
+        forms_built += ["heat_residual", "heat_jacobian"]
+    phases = PHASES + (("thermal",) if thermal is not None else ())
+    timers = dict.fromkeys(phases, 0.0)
 
     admissible = None
     if mech.kinematics == "finite":
@@ -146,18 +162,35 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             return bool(comm.allreduce(ok, op=MPI.LAND))
 
     solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
-                        timers=timers, admissible=admissible)
+                        timers=timers, admissible=admissible,
+                        hooks=(plastic.update,) if plastic is not None else ())
     probes = _Probes(mech, scene.output.probes)
     reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
     energy_form = fem.form(mech.strain_energy())
     volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
     forms_built += ["strain_energy", "volume"]
-    stress = None
-    if out is not None and scene.output.fields:
-        Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
-        registry["sigma"] = Qs
-        stress = (fem.Function(Qs, name="sigma"), fem.Expression(mech.cauchy_now(), Qs.element.interpolation_points))
-        forms_built.append("cauchy_stress")
+    ncell_local = mech.mesh.topology.index_map(3).size_local
+    cells_local = np.arange(ncell_local, dtype=np.int32)
+    Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
+    stress_expr = fem.Expression(mech.cauchy_now(), Qs.element.interpolation_points)
+    forms_built.append("cauchy_stress")
+
+    def cell_stress() -> np.ndarray:
+        """Cauchy stress of the converged state per local cell, (cells, 3, 3) [MPa]."""
+        return stress_expr.eval(mech.mesh, cells_local).reshape(-1, 3, 3)
+
+    def stress_measures(S: np.ndarray) -> dict[str, float]:
+        dev = S - np.trace(S, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+        vm = np.sqrt(1.5 * np.einsum("cij,cij->c", dev, dev))
+        s1 = np.linalg.eigvalsh(0.5 * (S + S.transpose(0, 2, 1)))[:, -1]
+        out = {"sigma1_max": comm.allreduce(float(s1.max()) if s1.size else -np.inf, op=MPI.MAX),
+               "von_mises_max": comm.allreduce(float(vm.max()) if vm.size else -np.inf, op=MPI.MAX)}
+        if plastic is not None:
+            ep = plastic.ep_cells()
+            out["ep_max"] = comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX)
+        if thermal is not None:
+            out["theta_min"], out["theta_max"] = thermal.extremes()
+        return out, vm
 
     n_cells = mech.mesh.topology.index_map(3).size_global
     n_particles = mech.mesh.topology.index_map(0).size_global
@@ -167,9 +200,11 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     for name in scene.output.reactions:
         columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
     columns += list(probes.values())
-    columns += ["strain_energy", "volume"] + [f"t_{p}" for p in PHASES] + ["t_step"]
+    columns += ["strain_energy", "volume", "sigma1_max", "von_mises_max"]
+    columns += (["ep_max"] if plastic is not None else []) + (["theta_min", "theta_max"] if thermal else [])
+    columns += [f"t_{p}" for p in phases] + ["t_step"]
     history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
-    series = FieldSeries(out, comm) if stress is not None else None
+    series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
 
     def reactions() -> dict[str, float]:
         vec = petsc.assemble_vector(solver.F)
@@ -189,24 +224,20 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
 
     initial_volume = integral(volume_form)
 
-    def write_fields(step: int, t: float):
+    def write_fields(step: int, t: float, S: np.ndarray, vm: np.ndarray):
         t0 = time.perf_counter()
-        sig, expr = stress
-        sig.interpolate(expr)
         m = mech.mesh
-        Qs = sig.function_space
-        ncell = m.topology.index_map(3).size_local
-        s = sig.x.array.reshape(-1, 9)[Qs.dofmap.list[:ncell, 0]]
-        S = s.reshape(-1, 3, 3)
-        dev = S - np.trace(S, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
-        vm = np.sqrt(1.5 * np.einsum("cij,cij->c", dev, dev))
         pdata = {"u": mech.nodal(mech.U.x.array, 3)}
         if mech.scalar_name is not None:
             pdata[mech.scalar_name] = mech.scalar_nodal()
-        cdata = {"sigma": s, "von_mises": vm}
+        if thermal is not None:
+            pdata["theta"] = thermal.nodal()
+        cdata = {"sigma": S.reshape(-1, 9), "von_mises": vm}
         if mech.J_n is not None:
-            cdata["J"] = mech.J_n.x.array[mech.J_n.function_space.dofmap.list[:ncell, 0]]
-        series.write(step, t, m.geometry.x, m.geometry.dofmaps[0][:ncell], pdata, cdata)
+            cdata["J"] = mech.J_n.x.array[mech.J_n.function_space.dofmap.list[:ncell_local, 0]]
+        if plastic is not None:
+            cdata["ep"] = plastic.ep_cells()
+        series.write(step, t, m.geometry.x, m.geometry.dofmaps[0][:ncell_local], pdata, cdata)
         timers["output"] += time.perf_counter() - t0
 
     rows: list[dict] = []
@@ -214,7 +245,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     status, message = "completed", ""
     step, dt_prev, total_newton = 0, None, 0
     if series is not None:
-        write_fields(0, control.t)
+        S0 = cell_stress()
+        write_fields(0, control.t, S0, stress_measures(S0)[1])
     last = {}
     if progress and comm.rank == 0:
         log.info(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
@@ -230,6 +262,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             if loads is not None:
                 loads.update(t_new)
             backup = mech.w.x.array.copy()
+            if plastic is not None:
+                plastic.dt = dt
             mech.predict(dt, dt_prev)
             res = solver.solve()
             if not res.converged:
@@ -249,16 +283,22 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             t0 = time.perf_counter()
             mech.commit()
             timers["constitutive"] += time.perf_counter() - t0
+            if thermal is not None:  # isothermal split: heat conduction on the configuration reached
+                J_old = mech.J_n_old[thermal.cell_dofs]
+                timers["thermal"] += thermal.step(t_new, dt, plastic.work if plastic is not None else None, J_old)
             control.accept(dt, res.iterations)
             dt_prev = dt
             row.update(probes.values())
+            S_cells = cell_stress()
+            measures, vm_cells = stress_measures(S_cells)
+            row.update(measures)
             row["strain_energy"] = integral(energy_form)
             row["volume"] = integral(volume_form)  # current volume [mm³] (the mesh moved)
             row["residual_history"] = res.residuals
             write_now = series is not None and scene.output.interval > 0 and step % scene.output.interval == 0
             if series is not None and (write_now or control.finished):
-                write_fields(step, t_new)
-            for p in PHASES:
+                write_fields(step, t_new, S_cells, vm_cells)
+            for p in phases:
                 row[f"t_{p}"] = timers[p] - before[p]
             row["t_step"] = time.perf_counter() - step_t0
             rows.append(row)
@@ -276,6 +316,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         if history is not None:
             history.close()
         solver.destroy()
+        if thermal is not None:
+            thermal.destroy()
 
     wall = time.perf_counter() - wall0
     summary = {
@@ -287,7 +329,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "fields": ["u"] + ([mech.scalar_name] if mech.scalar_name else []),
         "history_fields": [n for n in ("b_n", "J_n") if n in registry],
         "forms": forms_built, "cells": n_cells, "particles": n_particles, "initial_volume": initial_volume, "dofs": n_dofs, "ranks": comm.size,
-        "wall_time": wall, "wall_time_phases": {p: timers[p] for p in PHASES},
+        "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),
     }

@@ -31,7 +31,6 @@ def test_no_output_folder_writes_nothing(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = pfemx.run(scene(uniaxial("u", 1.1, dt=1.0)), progress=False)
     assert r.out is None and list(tmp_path.iterdir()) == []
-    assert "cauchy_stress" not in r.summary["forms"]
 
 
 def test_replace_changes_a_value_and_revalidates():

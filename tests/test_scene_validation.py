@@ -372,8 +372,7 @@ def test_bad_scene_names_key_line_and_expectation(edit, key, expected, where):
     check_bad(edit(BASE), key, expected, where)
 
 
-RESERVED = [("thermal", "thermal coupling"), ("plasticity", "J2 plasticity"), ("dynamics", "Newmark dynamics"),
-            ("contact", "rigid tools and contact"), ("remesh", "PFEM remeshing")]
+RESERVED = [("dynamics", "Newmark dynamics"), ("contact", "rigid tools and contact"), ("remesh", "PFEM remeshing")]
 
 
 @pytest.mark.parametrize(("section", "what"), RESERVED, ids=[s for s, _ in RESERVED])
@@ -610,5 +609,5 @@ def test_replace_revalidates():
     assert info.value.line is None  # a replaced scene has no text to locate the key in
     with pytest.raises(SceneError, match=pattern("formulation.type", "expected one of")):
         s.replace(**{"formulation.type": "p"})
-    with pytest.raises(SceneError, match=pattern("thermal", "does not provide yet")):
-        s.replace(**{"thermal.conductivity": 1.0})
+    with pytest.raises(SceneError, match=pattern("remesh", "does not provide yet")):
+        s.replace(**{"remesh.interval": 1})

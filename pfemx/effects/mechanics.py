@@ -78,6 +78,11 @@ class Mechanics:
             self.b_n.interpolate(lambda x: np.tile(np.eye(3).reshape(9, 1), x.shape[1]))
             self.J_n = fem.Function(Q0, name="J_n")
             self.J_n.x.array[:] = 1.0
+        from ..forms.kinematics import elastic_deviator, volumetric_kirchhoff
+
+        self.tau_dev = elastic_deviator(self.mu)  # replaced by J2 plasticity when declared
+        self.plasticity = None
+        self.tau_vol = volumetric_kirchhoff(self.kappa)  # gains −3ακΔθ when thermal is declared
         self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
         self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
         self._geometry_map()
@@ -92,8 +97,9 @@ class Mechanics:
         return du, s
 
     def _kw(self):
-        return dict(kinematics=self.kinematics, b_n=self.b_n, J_n=self.J_n, U_n=self.U, mu=self.mu,
-                    kappa=self.kappa, alpha=self.alpha, dx1=self.dx1, dx2=self.dx2)
+        return {"kinematics": self.kinematics, "b_n": self.b_n, "J_n": self.J_n, "U_n": self.U, "mu": self.mu,
+                "kappa": self.kappa, "alpha": self.alpha, "dx1": self.dx1, "dx2": self.dx2,
+                "tau_dev": self.tau_dev, "tau_vol": self.tau_vol}
 
     def residual(self):
         """Internal-force residual of the step (seed eqs. 11–12 / 18–19 or the displacement form)."""
@@ -195,9 +201,13 @@ class Mechanics:
                     fem.Expression(f * self.b_n * f.T, pts), fem.Expression(ufl.det(f) * self.J_n, pts),
                     fem.Function(self.b_n.function_space), fem.Function(self.J_n.function_space))
             eb, ej, tmpb, tmpj = self._history_update
-            tmpb.interpolate(eb)
+            if self.plasticity is not None:  # bᵉ from the return map at the converged iterate
+                self.plasticity.commit()
+            else:
+                tmpb.interpolate(eb)
+                self.b_n.x.array[:] = tmpb.x.array
             tmpj.interpolate(ej)
-            self.b_n.x.array[:] = tmpb.x.array
+            self.J_n_old = self.J_n.x.array.copy()
             self.J_n.x.array[:] = tmpj.x.array
             self.mesh.geometry.x[:, :3] += self.nodal(du, 3)
         self.U.x.array[:] += du

@@ -25,10 +25,18 @@ __all__ = [
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
 PLANNED_SECTIONS = {
-    "thermal": "thermal coupling", "plasticity": "J2 plasticity", "dynamics": "Newmark dynamics",
-    "contact": "rigid tools and contact", "remesh": "PFEM remeshing",
+    "dynamics": "Newmark dynamics", "contact": "rigid tools and contact", "remesh": "PFEM remeshing",
 }
-TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output"}
+TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output",
+            "plasticity", "thermal"}
+
+#: hardening law → (required keys, optional keys with defaults); units in docs/scenes.md
+HARDENING = {
+    "linear": ({"sigma_y"}, {"H": 0.0, "w0": 0.0, "theta_ref": 293.15}),
+    "voce": ({"sigma_y", "K_inf", "delta"}, {"H": 0.0, "w0": 0.0, "wh": 0.0, "theta_ref": 293.15}),
+    "johnson_cook": ({"A", "B", "n"}, {"C": 0.0, "m": 1.0, "eps_dot_0": 1.0, "theta_melt": 1e30,
+                                       "theta_ref": 293.15}),
+}
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
@@ -100,6 +108,40 @@ class Formulation:
 
 
 @dataclass(frozen=True)
+class Plasticity:
+    """J2 plasticity (seed eqs. 33–35): ``hardening`` law name and its parameters (MPa, 1/K, K, 1/s)."""
+
+    hardening: str
+    params: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ThermalBC:
+    """``temperature`` [K] or outward ``flux`` q̄ = −k∇θ·n [N/(mm·s) = mW/mm²] on a region."""
+
+    region: str
+    type: str
+    value: ScalarFunction
+
+
+@dataclass(frozen=True)
+class Thermal:
+    """Heat equation (seed eqs. 6, 24–29) coupled by the isothermal split.
+
+    conductivity k [N/(s·K)], capacity c [mm²/(s²·K)], expansion α [1/K], Taylor–Quinney χ [-],
+    temperatures in K. Density comes from ``material.density``.
+    """
+
+    conductivity: float
+    capacity: float
+    expansion: float
+    taylor_quinney: float
+    initial_temperature: float
+    reference_temperature: float
+    bcs: tuple[ThermalBC, ...] = ()
+
+
+@dataclass(frozen=True)
 class BoundaryCondition:
     """One condition on one region. ``type``: displacement | velocity | symmetry | traction | pressure.
 
@@ -166,6 +208,8 @@ class Scene:
     time: TimeStepping
     solver: Solver
     output: Output
+    plasticity: Plasticity | None = None
+    thermal: Thermal | None = None
     raw: dict = field(compare=False, repr=False, default_factory=dict)
     source: str | None = field(compare=False, default=None)
     base_dir: str = field(compare=False, default=".")
@@ -174,6 +218,10 @@ class Scene:
     def effects(self) -> tuple[str, ...]:
         """Names of the physical effects this scene declares (what the driver builds)."""
         eff = ["mechanics"]
+        if self.plasticity is not None:
+            eff.append("plasticity")
+        if self.thermal is not None:
+            eff.append("thermal")
         if any(bc.type in ("traction", "pressure") for bc in self.bcs):
             eff.append("surface_loads")
         return tuple(eff)
@@ -466,6 +514,62 @@ def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
     return Output(r.number(d, key, "interval", 1, nonneg=True, integer=True), fields, pr, tuple(reactions))
 
 
+def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
+    key = "plasticity"
+    if not isinstance(d, dict):
+        r.fail(key, f"expected a table, got {type(d).__name__}")
+    law = r.choice(d, key, "hardening", tuple(HARDENING))
+    required, optional = HARDENING[law]
+    r.table(d, key, {"hardening"} | required | set(optional), required | {"hardening"})
+    if formulation.kinematics != "finite":
+        r.fail(f"{key}.hardening", "J2 plasticity is implemented for formulation.kinematics = 'finite' only")
+    p = {k: r.number(d, key, k) for k in required}
+    p |= {k: r.number(d, key, k, v) for k, v in optional.items()}
+    positive = {"sigma_y", "K_inf", "A", "eps_dot_0", "theta_melt", "m", "n"}
+    for k in positive & set(p):
+        if p[k] <= 0:
+            r.fail(f"{key}.{k}", f"must be > 0, got {p[k]}")
+    for k in {"delta", "B", "C", "w0", "wh"} & set(p):
+        if p[k] < 0:
+            r.fail(f"{key}.{k}", f"must be >= 0, got {p[k]}")
+    if law == "voce" and p["K_inf"] < p["sigma_y"]:
+        r.fail(f"{key}.K_inf", f"the saturation stress must be >= sigma_y ({p['sigma_y']}), got {p['K_inf']}")
+    if law == "johnson_cook" and p["theta_melt"] <= p["theta_ref"]:
+        r.fail(f"{key}.theta_melt", f"must exceed theta_ref ({p['theta_ref']}) [K], got {p['theta_melt']}")
+    return Plasticity(law, p)
+
+
+def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material,
+             formulation: Formulation) -> Thermal:
+    key = "thermal"
+    r.table(d, key, {"conductivity", "capacity", "expansion", "taylor_quinney", "initial_temperature",
+                     "reference_temperature", "bc"}, {"conductivity", "capacity"})
+    if material.density is None:
+        r.fail("material.density", "is required when [thermal] is declared (the heat capacity term ρc θ̇)")
+    if formulation.kinematics != "finite":
+        r.fail(f"{key}", "thermal coupling is implemented for formulation.kinematics = 'finite' only")
+    k = r.number(d, key, "conductivity", nonneg=True)
+    c = r.number(d, key, "capacity", positive=True)
+    alpha = r.number(d, key, "expansion", 0.0)
+    chi = r.number(d, key, "taylor_quinney", 0.9, nonneg=True)
+    if chi > 1:
+        r.fail(f"{key}.taylor_quinney", f"the fraction of plastic work turned into heat is <= 1, got {chi}")
+    t0 = r.number(d, key, "initial_temperature", 293.15, positive=True)
+    tref = r.number(d, key, "reference_temperature", t0, positive=True)
+    bcs_raw = d.get("bc", [])
+    if not isinstance(bcs_raw, list):
+        r.fail(f"{key}.bc", "expected an array of tables [[thermal.bc]]")
+    bcs = []
+    for i, b in enumerate(bcs_raw):
+        bkey = f"{key}.bc[{i}]"
+        r.table(b, bkey, {"region", "type", "value"}, {"region", "type", "value"})
+        if not isinstance(b["region"], str) or b["region"] not in regions:
+            r.fail(f"{bkey}.region", f"unknown region {b['region']!r}; defined regions: {sorted(regions)}")
+        kind = r.choice(b, bkey, "type", ("temperature", "flux"))
+        bcs.append(ThermalBC(b["region"], kind, r.function(b["value"], f"{bkey}.value", allow_space=False)))
+    return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs))
+
+
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
                     base_dir: str = ".") -> Scene:
     """Validate a scene given as a (TOML-shaped) dict; raises :class:`SceneError` on the first fault."""
@@ -494,5 +598,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     time = _time(r, raw["time"])
     solver = _solver(r, raw.get("solver", {}))
     output = _output(r, raw.get("output", {}), regions)
+    plasticity = _plasticity(r, raw["plasticity"], formulation) if "plasticity" in raw else None
+    thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
-                 raw=copy.deepcopy(raw), source=source, base_dir=base_dir)
+                 plasticity, thermal, raw=copy.deepcopy(raw), source=source, base_dir=base_dir)

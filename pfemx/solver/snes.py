@@ -59,8 +59,10 @@ class StepSolver:
     """SNES for ``F(w) = 0`` with Jacobian ``J``; ``admissible(w)`` vetoes a state (e.g. inverted cells)."""
 
     def __init__(self, F, J, w: fem.Function, bcs, options: Solver, *, prefix: str,
-                 timers: dict[str, float], admissible: Callable[[], bool] | None = None):
+                 timers: dict[str, float], admissible: Callable[[], bool] | None = None,
+                 hooks: tuple[Callable[[], None], ...] = ()):
         self.w, self.bcs, self.timers, self.admissible = w, bcs, timers, admissible
+        self.hooks = hooks  # run on the new iterate before any assembly (e.g. the return map)
         self.F, self.J = fem.form(F), fem.form(J)
         self.A = petsc.create_matrix(self.J)
         self.b = petsc.create_vector(w.function_space)
@@ -115,7 +117,20 @@ class StepSolver:
             return R.DIVERGED_MAX_IT
         return R.ITERATING
 
+    def _set_iterate(self, x):
+        """Copy the SNES iterate into ``w`` and run the hooks that depend on it."""
+        if not self.hooks:
+            return
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        x.copy(self.w.x.petsc_vec)
+        self.w.x.scatter_forward()
+        t0 = time.perf_counter()
+        for hook in self.hooks:
+            hook()
+        self.timers["constitutive"] = self.timers.get("constitutive", 0.0) + time.perf_counter() - t0
+
     def _residual(self, snes, x, b):
+        self._set_iterate(x)
         t0 = time.perf_counter()
         petsc.assemble_residual(snes, x, b, self.w, self.F, self.J, self.bcs)
         if self.admissible is not None and not self.admissible():
@@ -123,6 +138,7 @@ class StepSolver:
         self.timers["assembly"] = self.timers.get("assembly", 0.0) + time.perf_counter() - t0
 
     def _jacobian(self, snes, x, A, P):
+        self._set_iterate(x)
         t0 = time.perf_counter()
         petsc.assemble_jacobian(snes, x, A, P, self.w, self.J, None, self.bcs)
         self.timers["assembly"] = self.timers.get("assembly", 0.0) + time.perf_counter() - t0
@@ -131,6 +147,7 @@ class StepSolver:
         """Newton from the current ``w``; on failure ``w`` holds the last iterate (caller restores)."""
         t0 = time.perf_counter()
         asm0 = self.timers.get("assembly", 0.0)
+        con0 = self.timers.get("constitutive", 0.0)
         self.w.x.petsc_vec.copy(self.x)
         self.snes.setConvergenceHistory(length=self._max_it + 1, reset=True)
         try:
@@ -143,7 +160,8 @@ class StepSolver:
         reason = self.snes.getConvergedReason()
         rnorm, lits = self.snes.getConvergenceHistory()
         wall = time.perf_counter() - t0
-        self.timers["solve"] = self.timers.get("solve", 0.0) + wall - (self.timers.get("assembly", 0.0) - asm0)
+        inner = (self.timers.get("assembly", 0.0) - asm0) + (self.timers.get("constitutive", 0.0) - con0)
+        self.timers["solve"] = self.timers.get("solve", 0.0) + wall - inner
         ok = reason > 0 and np.all(np.isfinite(self.w.x.array))
         return NewtonResult(bool(ok), int(reason), int(self.snes.getIterationNumber()), np.array(rnorm),
                             int(np.sum(lits)))

@@ -1,0 +1,97 @@
+"""J2 plasticity effect: the returned Kirchhoff deviator in UFL with an exact tangent.
+
+The numpy return map (:mod:`pfemx.materials.j2`) runs at every Newton iterate on the trial
+state b̄ᵉ_tr = J^(−2/3) f bᵉₙ fᵀ (one Gauss point per P1 cell). Its multiplier enters UFL as
+the first-order expansion around that iterate,
+
+    Δγ(u) = Δγₖ + ∂Δγ/∂S (S(u) − Sₖ) + ∂Δγ/∂M (M(u) − Mₖ),   S = ‖μ dev b̄ᵉ_tr‖,  M = μ tr b̄ᵉ_tr / 3,
+
+whose value and first derivative equal the exact ones at the iterate, so
+``ufl.derivative`` of the residual is the consistent (algorithmic) tangent and Newton
+converges quadratically. All coefficients are DG0 functions refreshed before assembly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+
+from .._dolfinx import fem
+from ..forms.kinematics import dev, isochoric, left_cauchy_green, step_gradient
+from ..materials.hardening import hardening_law
+from ..materials.j2 import radial_return
+
+__all__ = ["J2Plasticity"]
+
+
+class J2Plasticity:
+    """Owns ēᵖ and the return-map coefficients; replaces ``mech.tau_dev``."""
+
+    def __init__(self, mech, registry: dict):
+        self.mech = mech
+        p = mech.scene.plasticity
+        self.law = hardening_law(p.hardening, **p.params)
+        self.theta_ref = p.params["theta_ref"]
+        Q0 = mech.J_n.function_space
+        names = ("ep_n", "plastic", "dgamma", "dg_dS", "dg_dM", "S", "M")
+        self.f = {n: fem.Function(Q0, name=n) for n in names}
+        registry["plastic_state"] = len(names)
+        self.ncell = mech.mesh.topology.index_map(3).size_local
+        self.cell_dofs = Q0.dofmap.list[: self.ncell, 0]
+        self.dt = 1.0
+        self.theta_cell = None  # DG0 temperature (set by the thermal effect), else θ_ref
+        self.work = np.zeros(self.ncell)  # plastic work of the last committed step per V₀ [MPa]
+        du, _ = mech.split(mech.w)
+        f = step_gradient(du)
+        J = ufl.det(f) * mech.J_n
+        pts = Q0.element.interpolation_points
+        self._trial = fem.Expression(isochoric(left_cauchy_green(f, mech.b_n), J), pts)
+        self._J = fem.Expression(J, pts)
+        self._cells = np.arange(self.ncell, dtype=np.int32)
+        mech.tau_dev = self.tau_dev
+
+    # ---------------------------------------------------------------- UFL
+    def tau_dev(self, b_bar):
+        """Returned Kirchhoff deviator s = s_tr (1 − 2 M Δγ / S) as a UFL expression of b̄ᵉ_tr [MPa]."""
+        c = self.f
+        mu = self.mech.mu
+        s_tr = mu * dev(b_bar)
+        S = ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)  # same regularized norm as numpy
+        M = mu * ufl.tr(b_bar) / 3
+        dgamma = c["plastic"] * (c["dgamma"] + c["dg_dS"] * (S - c["S"]) + c["dg_dM"] * (M - c["M"]))
+        return s_tr * (1 - 2 * M * dgamma / S)
+
+    # ---------------------------------------------------------------- numpy
+    def _theta(self):
+        if self.theta_cell is None:
+            return self.theta_ref
+        return self.theta_cell.x.array[self.cell_dofs]
+
+    def _return_map(self):
+        b_tr = self._trial.eval(self.mech.mesh, self._cells).reshape(-1, 3, 3)
+        ep_n = self.f["ep_n"].x.array[self.cell_dofs]
+        return radial_return(b_tr, ep_n, mu=float(self.mech.mu.value), law=self.law, theta=self._theta(),
+                             dt=self.dt)
+
+    def update(self):
+        """Hook before assembly: refresh Δγ and its derivatives at the current iterate."""
+        rm = self._return_map()
+        for name, values in (("plastic", rm.plastic), ("dgamma", rm.dgamma), ("dg_dS", rm.dg_dS),
+                             ("dg_dM", rm.dg_dM), ("S", rm.S), ("M", rm.M)):
+            self.f[name].x.array[self.cell_dofs] = values
+
+    def commit(self):
+        """Converged step: bᵉₙ₊₁ = J^(2/3) b̄ᵉ (det b̄ᵉ = 1) and ēᵖₙ₊₁; call before the mesh moves."""
+        rm = self._return_map()
+        J = self._J.eval(self.mech.mesh, self._cells).reshape(-1)
+        b = (J ** (2.0 / 3.0))[:, None, None] * rm.b_bar
+        Qb = self.mech.b_n.function_space
+        dofs = Qb.dofmap.list[: self.ncell, 0]
+        self.mech.b_n.x.array.reshape(-1, 9)[dofs] = b.reshape(-1, 9)
+        self.f["ep_n"].x.array[self.cell_dofs] = rm.ep
+        self.work = rm.work
+        self.last = rm
+
+    def ep_cells(self) -> np.ndarray:
+        """ēᵖ per local cell."""
+        return self.f["ep_n"].x.array[self.cell_dofs].copy()

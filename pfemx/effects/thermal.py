@@ -1,0 +1,133 @@
+"""Thermal effect: the heat equation on the moving particles, coupled by the isothermal split.
+
+Seed eqs. 6 and 24–29, on the configuration just reached by the mechanical step (Simo & Miehe's
+isothermal split: mechanics at frozen θₙ, then heat conduction at frozen configuration):
+
+    ∫ ŵ ρc (θ − θₙ)/Δt dv + ∫ k ∇ŵ·∇θ dv − ∫ ŵ D dv + ∫_{Γq} ŵ q̄ da = 0      (backward Euler, eq. 28)
+
+with ρ = ρ₀/J and the source per current volume D = (χ ΔWᵖ + ΔWᵉ)/(J Δt): ΔWᵖ the plastic
+work of the step per reference volume (τ : dᵖ = σ_y ē̇ᵖ, Taylor–Quinney factor χ) and
+ΔWᵉ = −3ακ θₙ ln(Jₙ₊₁/Jₙ) the structural thermoelastic heating of the coupling energy
+M(θ, J) = −3ακ(θ − θ_ref) ln J (seed eq. 31). Temperature feeds back through the yield stress
+(thermal softening) and the thermal pressure 3ακ(θ − θ_ref) of the next mechanical step.
+
+Units: θ in K, k in N/(s·K), c in mm²/(s²·K), ρ₀ in N·s²/mm⁴, q̄ in N/(mm·s), D in N/(mm²·s).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+
+from .._dolfinx import MPI, PETSc, fem, mesh
+from ..scene.schema import Solver
+from ..solver import StepSolver
+
+__all__ = ["Thermal"]
+
+
+class Thermal:
+    """P1 temperature, its DG0 cell value for the constitutive law, and one linear solve per step."""
+
+    def __init__(self, mech, registry: dict):
+        self.mech = mech
+        th = self.params = mech.scene.thermal
+        m = mech.mesh
+        V = self.V = fem.functionspace(m, ("Lagrange", 1))
+        registry["theta"] = V
+        self.theta = fem.Function(V, name="theta")
+        self.theta.x.array[:] = th.initial_temperature
+        self.theta_n = fem.Function(V)
+        self.theta_n.x.array[:] = th.initial_temperature
+        Q0 = mech.J_n.function_space
+        self.theta_cell = fem.Function(Q0, name="theta_cell")
+        self.theta_cell.x.array[:] = th.initial_temperature
+        self.source = fem.Function(Q0, name="heat_source")
+        self.ncell = m.topology.index_map(3).size_local
+        self.cell_dofs = Q0.dofmap.list[: self.ncell, 0]
+        self.dt = fem.Constant(m, PETSc.ScalarType(1.0))
+        rho0 = mech.scene.material.density
+        self.k = fem.Constant(m, PETSc.ScalarType(th.conductivity))
+        self.rho0_c = fem.Constant(m, PETSc.ScalarType(rho0 * th.capacity))
+        w = ufl.TestFunction(V)
+        dx1, dx2 = mech.dx1, mech.dx2
+        J = mech.J_n  # after the mechanical commit: J of the configuration the heat equation lives on
+        R = (self.rho0_c / J * (self.theta - self.theta_n) / self.dt * w * dx2
+             + self.k * ufl.dot(ufl.grad(self.theta), ufl.grad(w)) * dx1
+             - self.source * w * dx1)
+        fdim = m.topology.dim - 1
+        self._dirichlet, self._fluxes, bcs = [], [], []
+        flux_facets, flux_tags = [], []
+        for i, bc in enumerate(th.bcs):
+            facets = mech.facets[bc.region]
+            if bc.type == "temperature":
+                g = fem.Function(V)
+                dofs = fem.locate_dofs_topological(V, fdim, facets)
+                bcs.append(fem.dirichletbc(g, dofs))
+                self._dirichlet.append((g, bc.value))
+            else:
+                c = fem.Constant(m, PETSc.ScalarType(0.0))
+                flux_facets.append(facets)
+                flux_tags.append(np.full(len(facets), i + 1, dtype=np.int32))
+                self._fluxes.append((c, bc.value, i + 1))
+        if self._fluxes:
+            f_all = np.concatenate(flux_facets)
+            t_all = np.concatenate(flux_tags)
+            order = np.argsort(f_all, kind="stable")
+            uf, first = np.unique(f_all[order], return_index=True)
+            ds = ufl.Measure("ds", domain=m, subdomain_data=mesh.meshtags(m, fdim, uf, t_all[order][first]),
+                             metadata={"quadrature_degree": 1})
+            for c, _fn, tag in self._fluxes:
+                R += c * w * ds(tag)
+        self.timers: dict[str, float] = {}
+        opts = Solver(rtol=1e-10, atol=1e-12, max_it=5, linesearch="basic")
+        self.solver = StepSolver(R, ufl.derivative(R, self.theta), self.theta, bcs, opts,
+                                 prefix=f"pfemx_thermal_{id(self)}_", timers=self.timers)
+        self.thermal_pressure = None
+        if th.expansion != 0.0:
+            alpha3k = 3.0 * th.expansion * mech.kappa
+            self.thermal_pressure = alpha3k * (self.theta_cell - th.reference_temperature)
+
+    def step(self, t_new: float, dt: float, plastic_work: np.ndarray | None, J_old: np.ndarray) -> float:
+        """Solve the heat equation of the step just taken by the mechanics; returns its wall time [s]."""
+        th = self.params
+        self.dt.value = dt
+        J_new = self.mech.J_n.x.array[self.cell_dofs]
+        theta_c = self.theta_cell.x.array[self.cell_dofs]
+        heat = np.zeros(self.ncell)
+        if plastic_work is not None:
+            heat += th.taylor_quinney * plastic_work
+        if th.expansion != 0.0:
+            heat -= 3.0 * th.expansion * float(self.mech.kappa.value) * theta_c * np.log(J_new / J_old)
+        self.source.x.array[self.cell_dofs] = heat / (J_new * dt)
+        for g, fn in self._dirichlet:
+            g.x.array[:] = fn(t_new)
+        for c, fn, _tag in self._fluxes:
+            c.value = fn(t_new)
+        before = sum(self.timers.values())
+        res = self.solver.solve()
+        if not res.converged:
+            raise FloatingPointError(f"the heat equation did not converge at t = {t_new:.6g} s "
+                                     f"(SNES reason {res.reason})")
+        self.theta_n.x.array[:] = self.theta.x.array
+        self.theta_cell.interpolate(self.theta)
+        return sum(self.timers.values()) - before
+
+    def extremes(self) -> tuple[float, float]:
+        """(min, max) nodal temperature [K] over all ranks."""
+        comm = self.mech.mesh.comm
+        a = self.theta.x.array
+        lo = comm.allreduce(float(a.min()) if a.size else np.inf, op=MPI.MIN)
+        hi = comm.allreduce(float(a.max()) if a.size else -np.inf, op=MPI.MAX)
+        return lo, hi
+
+    def nodal(self) -> np.ndarray:
+        """θ at the geometry nodes [K]."""
+        gdofs = self.mech.mesh.geometry.dofmaps[0]
+        g2t = np.empty(self.mech.mesh.geometry.x.shape[0], dtype=np.int32)
+        g2t[gdofs.ravel()] = self.V.dofmap.list.ravel()
+        return self.theta.x.array[g2t]
+
+    def destroy(self):
+        """Free PETSc objects."""
+        self.solver.destroy()
