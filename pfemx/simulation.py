@@ -190,6 +190,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             out["ep_max"] = comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX)
         if thermal is not None:
             out["theta_min"], out["theta_max"] = thermal.extremes()
+            out["heat_content"] = thermal.heat_content()
         return out, vm
 
     n_cells = mech.mesh.topology.index_map(3).size_global
@@ -201,7 +202,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
     columns += list(probes.values())
     columns += ["strain_energy", "volume", "sigma1_max", "von_mises_max"]
-    columns += (["ep_max"] if plastic is not None else []) + (["theta_min", "theta_max"] if thermal else [])
+    columns += (["ep_max"] if plastic is not None else []) + (["theta_min", "theta_max", "heat_content"] if thermal else [])
     columns += [f"t_{p}" for p in phases] + ["t_step"]
     history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
     series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None

@@ -83,6 +83,7 @@ class Thermal:
         opts = Solver(rtol=1e-10, atol=1e-12, max_it=5, linesearch="basic")
         self.solver = StepSolver(R, ufl.derivative(R, self.theta), self.theta, bcs, opts,
                                  prefix=f"pfemx_thermal_{id(self)}_", timers=self.timers)
+        self.energy_form = fem.form(self.rho0_c / J * (self.theta - th.initial_temperature) * dx2)
         self.thermal_pressure = None
         if th.expansion != 0.0:
             alpha3k = 3.0 * th.expansion * mech.kappa
@@ -120,6 +121,10 @@ class Thermal:
         lo = comm.allreduce(float(a.min()) if a.size else np.inf, op=MPI.MIN)
         hi = comm.allreduce(float(a.max()) if a.size else -np.inf, op=MPI.MAX)
         return lo, hi
+
+    def heat_content(self) -> float:
+        """∫ ρc (θ − θ_initial) dv [N·mm]: the heat stored since the start (all ranks)."""
+        return float(self.mech.mesh.comm.allreduce(fem.assemble_scalar(self.energy_form), op=MPI.SUM))
 
     def nodal(self) -> np.ndarray:
         """θ at the geometry nodes [K]."""
