@@ -41,7 +41,18 @@ def _from_gmsh_model(comm, gmsh, gdim=3) -> Body:
 
 
 def create_body(comm: MPI.Comm, g: Geometry, base_dir: str = ".") -> Body:
-    """Build the initial mesh of a :class:`~pfemx.scene.schema.Geometry`."""
+    """Build the initial mesh of a :class:`~pfemx.scene.schema.Geometry`, then apply its
+    ``transform`` (x', y', z' as formulas in x, y, z), e.g. a geometric imperfection."""
+    body = _create(comm, g, base_dir)
+    if g.transform is not None:
+        x = body.mesh.geometry.x
+        X = x.T.copy()
+        for i, fn in enumerate(g.transform):
+            x[:, i] = fn(0.0, X)
+    return body
+
+
+def _create(comm: MPI.Comm, g: Geometry, base_dir: str) -> Body:
     if g.type == "box":
         m = mesh.create_box(comm, [list(g.lower), list(g.upper)], list(g.divisions), mesh.CellType.tetrahedron)
         return Body(m)

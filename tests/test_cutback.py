@@ -15,13 +15,14 @@ from pfemx.solver import StepControl, StepFailure
 
 
 def test_cutback_recovers_and_lands_on_the_exact_state(tmp_path):
-    # compressing to 40 % in one step inverts elements at the first trial: cut back, then succeed
-    d = uniaxial("u-p", 0.4, dt=1.0, max_cutbacks=4)
-    d["solver"] = {"rtol": 1e-12}
+    # compressing to 15 % in one step needs ~20 Newton iterations: with max_it = 8 the full step
+    # fails, is cut back, and the smaller steps succeed
+    d = uniaxial("u-p", 0.15, dt=1.0, max_cutbacks=4)
+    d["solver"] = {"rtol": 1e-12, "max_it": 8}
     r = pfemx.run(scene(d), tmp_path, progress=False)
     assert r.completed and r.summary["cutbacks"] >= 1
     mu, kappa = 1000 / 2.6, 1000 / (3 * 0.4)
-    lt, sigma = uniaxial_stress_neo_hookean(0.4, mu, kappa)
+    lt, sigma = uniaxial_stress_neo_hookean(0.15, mu, kappa)
     assert r.history["R_x1_x"][-1] == pytest.approx(sigma * lt**2, rel=1e-8)
 
 

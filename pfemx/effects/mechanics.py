@@ -183,11 +183,15 @@ class Mechanics:
 
     # ---------------------------------------------------------------- step life cycle
     def predict(self, dt: float, dt_prev: float | None):
-        """Initial guess: previous increment scaled to the new step (or zero), then the BC values."""
+        """Initial guess: the previous increment scaled to the new step (or zero).
+
+        The prescribed values are not written into the guess: SNES imposes them through the
+        lifted residual (rows x − g), so the first Newton update spreads a boundary increment
+        over the body as the linearized response instead of shearing the boundary layer of
+        elements alone — which is what makes a large first step converge.
+        """
         du = self.du_prev * (dt / dt_prev) if (self.scene.solver.predictor == "previous" and dt_prev) else 0.0
         self.w.x.array[self.u_map] = du
-        for bc in self.bcs:
-            bc.set(self.w.x.array)
         self.w.x.scatter_forward()
 
     def commit(self):

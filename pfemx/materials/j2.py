@@ -105,7 +105,8 @@ def radial_return(b_bar_tr: np.ndarray, ep_n: np.ndarray, *, mu: float, law, the
     dg_dM = np.where(plastic, -2.0 * dgamma / denom, 0.0)
     s = s_tr * (1.0 - 2.0 * M * dgamma / S)[:, None, None]
     A = s / mu
-    b_bar = A + _unit_det_spherical(A, I_bar)[:, None, None] * eye
+    with np.errstate(invalid="ignore"):  # a NaN trial (inverted cell) stays NaN; the solver vetoes it
+        b_bar = A + _unit_det_spherical(A, I_bar)[:, None, None] * eye
     # trapezoidal plastic work (seed's dissipation τ:dᵖ = σ_y ē̇ᵖ), per reference volume
     work = 0.5 * (sy0 + sy_end) * dep
     return ReturnMap(s, b_bar, dgamma, ep_n + dep, plastic.astype(float), S, M, dg_dS, dg_dM,

@@ -54,6 +54,7 @@ class Geometry:
     axis: str = "z"
     size: float = 0.0
     file: str | None = None
+    transform: tuple[ScalarFunction, ScalarFunction, ScalarFunction] | None = None
 
 
 @dataclass(frozen=True)
@@ -326,8 +327,19 @@ class _Reader:
 def _geometry(r: _Reader, d: dict) -> Geometry:
     key = "geometry"
     kind = r.choice(r.table(d, key, {"type", "lower", "upper", "divisions", "corners", "radius",
-                                     "length", "axis", "size", "file"}, {"type"}),
+                                     "length", "axis", "size", "file", "transform"}, {"type"}),
                     key, "type", ("box", "mapped_box", "cylinder", "gmsh"))
+    g = _geometry_kind(r, d, key, kind)
+    if "transform" in d:
+        t = d["transform"]
+        if not isinstance(t, list) or len(t) != 3:
+            r.fail(f"{key}.transform", f"expected three formulas [x', y', z'] in x, y, z, got {t!r}")
+        fns = tuple(r.function(c, f"{key}.transform", allow_space=True) for c in t)
+        g = Geometry(**{**g.__dict__, "transform": fns})
+    return g
+
+
+def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
     if kind in ("box", "mapped_box"):
         divisions = r.vector(d.get("divisions"), f"{key}.divisions", integer=True, positive=True)
         if kind == "box":
