@@ -46,7 +46,8 @@ def _cmd_check(a) -> int:
 
     s = load_scene(a.scene)
     print(f"{a.scene}: valid; effects: {', '.join(s.effects)}; formulation {s.formulation.type} "
-          f"({s.formulation.kinematics}); {len(s.bcs)} conditions on {len(s.regions)} regions")
+          f"({s.formulation.kinematics}); {len(s.bcs)} mechanical"
+          + (f" and {len(s.thermal.bcs)} thermal" if s.thermal else "") + f" conditions on {len(s.regions)} regions")
     return 0
 
 

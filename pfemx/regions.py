@@ -9,7 +9,20 @@ from .geometry import Body
 from .scene import SceneError
 from .scene.schema import AXES, Region
 
-__all__ = ["locate_region_facets", "region_marker"]
+__all__ = ["locate_region_facets", "region_marker", "tag_facets"]
+
+
+def tag_facets(m: mesh.Mesh, groups: list[tuple[np.ndarray, int]]) -> mesh.MeshTags:
+    """Facet meshtags from ``(facets, tag)`` groups; a facet in two groups keeps the first tag."""
+    fdim = m.topology.dim - 1
+    if groups:
+        f_all = np.concatenate([f for f, _ in groups])
+        t_all = np.concatenate([np.full(len(f), t, dtype=np.int32) for f, t in groups])
+    else:
+        f_all, t_all = np.empty(0, np.int32), np.empty(0, np.int32)
+    order = np.argsort(f_all, kind="stable")
+    uf, first = np.unique(f_all[order], return_index=True)
+    return mesh.meshtags(m, fdim, uf.astype(np.int32), t_all[order][first])
 
 
 def region_marker(r: Region):

@@ -309,7 +309,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             if progress and comm.rank == 0:
                 log.info(f"step {step:4d}  t = {t_new:.6g}  dt = {dt:.3g}  newton {res.iterations:2d}  "
                          f"|R| = {row['residual']:.2e}")
-    except StepFailure as err:
+    except (StepFailure, FloatingPointError) as err:  # FloatingPointError: the heat equation failed
         status, message = "failed", str(err)
         if progress and comm.rank == 0:
             log.error(f"pfemx: run stopped: {message}")
@@ -327,8 +327,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "cutbacks": control.total_cutbacks, "newton_iterations": total_newton,
         "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
         "effects": list(scene.effects), "spaces": sorted(k for k, v in registry.items() if hasattr(v, "mesh")),
-        "fields": ["u"] + ([mech.scalar_name] if mech.scalar_name else []),
-        "history_fields": [n for n in ("b_n", "J_n") if n in registry],
+        "fields": ["u"] + ([mech.scalar_name] if mech.scalar_name else []) + (["theta"] if thermal else []),
+        "history_fields": [n for n in ("b_n", "J_n") if n in registry] + (["ep"] if plastic else []),
         "forms": forms_built, "cells": n_cells, "particles": n_particles, "initial_volume": initial_volume, "dofs": n_dofs, "ranks": comm.size,
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},

@@ -57,3 +57,25 @@ def test_demo_two_ranks_equal_serial(tmp_path):
     for row in mod.run_demo(None, (4, 8)):
         assert parallel[(row["formulation"], row["n"])] == pytest.approx(row["tip_uy"], rel=1e-8)
     assert (tmp_path / "np2" / "cook_tip.png").stat().st_size > 10_000
+
+
+def test_necking_two_ranks_equal_serial(tmp_path):
+    """Plasticity (return map per rank) and the heat equation in parallel: the coarse necking
+    curve under mpiexec -n 2 equals the serial one."""
+    demo = ROOT / "demos" / "necking" / "run_necking.py"
+    args = [str(demo), "--divisions", "4,2,10", "--formulations", "u-p"]
+    run_mpi(2, [*args, "--out", str(tmp_path / "np2")])
+    import subprocess
+    import sys
+
+    subprocess.run([sys.executable, *args, "--out", str(tmp_path / "np1")], check=True, capture_output=True)
+    import csv
+
+    def curves(p):
+        with open(p / "necking_curves.csv") as fh:
+            return np.array([[float(r[k]) for k in ("elongation_mm", "force_N", "dT_max_K", "ep_max")]
+                             for r in csv.DictReader(fh)])
+
+    a, b = curves(tmp_path / "np1"), curves(tmp_path / "np2")
+    assert a.shape == b.shape and a.shape[0] >= 100
+    np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-8)

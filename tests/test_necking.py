@@ -46,6 +46,8 @@ def test_temperature_rises(coarse):
     assert dT[-1] > 30.0
     plastic = coarse["ep"] > 0.02
     assert np.all(np.diff(dT[plastic]) > -1e-9)  # grows once plastic flow dominates
+    # thermoelastic cooling in the elastic first step (≈ −αθ₀σ/ρc ≈ −0.3 K; the ends stay at θ₀)
+    assert -0.5 < coarse["history"]["theta_min"][0] - 293.15 < -0.1
 
 
 def test_newton_iteration_count(coarse):

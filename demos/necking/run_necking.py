@@ -41,24 +41,32 @@ PUBLISHED = [
 ]
 
 
-def run_case(formulation: str, divisions=(10, 4, 50), out: Path | None = None, progress=False) -> dict:
-    """One necking run; returns the curves (full-bar force [N] vs elongation [mm]) and t = 6 s results."""
+def run_case(formulation: str, divisions=(10, 4, 50), out: Path | None = None, progress=False,
+             imperfection: float = 0.015) -> dict:
+    """One necking run; returns the curves (full-bar force [N] vs elongation [mm]) and t = 6 s results.
+
+    ``imperfection``: relative width reduction at mid-length (cosine taper to zero at the ends).
+    """
     from mpi4py import MPI
 
     scene = pfemx.load_scene(HERE / "necking.toml").replace(**{
         "formulation.type": formulation, "geometry.divisions": list(divisions),
-        "output.fields": out is not None})
+        "output.fields": out is not None,
+        "geometry.transform": [f"x*(1 - {imperfection / 2!r}*(1 + cos(pi*z/26)))", "y", "z"]})
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     h = r.history
-    width0, width_mid = 7.88, 7.88 + h["neck_ux"]  # half width at mid-length [mm]
+    width0 = 8.0 * (1 - imperfection)  # initial half width at mid-length [mm]
+    width_mid = width0 + h["neck_ux"]
     return {
         "formulation": formulation, "divisions": tuple(divisions), "status": r.summary["status"],
         "cells": r.summary["cells"], "dofs": r.summary["dofs"], "steps": r.summary["steps"],
         "cutbacks": r.summary["cutbacks"], "max_newton": int(h["newton_iterations"].max()),
-        "elongation": 2 * h["time"] * 1.0, "force": 4 * h["R_end_z"],
-        "dT": h["theta_max"] - THETA0, "sigma1": h["sigma1_max"], "ep": h["ep_max"],
+        # the curves start at the unloaded state (0, 0)
+        "elongation": np.r_[0.0, 2 * h["time"] * 1.0], "force": np.r_[0.0, 4 * h["R_end_z"]],
+        "dT": np.r_[0.0, h["theta_max"] - THETA0], "sigma1": np.r_[0.0, h["sigma1_max"]],
+        "ep": np.r_[0.0, h["ep_max"]],
         "neck_contraction": 1 - width_mid / width0, "wall_s": wall, "history": h, "rows": r.rows,
     }
 # -
@@ -122,11 +130,12 @@ if __name__ == "__main__":
     p.add_argument("--divisions", default="10,4,50")
     p.add_argument("--formulations", default="u-p,u-phi")
     p.add_argument("--fields", action="store_true", help="also write fields.pvd per formulation")
+    p.add_argument("--imperfection", type=float, default=0.015, help="relative width reduction at mid-length")
     a = p.parse_args()
     div = tuple(int(v) for v in a.divisions.split(","))
     out = Path(a.out)
-    results = [run_case(f, div, out / f if a.fields else None, progress=MPI.COMM_WORLD.rank == 0)
-               for f in a.formulations.split(",")]
+    results = [run_case(f, div, out / f if a.fields else None, progress=MPI.COMM_WORLD.rank == 0,
+                        imperfection=a.imperfection) for f in a.formulations.split(",")]
     if MPI.COMM_WORLD.rank == 0:
         print(write_outputs(results, out))
         for r in results:

@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import ufl
 
-from .._dolfinx import PETSc, fem, mesh
+from .._dolfinx import PETSc, fem
 from ..forms import loads
+from ..regions import tag_facets
 
 __all__ = ["SurfaceLoads"]
 
@@ -23,19 +24,8 @@ class SurfaceLoads:
         m = mech.mesh
         s = mech.scene
         items = [bc for bc in s.bcs if bc.type in ("traction", "pressure")]
-        fdim = m.topology.dim - 1
-        facets, tags = [], []
         self.terms = []
-        for k, bc in enumerate(items, start=1):
-            f = mech.facets[bc.region]
-            facets.append(f)
-            tags.append(np.full(len(f), k, dtype=np.int32))
-        allf = np.concatenate(facets) if facets else np.empty(0, np.int32)
-        allt = np.concatenate(tags) if tags else np.empty(0, np.int32)
-        order = np.argsort(allf, kind="stable")
-        # a facet in two loaded regions keeps one tag: regions of one load type should not overlap
-        uf, first = np.unique(allf[order], return_index=True)
-        mt = mesh.meshtags(m, fdim, uf, allt[order][first])
+        mt = tag_facets(m, [(mech.facets[bc.region], k) for k, bc in enumerate(items, start=1)])
         self.ds = ufl.Measure("ds", domain=m, subdomain_data=mt, metadata={"quadrature_degree": 2})
         for k, bc in enumerate(items, start=1):
             if bc.type == "traction":

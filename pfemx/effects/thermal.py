@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 import ufl
 
-from .._dolfinx import MPI, PETSc, fem, mesh
+from .._dolfinx import MPI, PETSc, fem
+from ..regions import tag_facets
 from ..scene.schema import Solver
 from ..solver import StepSolver
 
@@ -57,7 +58,7 @@ class Thermal:
              - self.source * w * dx1)
         fdim = m.topology.dim - 1
         self._dirichlet, self._fluxes, bcs = [], [], []
-        flux_facets, flux_tags = [], []
+        flux_groups = []
         for i, bc in enumerate(th.bcs):
             facets = mech.facets[bc.region]
             if bc.type == "temperature":
@@ -67,15 +68,10 @@ class Thermal:
                 self._dirichlet.append((g, bc.value))
             else:
                 c = fem.Constant(m, PETSc.ScalarType(0.0))
-                flux_facets.append(facets)
-                flux_tags.append(np.full(len(facets), i + 1, dtype=np.int32))
+                flux_groups.append((facets, i + 1))
                 self._fluxes.append((c, bc.value, i + 1))
         if self._fluxes:
-            f_all = np.concatenate(flux_facets)
-            t_all = np.concatenate(flux_tags)
-            order = np.argsort(f_all, kind="stable")
-            uf, first = np.unique(f_all[order], return_index=True)
-            ds = ufl.Measure("ds", domain=m, subdomain_data=mesh.meshtags(m, fdim, uf, t_all[order][first]),
+            ds = ufl.Measure("ds", domain=m, subdomain_data=tag_facets(m, flux_groups),
                              metadata={"quadrature_degree": 1})
             for c, _fn, tag in self._fluxes:
                 R += c * w * ds(tag)

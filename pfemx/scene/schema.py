@@ -537,7 +537,7 @@ def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
         r.fail(f"{key}.hardening", "J2 plasticity is implemented for formulation.kinematics = 'finite' only")
     p = {k: r.number(d, key, k) for k in required}
     p |= {k: r.number(d, key, k, v) for k, v in optional.items()}
-    positive = {"sigma_y", "K_inf", "A", "eps_dot_0", "theta_melt", "m", "n"}
+    positive = {"sigma_y", "K_inf", "A", "eps_dot_0", "theta_melt", "m", "n", "theta_ref"}
     for k in positive & set(p):
         if p[k] <= 0:
             r.fail(f"{key}.{k}", f"must be > 0, got {p[k]}")
@@ -577,6 +577,8 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
         r.table(b, bkey, {"region", "type", "value"}, {"region", "type", "value"})
         if not isinstance(b["region"], str) or b["region"] not in regions:
             r.fail(f"{bkey}.region", f"unknown region {b['region']!r}; defined regions: {sorted(regions)}")
+        if regions[b["region"]].kind == "point":
+            r.fail(f"{bkey}.region", f"a thermal condition acts on a surface; region '{b['region']}' is a point")
         kind = r.choice(b, bkey, "type", ("temperature", "flux"))
         bcs.append(ThermalBC(b["region"], kind, r.function(b["value"], f"{bkey}.value", allow_space=False)))
     return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs))
