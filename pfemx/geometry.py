@@ -73,7 +73,9 @@ def _create(comm: MPI.Comm, g: Geometry, base_dir: str) -> Body:
             if g.type == "cylinder":
                 d = [0.0, 0.0, 0.0]
                 d[AXES[g.axis]] = g.length
-                vol = gmsh.model.occ.addCylinder(0, 0, 0, *d, g.radius)
+                # a sector starts on the first axis after the cylinder's (x for axis z): with 90° the
+                # quarter model lies in x ≥ 0, y ≥ 0 and has symmetry planes x = 0 and y = 0
+                vol = gmsh.model.occ.addCylinder(0, 0, 0, *d, g.radius, angle=np.deg2rad(g.sector))
                 gmsh.model.occ.synchronize()
                 gmsh.model.addPhysicalGroup(3, [vol], 1, "body")
             else:

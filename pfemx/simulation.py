@@ -23,6 +23,8 @@ import ufl
 from . import __version__
 from ._dolfinx import MPI, PETSc, fem, petsc
 from .effects import Mechanics, SurfaceLoads
+from .effects.contact import Walls
+from .effects.dynamics import Newmark
 from .effects.plasticity import J2Plasticity
 from .effects.thermal import Thermal
 from .forms.kinematics import volumetric_kirchhoff
@@ -142,11 +144,22 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         if plastic is not None:
             plastic.theta_cell = thermal.theta_cell
     loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
-    F = mech.residual() + (loads.residual() if loads is not None else 0)
+    dynamics = None
+    if "dynamics" in scene.effects:
+        dynamics = mech.dynamics = Newmark(mech, registry)
+    walls = Walls(mech, registry) if "contact" in scene.effects else None
+    F = mech.residual()
+    for effect in (loads, dynamics, walls):
+        if effect is not None:
+            F = F + effect.residual()
     J = ufl.derivative(F, mech.w)
     forms_built = ["residual", "jacobian"] + (["surface_loads"] if loads is not None else [])
     if thermal is not None:
         forms_built += ["heat_residual", "heat_jacobian"]
+    if dynamics is not None:
+        forms_built += ["mass", "kinetic_energy"]
+    if walls is not None:
+        forms_built += ["contact"]
     phases = PHASES + (("thermal",) if thermal is not None else ())
     timers = dict.fromkeys(phases, 0.0)
 
@@ -202,7 +215,10 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
     columns += list(probes.values())
     columns += ["strain_energy", "volume", "sigma1_max", "von_mises_max"]
-    columns += (["ep_max"] if plastic is not None else []) + (["theta_min", "theta_max", "heat_content"] if thermal else [])
+    columns += (["ep_max", "plastic_work"] if plastic is not None else [])
+    columns += ["theta_min", "theta_max", "heat_content"] if thermal else []
+    columns += ["kinetic_energy"] if dynamics is not None else []
+    columns += [f"F_{w.name}" for w in scene.walls] + (["penetration_max"] if walls is not None else [])
     columns += [f"t_{p}" for p in phases] + ["t_step"]
     history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
     series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
@@ -245,6 +261,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     control = StepControl(scene.time)
     status, message = "completed", ""
     step, dt_prev, total_newton = 0, None, 0
+    plastic_work = 0.0
     if series is not None:
         S0 = cell_stress()
         write_fields(0, control.t, S0, stress_measures(S0)[1])
@@ -281,8 +298,10 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                    "residual": float(res.residuals[-1]) if res.residuals.size else 0.0,
                    "cutbacks": control.consecutive_cutbacks}
             row.update(reactions())
+            if walls is not None:
+                row.update(walls.forces())
             t0 = time.perf_counter()
-            mech.commit()
+            mech.commit(dt)
             timers["constitutive"] += time.perf_counter() - t0
             if thermal is not None:  # isothermal split: heat conduction on the configuration reached
                 J_old = mech.J_n_old[thermal.cell_dofs]
@@ -290,6 +309,13 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             control.accept(dt, res.iterations)
             dt_prev = dt
             row.update(probes.values())
+            if plastic is not None:
+                plastic_work += plastic.step_work()
+                row["plastic_work"] = plastic_work
+            if dynamics is not None:
+                row["kinetic_energy"] = dynamics.kinetic_energy()
+            if walls is not None:
+                row["penetration_max"] = walls.penetration()
             S_cells = cell_stress()
             measures, vm_cells = stress_measures(S_cells)
             row.update(measures)

@@ -191,7 +191,7 @@ BAD = [
      "time", "section is required but missing", None),
     ("unknown-section",
      append("[materials]\nE = 1.0\n"),
-     "materials", r"unknown section; expected one of \['bc', 'formulation', 'geometry'", "[materials]"),
+     "materials", r"unknown section; expected one of \['bc', 'contact', 'dynamics', 'formulation', 'geometry'", "[materials]"),
     ("unknown-top-level-key",
      sub('title = "bar"', 'titel = "bar"'),
      "titel", "unknown section", 'titel = "bar"'),
@@ -372,7 +372,7 @@ def test_bad_scene_names_key_line_and_expectation(edit, key, expected, where):
     check_bad(edit(BASE), key, expected, where)
 
 
-RESERVED = [("dynamics", "Newmark dynamics"), ("contact", "rigid tools and contact"), ("remesh", "PFEM remeshing")]
+RESERVED = [("remesh", "PFEM remeshing")]
 
 
 @pytest.mark.parametrize(("section", "what"), RESERVED, ids=[s for s, _ in RESERVED])
@@ -384,8 +384,8 @@ def test_reserved_section_is_refused(section, what):
 
 
 def test_reserved_section_refused_in_a_dict_scene():
-    raw = {"dynamics": {"beta": 0.25}}
-    with pytest.raises(SceneError, match=r"^scene key 'dynamics': declares Newmark dynamics, which this version"):
+    raw = {"remesh": {"interval": 1}}
+    with pytest.raises(SceneError, match=r"^scene key 'remesh': declares PFEM remeshing, which this version"):
         scene_from_dict(raw)
 
 

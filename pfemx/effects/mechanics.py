@@ -82,6 +82,7 @@ class Mechanics:
 
         self.tau_dev = elastic_deviator(self.mu)  # replaced by J2 plasticity when declared
         self.plasticity = None
+        self.dynamics = None
         self.tau_vol = volumetric_kirchhoff(self.kappa)  # gains −3ακΔθ when thermal is declared
         self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
         self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
@@ -190,13 +191,19 @@ class Mechanics:
         over the body as the linearized response instead of shearing the boundary layer of
         elements alone — which is what makes a large first step converge.
         """
-        du = self.du_prev * (dt / dt_prev) if (self.scene.solver.predictor == "previous" and dt_prev) else 0.0
+        if self.dynamics is not None:  # constant-acceleration guess Δt v + ½Δt² a
+            du = self.dynamics.predictor(dt) if self.scene.solver.predictor == "previous" else 0.0
+        else:
+            du = self.du_prev * (dt / dt_prev) if (self.scene.solver.predictor == "previous" and dt_prev) else 0.0
         self.w.x.array[self.u_map] = du
         self.w.x.scatter_forward()
 
-    def commit(self):
-        """Accept the step: update history (bₙ, Jₙ), total displacement, and move the particles."""
+    def commit(self, dt: float | None = None):
+        """Accept the step: update history (bₙ, Jₙ), v and a (dynamics), total displacement, and
+        move the particles."""
         du = self.w.x.array[self.u_map].copy()
+        if self.dynamics is not None:
+            self.dynamics.commit(du, dt)
         if self.kinematics == "finite":
             if not hasattr(self, "_history_update"):  # compiled once per mesh
                 f = ufl.Identity(3) + ufl.grad(self.split(self.w)[0])

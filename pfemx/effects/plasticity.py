@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import ufl
 
-from .._dolfinx import fem
+from .._dolfinx import MPI, fem
 from ..forms.kinematics import dev, isochoric, left_cauchy_green, step_gradient
 from ..materials.hardening import hardening_law
 from ..materials.j2 import radial_return
@@ -41,6 +41,9 @@ class J2Plasticity:
         self.dt = 1.0
         self.theta_cell = None  # DG0 temperature (set by the thermal effect), else θ_ref
         self.work = np.zeros(self.ncell)  # plastic work of the last committed step per V₀ [MPa]
+        self.work_fn = fem.Function(Q0, name="plastic_work")
+        # ∫ W dV₀ on the committed configuration (mesh moved, Jₙ updated): [N·mm]
+        self.work_form = fem.form(self.work_fn / mech.J_n * mech.dx1)
         du, _ = mech.split(mech.w)
         f = step_gradient(du)
         J = ufl.det(f) * mech.J_n
@@ -90,7 +93,12 @@ class J2Plasticity:
         self.mech.b_n.x.array.reshape(-1, 9)[dofs] = b.reshape(-1, 9)
         self.f["ep_n"].x.array[self.cell_dofs] = rm.ep
         self.work = rm.work
+        self.work_fn.x.array[self.cell_dofs] = rm.work
         self.last = rm
+
+    def step_work(self) -> float:
+        """Plastic work of the last committed step over the body, ∫ ΔWᵖ dV₀ [N·mm] (all ranks)."""
+        return float(self.mech.mesh.comm.allreduce(fem.assemble_scalar(self.work_form), op=MPI.SUM))
 
     def ep_cells(self) -> np.ndarray:
         """ēᵖ per local cell."""

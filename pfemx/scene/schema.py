@@ -24,11 +24,9 @@ __all__ = [
 ]
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
-PLANNED_SECTIONS = {
-    "dynamics": "Newmark dynamics", "contact": "rigid tools and contact", "remesh": "PFEM remeshing",
-}
+PLANNED_SECTIONS = {"remesh": "PFEM remeshing"}
 TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output",
-            "plasticity", "thermal"}
+            "plasticity", "thermal", "dynamics", "contact"}
 
 #: hardening law → (required keys, optional keys with defaults); units in docs/scenes.md
 HARDENING = {
@@ -53,6 +51,7 @@ class Geometry:
     length: float = 0.0
     axis: str = "z"
     size: float = 0.0
+    sector: float = 360.0
     file: str | None = None
     transform: tuple[ScalarFunction, ScalarFunction, ScalarFunction] | None = None
 
@@ -143,6 +142,28 @@ class Thermal:
 
 
 @dataclass(frozen=True)
+class Dynamics:
+    """Implicit Newmark-β (β, γ; default average acceleration); initial velocity [mm/s] per axis."""
+
+    beta: float = 0.25
+    gamma: float = 0.5
+    initial_velocity: tuple[ScalarFunction, ScalarFunction, ScalarFunction] | None = None
+
+
+@dataclass(frozen=True)
+class Wall:
+    """Rigid frictionless plane: the body stays on the side n·(x − point) ≥ 0; penalty κ [N/mm³]
+    (``None``: ``penalty_factor`` × E / h_min of the initial mesh)."""
+
+    name: str
+    point: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    penalty: float | None = None
+    penalty_factor: float = 1000.0
+    region: str | None = None
+
+
+@dataclass(frozen=True)
 class BoundaryCondition:
     """One condition on one region. ``type``: displacement | velocity | symmetry | traction | pressure.
 
@@ -211,6 +232,8 @@ class Scene:
     output: Output
     plasticity: Plasticity | None = None
     thermal: Thermal | None = None
+    dynamics: Dynamics | None = None
+    walls: tuple[Wall, ...] = ()
     raw: dict = field(compare=False, repr=False, default_factory=dict)
     source: str | None = field(compare=False, default=None)
     base_dir: str = field(compare=False, default=".")
@@ -223,6 +246,10 @@ class Scene:
             eff.append("plasticity")
         if self.thermal is not None:
             eff.append("thermal")
+        if self.dynamics is not None:
+            eff.append("dynamics")
+        if self.walls:
+            eff.append("contact")
         if any(bc.type in ("traction", "pressure") for bc in self.bcs):
             eff.append("surface_loads")
         return tuple(eff)
@@ -327,7 +354,7 @@ class _Reader:
 def _geometry(r: _Reader, d: dict) -> Geometry:
     key = "geometry"
     kind = r.choice(r.table(d, key, {"type", "lower", "upper", "divisions", "corners", "radius",
-                                     "length", "axis", "size", "file", "transform"}, {"type"}),
+                                     "length", "axis", "size", "sector", "file", "transform"}, {"type"}),
                     key, "type", ("box", "mapped_box", "cylinder", "gmsh"))
     g = _geometry_kind(r, d, key, kind)
     if "transform" in d:
@@ -355,10 +382,13 @@ def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
         corners = tuple(r.vector(p, f"{key}.corners") for p in c)
         return Geometry(kind, divisions=divisions, corners=corners)
     if kind == "cylinder":
+        sector = r.number(d, key, "sector", 360.0, positive=True)
+        if sector > 360.0:
+            r.fail(f"{key}.sector", f"the angle of the cylinder sector is at most 360 degrees, got {sector}")
         return Geometry(kind, radius=r.number(d, key, "radius", positive=True),
                         length=r.number(d, key, "length", positive=True),
                         axis=r.choice(d, key, "axis", tuple(AXES), "z"),
-                        size=r.number(d, key, "size", positive=True))
+                        size=r.number(d, key, "size", positive=True), sector=sector)
     f = d.get("file")
     if not isinstance(f, str) or not f.endswith((".geo", ".msh")):
         r.fail(f"{key}.file", f"expected a path to a .geo or .msh file, got {f!r}")
@@ -584,6 +614,55 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
     return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs))
 
 
+def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
+    key = "dynamics"
+    r.table(d, key, {"beta", "gamma", "initial_velocity"})
+    if material.density is None:
+        r.fail("material.density", "is required when [dynamics] is declared (the mass matrix)")
+    beta = r.number(d, key, "beta", 0.25, positive=True)
+    gamma = r.number(d, key, "gamma", 0.5, positive=True)
+    if gamma < 0.5 or beta < 0.25 * (0.5 + gamma) ** 2 - 1e-12:
+        r.fail(f"{key}.beta", f"Newmark with beta = {beta}, gamma = {gamma} is not unconditionally stable: "
+               "need gamma >= 0.5 and beta >= (0.5 + gamma)^2 / 4")
+    v0 = None
+    if "initial_velocity" in d:
+        v = d["initial_velocity"]
+        if not isinstance(v, list) or len(v) != 3:
+            r.fail(f"{key}.initial_velocity", f"expected [vx, vy, vz] (numbers or formulas in x, y, z) [mm/s], got {v!r}")
+        v0 = tuple(r.function(c, f"{key}.initial_velocity", allow_space=True) for c in v)
+    return Dynamics(beta, gamma, v0)
+
+
+def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[Wall, ...]:
+    key = "contact"
+    r.table(d, key, {"wall"}, {"wall"})
+    walls_raw = d["wall"]
+    if not isinstance(walls_raw, list) or not walls_raw:
+        r.fail(f"{key}.wall", "expected an array of tables [[contact.wall]]")
+    walls = []
+    for i, w in enumerate(walls_raw):
+        wkey = f"{key}.wall[{i}]"
+        r.table(w, wkey, {"name", "point", "normal", "penalty", "penalty_factor", "region"}, {"point", "normal"})
+        name = w.get("name", f"wall{i}")
+        if not isinstance(name, str) or not name.isidentifier():
+            r.fail(f"{wkey}.name", f"expected a name made of letters, digits and _, got {name!r}")
+        normal = r.vector(w["normal"], f"{wkey}.normal")
+        if sum(c * c for c in normal) < 1e-24:
+            r.fail(f"{wkey}.normal", "must not be the zero vector")
+        region = w.get("region")
+        if region is not None and region not in regions:
+            r.fail(f"{wkey}.region", f"unknown region {region!r}; defined regions: {sorted(regions)}")
+        penalty = r.number(w, wkey, "penalty", -1.0)
+        if "penalty" in w and penalty <= 0:
+            r.fail(f"{wkey}.penalty", f"must be > 0 [N/mm^3], got {penalty}")
+        walls.append(Wall(name, r.vector(w["point"], f"{wkey}.point"), normal,
+                          penalty if penalty > 0 else None,
+                          r.number(w, wkey, "penalty_factor", 1000.0, positive=True), region))
+    if len({w.name for w in walls}) != len(walls):
+        r.fail(f"{key}.wall", "wall names must be distinct")
+    return tuple(walls)
+
+
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
                     base_dir: str = ".") -> Scene:
     """Validate a scene given as a (TOML-shaped) dict; raises :class:`SceneError` on the first fault."""
@@ -614,5 +693,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     output = _output(r, raw.get("output", {}), regions)
     plasticity = _plasticity(r, raw["plasticity"], formulation) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
+    dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
+    walls = _contact(r, raw["contact"], regions) if "contact" in raw else ()
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
-                 plasticity, thermal, raw=copy.deepcopy(raw), source=source, base_dir=base_dir)
+                 plasticity, thermal, dynamics, walls, raw=copy.deepcopy(raw), source=source, base_dir=base_dir)

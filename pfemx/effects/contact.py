@@ -1,0 +1,96 @@
+"""Contact effect: rigid frictionless planes by penalty (seed eqs. 36–37 for a plane tool face).
+
+For a wall through point c with unit normal n (the body stays on the side n·(x − c) ≥ 0),
+the normal gap of a boundary particle at the end of the step is g_N = n·(xₙ + Δu − c)
+(eq. 36) and the contact pressure κ⟨−g_N⟩ (eq. 37) acts along +n:
+
+    R_c = −∫_Γ κ ⟨−g_N⟩ n·η dA
+
+integrated with the vertex rule on each boundary facet, so the constraint acts particle by
+particle, as in the seed, and the tangent (from ``ufl.derivative``) is exact. The default
+penalty is κ = ``penalty_factor`` · E / h_min [N/mm³] (seed eq. 41 with the contributory area
+folded into the facet integral), so penetration at a pressure p is p·h_min/(1000 E).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+
+from .._dolfinx import MPI, PETSc, fem, mesh
+from ..regions import tag_facets
+
+__all__ = ["Walls"]
+
+
+def _min_edge(m: mesh.Mesh) -> float:
+    """Shortest edge of the mesh [mm] (all ranks)."""
+    m.topology.create_connectivity(1, 0)
+    e2v = m.topology.connectivity(1, 0).array.reshape(-1, 2)
+    x = m.geometry.x
+    # edge vertices → geometry nodes (P1 geometry: the vertex-to-node map is the identity up to a permutation)
+    c2v = m.topology.connectivity(m.topology.dim, 0).array.reshape(-1, 4)
+    g = m.geometry.dofmaps[0]
+    v2g = np.empty(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=np.int32)
+    v2g[c2v.ravel()] = g.ravel()
+    lengths = np.linalg.norm(x[v2g[e2v[:, 0]]] - x[v2g[e2v[:, 1]]], axis=1)
+    return float(m.comm.allreduce(lengths.min() if lengths.size else np.inf, op=MPI.MIN))
+
+
+class Walls:
+    """Penalty terms of every declared wall; ``forces()`` gives each wall's normal force [N]."""
+
+    def __init__(self, mech, registry: dict):
+        self.mech = mech
+        m = mech.mesh
+        m.topology.create_connectivity(m.topology.dim, 0)
+        fdim = m.topology.dim - 1
+        m.topology.create_connectivity(fdim, m.topology.dim)
+        all_facets = mesh.exterior_facet_indices(m.topology)
+        groups = []
+        for k, w in enumerate(mech.scene.walls, start=1):
+            facets = mech.facets[w.region] if w.region is not None else all_facets
+            groups.append((facets, k))
+        self.h_min = _min_edge(m)
+        E = mech.scene.material.E
+        self.ds = ufl.Measure("ds", domain=m, subdomain_data=tag_facets(m, groups),
+                              metadata={"quadrature_degree": 1, "quadrature_rule": "vertex"})
+        x = ufl.SpatialCoordinate(m)
+        du, _ = mech.split(mech.w)
+        self.terms = []
+        for k, w in enumerate(mech.scene.walls, start=1):
+            n = np.asarray(w.normal) / np.linalg.norm(w.normal)
+            kappa = w.penalty if w.penalty is not None else w.penalty_factor * E / self.h_min
+            nc = fem.Constant(m, n.astype(PETSc.ScalarType))
+            c = fem.Constant(m, np.asarray(w.point, dtype=PETSc.ScalarType))
+            kc = fem.Constant(m, PETSc.ScalarType(kappa))
+            gap = ufl.dot(nc, x + du - c)
+            pressure = kc * ufl.max_value(-gap, 0.0)
+            self.terms.append((w, nc, pressure, k, kappa))
+        self._force_forms = [fem.form(p * self.ds(k)) for _w, _n, p, k, _ in self.terms]
+        self._gap_expr = None
+        registry["contact_walls"] = len(self.terms)
+
+    def residual(self):
+        """Σ −∫ κ⟨−g_N⟩ n·η dA over the walls."""
+        v, _ = self.mech.split(ufl.TestFunction(self.mech.W))
+        R = 0
+        for _w, n, pressure, k, _kappa in self.terms:
+            R += -pressure * ufl.dot(n, v) * self.ds(k)
+        return R
+
+    def forces(self) -> dict[str, float]:
+        """Normal contact force of each wall at the converged state [N] (call before the commit)."""
+        comm = self.mech.mesh.comm
+        return {f"F_{w.name}": float(comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM))
+                for (w, *_), f in zip(self.terms, self._force_forms)}
+
+    def penetration(self) -> float:
+        """Largest penetration of any particle into any wall [mm] (call after the commit)."""
+        x = self.mech.mesh.geometry.x
+        pen = 0.0
+        for w, *_ in self.terms:
+            n = np.asarray(w.normal) / np.linalg.norm(w.normal)
+            g = (x - np.asarray(w.point)) @ n
+            pen = max(pen, float(-g.min()) if g.size else 0.0)
+        return float(self.mech.mesh.comm.allreduce(pen, op=MPI.MAX))

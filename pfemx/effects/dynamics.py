@@ -1,0 +1,70 @@
+"""Dynamics effect: implicit Newmark-β time integration with a consistent mass matrix.
+
+Built only when a scene declares ``[dynamics]``; a quasi-static scene has no mass term.
+On the mesh of the last converged state (updated Lagrangian), with ρ₀ dV₀ = (ρ₀/Jₙ) dVₙ:
+
+    ∫_{Vₙ} (ρ₀/Jₙ) aₙ₊₁ · η dVₙ + internal − external = 0,
+    aₙ₊₁ = (Δu − Δt vₙ − Δt² (½ − β) aₙ) / (β Δt²),
+    vₙ₊₁ = vₙ + Δt ((1 − γ) aₙ + γ aₙ₊₁)
+
+(β = ¼, γ = ½: the average-acceleration rule, unconditionally stable and energy-conserving
+for linear elasticity). v and a are P1 fields carried by the particles. The mass term uses
+two quadrature points per P1×P1 product (consistent mass). Units: ρ₀ in N·s²/mm⁴, v in mm/s,
+a in mm/s², kinetic energy in N·mm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+
+from .._dolfinx import MPI, PETSc, fem
+
+__all__ = ["Newmark"]
+
+
+class Newmark:
+    """Velocity and acceleration fields, the inertia residual and the Newmark update."""
+
+    def __init__(self, mech, registry: dict):
+        self.mech = mech
+        d = mech.scene.dynamics
+        m = mech.mesh
+        self.beta, self.gamma = d.beta, d.gamma
+        self.v = fem.Function(mech.Vu, name="v")
+        self.a = fem.Function(mech.Vu, name="a")
+        registry["velocity"], registry["acceleration"] = mech.Vu, mech.Vu
+        if d.initial_velocity is not None:
+            fns = d.initial_velocity
+            self.v.interpolate(lambda x: np.vstack([fn(0.0, x) for fn in fns]))
+        self.dt = fem.Constant(m, PETSc.ScalarType(1.0))
+        self.rho0 = fem.Constant(m, PETSc.ScalarType(mech.scene.material.density))
+        rho = self.rho0 / mech.J_n if mech.kinematics == "finite" else self.rho0
+        self.rho = rho
+        du, _ = mech.split(mech.w)
+        self.a_new = (du - self.dt * self.v - self.dt**2 * (0.5 - self.beta) * self.a) / (self.beta * self.dt**2)
+        self.kinetic_form = fem.form(0.5 * rho * ufl.dot(self.v, self.v) * mech.dx2)
+        registry["mass"] = 1
+
+    def residual(self):
+        """Inertia term ∫ ρ a·η dV (residual sign)."""
+        v_test, _ = self.mech.split(ufl.TestFunction(self.mech.W))
+        return self.rho * ufl.dot(self.a_new, v_test) * self.mech.dx2
+
+    def predictor(self, dt: float) -> np.ndarray:
+        """Δu guess at constant acceleration: Δt vₙ + ½ Δt² aₙ (Vu-ordered array)."""
+        return dt * self.v.x.array + 0.5 * dt**2 * self.a.x.array
+
+    def commit(self, du: np.ndarray, dt: float) -> None:
+        """Newmark update of a and v from the converged increment (call before the particles move:
+        v, a are nodal and move with them, so no interpolation is needed)."""
+        a_old = self.a.x.array.copy()
+        a_new = (du - dt * self.v.x.array - dt**2 * (0.5 - self.beta) * a_old) / (self.beta * dt**2)
+        self.v.x.array[:] += dt * ((1 - self.gamma) * a_old + self.gamma * a_new)
+        self.a.x.array[:] = a_new
+        self.v.x.scatter_forward()
+        self.a.x.scatter_forward()
+
+    def kinetic_energy(self) -> float:
+        """½ ∫ ρ₀ v·v dV₀ [N·mm] over all ranks (call after the commit)."""
+        return float(self.mech.mesh.comm.allreduce(fem.assemble_scalar(self.kinetic_form), op=MPI.SUM))
