@@ -9,7 +9,54 @@ from .geometry import Body
 from .scene import SceneError
 from .scene.schema import AXES, Region
 
-__all__ = ["locate_region_facets", "region_marker", "tag_facets"]
+__all__ = ["BoundaryTags", "locate_region_facets", "region_marker", "tag_facets"]
+
+
+class BoundaryTags:
+    """One facet meshtags for every boundary integral of a mesh (DOLFINx wants a single one per
+    integral type in a form), with overlapping groups allowed.
+
+    Effects ``request`` facet groups while they are built; each facet is tagged by the set of
+    groups it belongs to, and ``measure(group)`` integrates over every tag whose set contains the
+    group. Call ``measure`` only after all requests (the tags are frozen at the first call).
+    """
+
+    def __init__(self, m: mesh.Mesh):
+        self.mesh, self.groups, self._ds, self._ids = m, [], None, None
+
+    def request(self, facets: np.ndarray) -> int:
+        """Register a facet group; returns its group number."""
+        if self._ds is not None:
+            raise RuntimeError("BoundaryTags: all groups must be requested before the first measure")
+        self.groups.append(np.asarray(facets, dtype=np.int32))
+        return len(self.groups) - 1
+
+    def _freeze(self):
+        import ufl
+
+        n = len(self.groups)
+        if n > 62:
+            raise ValueError(f"at most 62 boundary groups per mesh, got {n}")
+        facets = np.concatenate(self.groups) if n else np.empty(0, np.int32)
+        bits = np.concatenate([np.full(len(f), 1 << g, dtype=np.int64) for g, f in enumerate(self.groups)]) \
+            if n else np.empty(0, np.int64)
+        uf, inv = np.unique(facets, return_inverse=True)
+        mask = np.zeros(len(uf), dtype=np.int64)
+        np.bitwise_or.at(mask, inv, bits)
+        # a tag per distinct set of groups, numbered the same on every rank (from the bit masks)
+        comm = self.mesh.comm
+        masks = np.array(sorted(set().union(*comm.allgather(set(np.unique(mask).tolist())))), dtype=np.int64)
+        tags = (np.searchsorted(masks, mask) + 1).astype(np.int32)
+        mt = mesh.meshtags(self.mesh, self.mesh.topology.dim - 1, uf.astype(np.int32), tags)
+        self._ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=mt)
+        self._ids = [tuple(int(i + 1) for i in np.flatnonzero((masks >> g) & 1)) for g in range(n)]
+
+    def measure(self, group: int, metadata: dict):
+        """``ds`` restricted to a group, with the given quadrature metadata."""
+        if self._ds is None:
+            self._freeze()
+        ids = self._ids[group]
+        return self._ds(ids if ids else (-1,), metadata=metadata)
 
 
 def tag_facets(m: mesh.Mesh, groups: list[tuple[np.ndarray, int]]) -> mesh.MeshTags:

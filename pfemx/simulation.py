@@ -136,6 +136,12 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     plastic = None
     if "plasticity" in scene.effects:
         plastic = mech.plasticity = J2Plasticity(mech, registry)
+    loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
+    dynamics = None
+    if "dynamics" in scene.effects:
+        dynamics = mech.dynamics = Newmark(mech, registry)
+    walls = Walls(mech, registry) if "contact" in scene.effects else None
+    # last: the heat equation builds its form at once, which freezes the shared boundary tags
     thermal = None
     if "thermal" in scene.effects:
         thermal = Thermal(mech, registry)
@@ -143,11 +149,6 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             mech.tau_vol = volumetric_kirchhoff(mech.kappa, thermal.thermal_pressure)
         if plastic is not None:
             plastic.theta_cell = thermal.theta_cell
-    loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
-    dynamics = None
-    if "dynamics" in scene.effects:
-        dynamics = mech.dynamics = Newmark(mech, registry)
-    walls = Walls(mech, registry) if "contact" in scene.effects else None
     F = mech.residual()
     for effect in (loads, dynamics, walls):
         if effect is not None:
@@ -201,6 +202,9 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         if plastic is not None:
             ep = plastic.ep_cells()
             out["ep_max"] = comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX)
+        if mech.J_n is not None:  # every element positively oriented: J > 0 (seed's promise 2)
+            Jc = mech.J_n.x.array[mech.J_n.function_space.dofmap.list[:ncell_local, 0]]
+            out["J_min"] = comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)
         if thermal is not None:
             out["theta_min"], out["theta_max"] = thermal.extremes()
             out["heat_content"] = thermal.heat_content()
@@ -215,6 +219,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
     columns += list(probes.values())
     columns += ["strain_energy", "volume", "sigma1_max", "von_mises_max"]
+    columns += ["J_min"] if mech.J_n is not None else []
     columns += (["ep_max", "plastic_work"] if plastic is not None else [])
     columns += ["theta_min", "theta_max", "heat_content"] if thermal else []
     columns += ["kinetic_energy"] if dynamics is not None else []
@@ -282,6 +287,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             backup = mech.w.x.array.copy()
             if plastic is not None:
                 plastic.dt = dt
+            if dynamics is not None:
+                dynamics.dt.value = dt
             mech.predict(dt, dt_prev)
             res = solver.solve()
             if not res.converged:
@@ -359,6 +366,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),
+        "initial_kinetic_energy": dynamics.initial_kinetic_energy if dynamics is not None else None,
+        "h_min": walls.h_min if walls is not None else None,
     }
     if out is not None and comm.rank == 0:
         tmp = out / "summary.json.tmp"

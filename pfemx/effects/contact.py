@@ -18,7 +18,6 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
-from ..regions import tag_facets
 
 __all__ = ["Walls"]
 
@@ -47,28 +46,25 @@ class Walls:
         fdim = m.topology.dim - 1
         m.topology.create_connectivity(fdim, m.topology.dim)
         all_facets = mesh.exterior_facet_indices(m.topology)
-        groups = []
-        for k, w in enumerate(mech.scene.walls, start=1):
-            facets = mech.facets[w.region] if w.region is not None else all_facets
-            groups.append((facets, k))
+        groups = [mech.boundary.request(mech.facets[w.region] if w.region is not None else all_facets)
+                  for w in mech.scene.walls]
         self.h_min = _min_edge(m)
         E = mech.scene.material.E
-        self.ds = ufl.Measure("ds", domain=m, subdomain_data=tag_facets(m, groups),
-                              metadata={"quadrature_degree": 1, "quadrature_rule": "vertex"})
         x = ufl.SpatialCoordinate(m)
         du, _ = mech.split(mech.w)
         self.terms = []
-        for k, w in enumerate(mech.scene.walls, start=1):
+        for k, w in zip(groups, mech.scene.walls):
             n = np.asarray(w.normal) / np.linalg.norm(w.normal)
             kappa = w.penalty if w.penalty is not None else w.penalty_factor * E / self.h_min
             nc = fem.Constant(m, n.astype(PETSc.ScalarType))
             c = fem.Constant(m, np.asarray(w.point, dtype=PETSc.ScalarType))
             kc = fem.Constant(m, PETSc.ScalarType(kappa))
-            gap = ufl.dot(nc, x + du - c)
+            # current position: the mesh follows the particles only under finite kinematics
+            pos = x + du if mech.kinematics == "finite" else x + mech.U + du
+            gap = ufl.dot(nc, pos - c)
             pressure = kc * ufl.max_value(-gap, 0.0)
             self.terms.append((w, nc, pressure, k, kappa))
-        self._force_forms = [fem.form(p * self.ds(k)) for _w, _n, p, k, _ in self.terms]
-        self._gap_expr = None
+        self._force_forms = None
         registry["contact_walls"] = len(self.terms)
 
     def residual(self):
@@ -76,18 +72,26 @@ class Walls:
         v, _ = self.mech.split(ufl.TestFunction(self.mech.W))
         R = 0
         for _w, n, pressure, k, _kappa in self.terms:
-            R += -pressure * ufl.dot(n, v) * self.ds(k)
+            R += -pressure * ufl.dot(n, v) * self._ds(k)
         return R
+
+    def _ds(self, group):
+        # vertex rule: the penalty acts particle by particle (seed §3)
+        return self.mech.boundary.measure(group, {"quadrature_degree": 1, "quadrature_rule": "vertex"})
 
     def forces(self) -> dict[str, float]:
         """Normal contact force of each wall at the converged state [N] (call before the commit)."""
         comm = self.mech.mesh.comm
+        if self._force_forms is None:
+            self._force_forms = [fem.form(p * self._ds(k)) for _w, _n, p, k, _ in self.terms]
         return {f"F_{w.name}": float(comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM))
                 for (w, *_), f in zip(self.terms, self._force_forms)}
 
     def penetration(self) -> float:
         """Largest penetration of any particle into any wall [mm] (call after the commit)."""
         x = self.mech.mesh.geometry.x
+        if self.mech.kinematics == "linear":
+            x = x + self.mech.nodal(self.mech.U.x.array, 3)
         pen = 0.0
         for w, *_ in self.terms:
             n = np.asarray(w.normal) / np.linalg.norm(w.normal)

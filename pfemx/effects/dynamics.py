@@ -37,6 +37,7 @@ class Newmark:
         if d.initial_velocity is not None:
             fns = d.initial_velocity
             self.v.interpolate(lambda x: np.vstack([fn(0.0, x) for fn in fns]))
+        self._consistent_initial_velocity()
         self.dt = fem.Constant(m, PETSc.ScalarType(1.0))
         self.rho0 = fem.Constant(m, PETSc.ScalarType(mech.scene.material.density))
         rho = self.rho0 / mech.J_n if mech.kinematics == "finite" else self.rho0
@@ -45,6 +46,26 @@ class Newmark:
         self.a_new = (du - self.dt * self.v - self.dt**2 * (0.5 - self.beta) * self.a) / (self.beta * self.dt**2)
         self.kinetic_form = fem.form(0.5 * rho * ufl.dot(self.v, self.v) * mech.dx2)
         registry["mass"] = 1
+        #: KE of the discrete initial state once v₀ agrees with the Dirichlet conditions [N·mm]
+        self.initial_kinetic_energy = self.kinetic_energy()
+
+    def _consistent_initial_velocity(self):
+        """Make v₀ agree with the Dirichlet conditions (e.g. an impact face held by the wall from
+        t = 0⁺): a prescribed-displacement dof starts at rest (the prescribed rate at t = 0 for a
+        velocity condition). Otherwise Newmark keeps a spurious ±v₀ oscillation on those dofs."""
+        mech = self.mech
+        inv = np.full(int(mech.u_map.max()) + 1, -1, dtype=np.int64)
+        inv[mech.u_map] = np.arange(len(mech.u_map))  # W dof → Vu (unrolled) dof
+        for bc, (_g, _i, fn, kind) in zip(mech.bcs, mech._bc_updates):
+            dofs = bc.dof_indices()[0]
+            local = inv[dofs[dofs < len(inv)]]
+            local = local[local >= 0]
+            if kind == "velocity":
+                x = self.v.function_space.tabulate_dof_coordinates()[local // 3].T
+                self.v.x.array[local] = fn(0.0, x)
+            else:
+                self.v.x.array[local] = 0.0
+        self.v.x.scatter_forward()
 
     def residual(self):
         """Inertia term ∫ ρ a·η dV (residual sign)."""

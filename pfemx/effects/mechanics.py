@@ -88,6 +88,9 @@ class Mechanics:
         self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
         self._geometry_map()
         self._build_bcs()
+        from ..regions import BoundaryTags
+
+        self.boundary = BoundaryTags(m)  # one facet tagging shared by every boundary integral
 
     # ---------------------------------------------------------------- weak form
     def split(self, w):
@@ -248,16 +251,32 @@ class Mechanics:
         return vals[g2s]
 
     def strain_energy(self):
-        """Stored energy ∫_{V₀} ψ dV₀ [N·mm] of the converged state (UFL form, Δu = 0)."""
+        """Stored energy ∫_{V₀} ψ dV₀ [N·mm] of the converged state (UFL form, Δu = 0).
+
+        The volumetric part is taken from the formulation's own volumetric field: U(φ) for u–φ,
+        U(J_p) with U'(J_p) = p for u–p (the compatible J of a mixed solution may oscillate from
+        element to element while p is smooth, and U(J) would then overstate the energy).
+        """
         from ..forms import kinematics as k
 
+        _du, s = self.split(self.w)
+        name = self.scalar_name
         if self.kinematics == "linear":
             eps = k.small_strain(self.U)
-            lmbda = self.kappa - 2 * self.mu / 3
-            return (0.5 * lmbda * ufl.tr(eps) ** 2 + self.mu * ufl.inner(eps, eps)) * self.dx1
+            dev_part = self.mu * ufl.inner(k.dev(eps), k.dev(eps)) * self.dx1
+            if name == "p":
+                return dev_part + 0.5 * s**2 / self.kappa * self.dx2
+            if name == "phi":
+                return dev_part + 0.5 * self.kappa * s**2 * self.dx2
+            return dev_part + 0.5 * self.kappa * ufl.tr(eps) ** 2 * self.dx1
         J = self.J_n
-        b_bar = k.isochoric(self.b_n, J)
-        return (k.W(b_bar, self.mu) + k.U(J, self.kappa)) / J * self.dx1
+        iso = k.W(k.isochoric(self.b_n, J), self.mu) / J * self.dx1
+        if name == "p":
+            r = s / self.kappa
+            return iso + k.U(r + ufl.sqrt(r**2 + 1), self.kappa) / J * self.dx2
+        if name == "phi":
+            return iso + k.U(s, self.kappa) / J * self.dx2
+        return iso + k.U(J, self.kappa) / J * self.dx1
 
 
 def cell_count(m: mesh.Mesh) -> int:

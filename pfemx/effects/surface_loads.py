@@ -11,7 +11,6 @@ import ufl
 
 from .._dolfinx import PETSc, fem
 from ..forms import loads
-from ..regions import tag_facets
 
 __all__ = ["SurfaceLoads"]
 
@@ -25,9 +24,8 @@ class SurfaceLoads:
         s = mech.scene
         items = [bc for bc in s.bcs if bc.type in ("traction", "pressure")]
         self.terms = []
-        mt = tag_facets(m, [(mech.facets[bc.region], k) for k, bc in enumerate(items, start=1)])
-        self.ds = ufl.Measure("ds", domain=m, subdomain_data=mt, metadata={"quadrature_degree": 2})
-        for k, bc in enumerate(items, start=1):
+        for bc in items:
+            k = mech.boundary.request(mech.facets[bc.region])
             if bc.type == "traction":
                 c = fem.Constant(m, np.zeros(3, dtype=PETSc.ScalarType))
             else:
@@ -42,10 +40,11 @@ class SurfaceLoads:
         kin = self.mech.kinematics
         R = 0
         for bc, c, k in self.terms:
+            ds = self.mech.boundary.measure(k, {"quadrature_degree": 2})
             if bc.type == "traction":
-                R += loads.traction(c, v, du, self.ds(k), kin)
+                R += loads.traction(c, v, du, ds, kin)
             else:
-                R += loads.pressure(c, v, du, self.ds(k), kin)
+                R += loads.pressure(c, v, du, ds, kin)
         return R
 
     def update(self, t_new: float):

@@ -20,7 +20,6 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem
-from ..regions import tag_facets
 from ..scene.schema import Solver
 from ..solver import StepSolver
 
@@ -58,7 +57,6 @@ class Thermal:
              - self.source * w * dx1)
         fdim = m.topology.dim - 1
         self._dirichlet, self._fluxes, bcs = [], [], []
-        flux_groups = []
         for i, bc in enumerate(th.bcs):
             facets = mech.facets[bc.region]
             if bc.type == "temperature":
@@ -68,13 +66,9 @@ class Thermal:
                 self._dirichlet.append((g, bc.value))
             else:
                 c = fem.Constant(m, PETSc.ScalarType(0.0))
-                flux_groups.append((facets, i + 1))
-                self._fluxes.append((c, bc.value, i + 1))
-        if self._fluxes:
-            ds = ufl.Measure("ds", domain=m, subdomain_data=tag_facets(m, flux_groups),
-                             metadata={"quadrature_degree": 1})
-            for c, _fn, tag in self._fluxes:
-                R += c * w * ds(tag)
+                self._fluxes.append((c, bc.value, mech.boundary.request(facets)))
+        for c, _fn, group in self._fluxes:
+            R += c * w * mech.boundary.measure(group, {"quadrature_degree": 1})
         self.timers: dict[str, float] = {}
         opts = Solver(rtol=1e-10, atol=1e-12, max_it=5, linesearch="basic")
         self.solver = StepSolver(R, ufl.derivative(R, self.theta), self.theta, bcs, opts,
