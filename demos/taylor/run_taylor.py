@@ -61,7 +61,7 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         "radius": R0 + h["rim_ux"], "length": L0 + h["top_uz"], "ep_max": h["ep_max"],
         "kinetic": 4 * h["kinetic_energy"], "energy": energy,
         "initial_kinetic_model": 4 * r.summary["initial_kinetic_energy"],
-        "penetration": h["penetration_max"], "wall_s": wall, "history": h,
+        "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "wall_s": wall, "history": h,
     }
 # -
 

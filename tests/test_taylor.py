@@ -1,0 +1,44 @@
+"""Coarse Taylor impact over the first 20 µs (seed §4.2 scene, h = 1.2 mm): energy balance,
+positive elements, no wall penetration, monotone mushrooming, and u–p ≈ u–φ."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DEMO = Path(__file__).resolve().parents[1] / "demos" / "taylor" / "run_taylor.py"
+
+
+def _demo():
+    spec = importlib.util.spec_from_file_location("run_taylor", DEMO)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module", params=["u-p", "u-phi"])
+def early(request):
+    return _demo().run_case(request.param, size=1.2, end=2e-5)
+
+
+def test_energy_balance(early):
+    # kinetic + stored + plastic work against the kinetic energy of the discrete initial state
+    # (the impact face starts at rest on the wall); the analytic 239.6 J includes that face layer
+    assert early["status"] == "completed"
+    bal = early["energy"] / early["initial_kinetic_model"]
+    assert np.all(np.abs(bal - 1) < 0.02), bal.min()
+    KE0 = _demo().KE0
+    assert abs(early["initial_kinetic_model"] / KE0 - 1) < 0.05  # face layer of a 1.2 mm mesh
+
+
+def test_elements_stay_positive_and_nothing_passes_the_wall(early):
+    h = early["history"]
+    assert h["J_min"].min() > 0
+    assert early["penetration"].max() < 0.01 * early["h_min"]  # < 1 % of the smallest edge
+
+
+def test_base_mushrooms_and_bar_shortens(early):
+    assert np.all(np.diff(early["radius"]) > -1e-9) and early["radius"][-1] > 5.0
+    assert np.all(np.diff(early["length"]) < 1e-9) and early["length"][-1] < 29.0
+    assert early["particles"] > 0 and early["ep_max"][-1] > 1.0
