@@ -1,0 +1,12 @@
+"""PFEM domain regeneration (seed Box 1) as functions on numpy arrays (no DOLFINx here).
+
+A :class:`~pfemx.remesh.cloud.Cloud` holds the particles (the mesh nodes) with their nodal
+fields and the tetrahedra with their Gauss-point history; each step of Box 1 maps a cloud to
+a new one and reports what it did, so every step unit-tests on synthetic clouds.
+"""
+
+from .cloud import Cloud
+from .delaunay import RemeshError, tetrahedralize
+from .pipeline import RemeshCriteria, RemeshReport, remesh
+
+__all__ = ["Cloud", "RemeshCriteria", "RemeshError", "RemeshReport", "remesh", "tetrahedralize"]

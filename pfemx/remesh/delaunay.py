@@ -1,0 +1,98 @@
+"""Constrained Delaunay tetrahedralization of a particle cloud (seed §2.5, Box 1 step 3).
+
+gmsh's HXT (``gmsh.algorithm.tetrahedralize``) tetrahedralizes the convex hull of the points
+with the boundary triangles recovered as faces. What lies outside the boundary surface is
+removed here by a flood fill over the tetrahedra that never crosses a constraint face, and
+every constraint face is checked to be present: when recovery fails, :class:`RemeshError` is
+raised so the caller can fall back (add auxiliary points, or keep the old mesh).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .quality import FACES, volumes
+
+__all__ = ["RemeshError", "tetrahedralize"]
+
+
+class RemeshError(RuntimeError):
+    """The cloud could not be tessellated with its boundary (the caller keeps the old mesh)."""
+
+
+def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import gmsh
+
+    started = not gmsh.isInitialized()
+    if started:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT: the only constrained 3D Delaunay in gmsh
+        tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
+    finally:
+        if started:
+            gmsh.finalize()
+    return np.asarray(tets, dtype=np.int64).reshape(-1, 4) - 1, np.asarray(steiner, dtype=float).reshape(-1, 3)
+
+
+def tetrahedralize(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Tetrahedra (c, 4), positively oriented, filling the region bounded by ``faces`` (m, 3).
+
+    Args:
+        x: particle positions (n, 3) [mm]; every particle must be used.
+        faces: boundary triangles (indices into ``x``), a closed surface.
+
+    Raises:
+        RemeshError: a boundary face was not recovered, gmsh added Steiner points, or a particle
+            ended up outside every tetrahedron.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    tets, steiner = _gmsh_tetrahedralize(x, np.asarray(faces, dtype=np.int64))
+    if len(steiner):
+        raise RemeshError(f"constrained Delaunay added {len(steiner)} Steiner points")
+    v = volumes(x, tets)
+    swap = v < 0
+    tets[swap] = tets[swap][:, [0, 2, 1, 3]]
+    tets = tets[np.abs(v) > 0]
+    # faces of every tet, keyed independent of orientation
+    f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
+    keys, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    constraint = np.zeros(len(keys), dtype=bool)
+    ck = np.sort(np.asarray(faces, dtype=np.int64), axis=1)
+    pos = _row_lookup(keys, ck)
+    if np.any(pos < 0):
+        raise RemeshError(f"{int(np.sum(pos < 0))} of {len(ck)} boundary faces were not recovered")
+    constraint[pos] = True
+    # connect tets across shared faces that are not constraints; flood from the hull
+    tet_of = np.repeat(np.arange(len(tets)), 4)
+    order = np.argsort(inv, kind="stable")
+    fi, ti = inv[order], tet_of[order]
+    first = np.flatnonzero(np.r_[True, fi[1:] != fi[:-1]])
+    shared = counts[fi[first]] == 2
+    a, b = ti[first[shared]], ti[first[shared] + 1]
+    open_ = ~constraint[fi[first[shared]]]
+    g = coo_matrix((np.ones(int(open_.sum())), (a[open_], b[open_])), shape=(len(tets), len(tets)))
+    _, label = connected_components(g, directed=False)
+    hull = (counts[inv] == 1) & ~constraint[inv]  # a hull face that is not a boundary face: outside
+    outside_labels = np.unique(label[tet_of[hull]])
+    inside = ~np.isin(label, outside_labels)
+    tets = tets[inside]
+    used = np.zeros(len(x), dtype=bool)
+    used[tets.ravel()] = True
+    if not used.all():
+        raise RemeshError(f"{int((~used).sum())} particles are not in any tetrahedron of the new mesh")
+    return tets
+
+
+def _row_lookup(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Index of each row of ``rows`` in the sorted unique ``table`` (−1 where absent)."""
+    base = np.int64(max(table.max(initial=0), rows.max(initial=0)) + 1)
+    tk = (table[:, 0] * base + table[:, 1]) * base + table[:, 2]
+    rk = (rows[:, 0] * base + rows[:, 1]) * base + rows[:, 2]
+    i = np.searchsorted(tk, rk)
+    i = np.clip(i, 0, len(tk) - 1)
+    return np.where(tk[i] == rk, i, -1)

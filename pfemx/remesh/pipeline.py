@@ -1,0 +1,137 @@
+"""One domain regeneration (seed Box 1): refine, remove, interpolate, tessellate, smooth, transfer."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cloud import Cloud
+from .delaunay import tetrahedralize
+from .particles import boundary_particles, edge_lengths, insertion_points, local_size, too_close
+from .quality import boundary_faces, radius_ratio, volumes
+from .smoothing import laplacian_smoothing
+from .transfer import closest_cells, interpolate_nodal
+
+__all__ = ["RemeshCriteria", "RemeshReport", "remesh"]
+
+
+@dataclass(frozen=True)
+class RemeshCriteria:
+    """When and where particles are added, removed and smoothed (lengths in mm).
+
+    ``h_max``: split the longest edge of elements longer than this; ``refine_field`` /
+    ``refine_threshold``: also of elements whose cell value (e.g. plastic work of the last step,
+    seed: "plastic dissipation") exceeds the threshold; ``remove_fraction``: remove interior
+    particles closer than this fraction of the local size; ``smooth_field`` /
+    ``smooth_threshold``: Laplacian smoothing where the nodal mean of that cell field (ēᵖ)
+    reaches the threshold (seed: ēᵖ ≥ 0.5); ``min_quality``: radius ratio below which an
+    element counts as a sliver in the report.
+    """
+
+    h_max: float | None = None
+    refine_field: str | None = None
+    refine_threshold: float = np.inf
+    remove_fraction: float = 0.3
+    smooth_field: str | None = "ep"
+    smooth_threshold: float = 0.5
+    min_quality: float = 0.05
+
+
+@dataclass
+class RemeshReport:
+    """What a regeneration did: particle bookkeeping, sizes, quality, volume."""
+
+    inserted: int
+    removed: int
+    smoothed: int
+    particles_before: int
+    particles_after: int
+    cells_before: int
+    cells_after: int
+    volume_before: float
+    volume_after: float
+    min_quality: float
+    slivers: int
+
+
+def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
+    """Regenerate the tessellation of ``cloud``; the boundary surface is preserved exactly."""
+    x, cells = cloud.x, cloud.cells
+    n0 = len(x)
+    on_b = boundary_particles(n0, cells)
+    faces = boundary_faces(cells)
+    # 1. refine: midpoints of the longest interior edges of flagged elements
+    flagged = np.zeros(len(cells), dtype=bool)
+    if criteria.h_max is not None:
+        flagged |= edge_lengths(x, cells).max(axis=1) > criteria.h_max
+    if criteria.refine_field is not None and criteria.refine_field in cloud.cell_data:
+        flagged |= cloud.cell_data[criteria.refine_field].reshape(len(cells), -1)[:, 0] > criteria.refine_threshold
+    new_pts = insertion_points(x, cells, flagged, on_b)
+    # 2. remove interior particles too close to others (boundary and fixed particles stay)
+    keep_always = on_b | cloud.fixed
+    drop = too_close(x, local_size(x, cells), criteria.remove_fraction, keep_always)
+    kept = np.flatnonzero(~drop)
+    # 3. nodal values: kept particles exactly, inserted ones by the old shape functions
+    ins_vals = interpolate_nodal(x, cells, cloud.nodal, new_pts) if len(new_pts) else \
+        {k: v[:0] for k, v in cloud.nodal.items()}
+    y = np.vstack([x[kept], new_pts])
+    nodal = {k: np.concatenate([v[kept], ins_vals[k]]) for k, v in cloud.nodal.items()}
+    renumber = np.full(n0, -1, dtype=np.int64)
+    renumber[kept] = np.arange(len(kept))
+    new_faces = renumber[faces]
+    ids = np.concatenate([cloud.ids[kept], cloud.ids.max(initial=-1) + 1 + np.arange(len(new_pts))])
+    fixed = np.concatenate([cloud.fixed[kept], np.zeros(len(new_pts), dtype=bool)])
+    smooth = criteria.smooth_field is not None and criteria.smooth_field in cloud.cell_data
+    hot = np.zeros(len(y), dtype=bool)
+    if smooth:  # particles whose surrounding old elements have ēᵖ (nodal mean) above the threshold
+        field = cloud.cell_data[criteria.smooth_field].reshape(len(cells), -1)[:, 0]
+        nodal_mean = np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n0) / \
+            np.maximum(np.bincount(cells.ravel(), minlength=n0), 1)
+        hot = np.concatenate([nodal_mean[kept] >= criteria.smooth_threshold,
+                              np.full(len(new_pts), nodal_mean.max(initial=0) >= criteria.smooth_threshold)])
+    # 4. constrained Delaunay with the preserved boundary faces
+    new_cells = tetrahedralize(y, new_faces)
+    # 5. smoothing in plastic zones, values re-interpolated at the moved positions
+    smoothed = 0
+    movable = hot & ~boundary_particles(len(y), new_cells) & ~fixed
+    if smooth and np.any(movable):
+        z = laplacian_smoothing(y, new_cells, movable)
+        moved = np.flatnonzero(np.any(z != y, axis=1))
+        if len(moved):
+            vals = interpolate_nodal(x, cells, cloud.nodal, z[moved])
+            for k in nodal:
+                nodal[k][moved] = vals[k]
+            y, smoothed = z, len(moved)
+            new_cells = tetrahedralize(y, new_faces)  # reconnect the smoothed cloud (Delaunay)
+    # 6. quality control: an interior particle of a sliver is dropped and the cloud re-tessellated
+    sliver_drops = 0
+    for _ in range(3):
+        q = radius_ratio(y, new_cells)
+        bad = q < criteria.min_quality
+        if not np.any(bad):
+            break
+        on_b_new = boundary_particles(len(y), new_cells)
+        cand = np.unique(new_cells[bad].ravel())
+        cand = cand[~on_b_new[cand] & ~fixed[cand]]
+        if len(cand) == 0:
+            break
+        keep = np.ones(len(y), dtype=bool)
+        keep[cand] = False
+        ren = np.full(len(y), -1, dtype=np.int64)
+        ren[keep] = np.arange(int(keep.sum()))
+        y, ids, fixed, hot = y[keep], ids[keep], fixed[keep], hot[keep]
+        nodal = {k: v[keep] for k, v in nodal.items()}
+        new_faces = ren[new_faces]
+        new_cells = tetrahedralize(y, new_faces)
+        sliver_drops += len(cand)
+    # 7. Gauss-point history from the closest old element
+    src = closest_cells(x, cells, y, new_cells)
+    cell_data = {k: v[src] for k, v in cloud.cell_data.items()}
+    q = radius_ratio(y, new_cells)
+    report = RemeshReport(
+        inserted=len(new_pts), removed=int(drop.sum()) + sliver_drops, smoothed=smoothed, particles_before=n0,
+        particles_after=len(y), cells_before=len(cells), cells_after=len(new_cells),
+        volume_before=float(volumes(x, cells).sum()), volume_after=float(volumes(y, new_cells).sum()),
+        min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()))
+    return Cloud(y, new_cells, nodal, cell_data, ids, fixed), report

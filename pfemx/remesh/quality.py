@@ -1,0 +1,58 @@
+"""Element measures on arrays: signed volume, radius ratio, minimum dihedral angle, edges."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["boundary_faces", "edges", "min_dihedral_deg", "radius_ratio", "volumes"]
+
+#: the faces of a positively oriented tet (a, b, c, d), each ordered with an outward normal
+FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+def volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Signed volumes [mm³]: (b − a)·((c − a) × (d − a)) / 6, positive for positive orientation."""
+    p = x[cells]
+    return np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])) / 6.0
+
+
+def radius_ratio(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """3 r_in / R_circ: 1 for the regular tetrahedron, → 0 for slivers and flat elements."""
+    p = x[cells]
+    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    V6 = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c)))
+    # circumradius: |a|²(b×c) + |b|²(c×a) + |c|²(a×b) over 2·(6V)
+    num = (np.einsum("ij,ij->i", a, a)[:, None] * np.cross(b, c) + np.einsum("ij,ij->i", b, b)[:, None]
+           * np.cross(c, a) + np.einsum("ij,ij->i", c, c)[:, None] * np.cross(a, b))
+    R = np.linalg.norm(num, axis=1) / np.maximum(2.0 * V6, 1e-300)
+    f = p[:, FACES]  # (n, 4, 3, 3)
+    areas = 0.5 * np.linalg.norm(np.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0]), axis=2).sum(axis=1)
+    r = (V6 / 2.0) / np.maximum(areas, 1e-300)  # 3V / A_total
+    return 3.0 * r / np.maximum(R, 1e-300)
+
+
+def min_dihedral_deg(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Smallest dihedral angle of each tetrahedron [degrees]."""
+    p = x[cells]
+    f = p[:, FACES]
+    n = np.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-300)
+    # the dihedral angle at the edge shared by faces i and j is π − angle(n_i, n_j)
+    pairs = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+    cosines = np.einsum("nkj,nkj->nk", n[:, pairs[:, 0]], n[:, pairs[:, 1]])
+    return np.degrees(np.pi - np.arccos(np.clip(cosines, -1.0, 1.0))).min(axis=1)
+
+
+def edges(cells: np.ndarray) -> np.ndarray:
+    """Unique edges (e, 2), sorted pairs."""
+    e = np.sort(cells[:, EDGES].reshape(-1, 2), axis=1)
+    return np.unique(e, axis=0)
+
+
+def boundary_faces(cells: np.ndarray) -> np.ndarray:
+    """Faces that belong to one tetrahedron only, oriented outward (cells positively oriented)."""
+    f = cells[:, FACES].reshape(-1, 3)
+    key = np.sort(f, axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return f[counts[inv.ravel()] == 1]

@@ -1,0 +1,62 @@
+"""Information transfer between tessellations (Box 1 steps 3 and "update the internal variables").
+
+Nodal values reach new particles through the old elements' shape functions (barycentric
+interpolation in the old tetrahedron containing the particle); particles that existed before
+keep their values exactly. Gauss-point history goes to each new element from the closest old
+element (seed: "the local information of finite element in the new mesh is given by the
+closest finite element of the reference mesh"), so an unchanged mesh carries it exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["barycentric", "closest_cells", "interpolate_nodal", "locate"]
+
+
+def barycentric(x: np.ndarray, cells: np.ndarray, which: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (n, 4) of ``points`` in tetrahedra ``cells[which]``."""
+    p = x[cells[which]]
+    T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=2)
+    lam = np.linalg.solve(T, (points - p[:, 0])[..., None])[..., 0]
+    return np.column_stack([1.0 - lam.sum(axis=1), lam])
+
+
+def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Containing old tetrahedron and barycentric coordinates of each point.
+
+    Candidates are the ``k`` tetrahedra with the nearest centroids; a point outside all of them
+    (a particle just outside a concave boundary) takes the candidate where it is least outside,
+    with its coordinates clipped to the element: the value is then that of the nearest face.
+    """
+    centroids = x[cells].mean(axis=1)
+    k = min(k, len(cells))
+    _, cand = cKDTree(centroids).query(points, k=k)
+    cand = cand.reshape(len(points), k)
+    best_cell = np.zeros(len(points), dtype=np.int64)
+    best_lam = np.zeros((len(points), 4))
+    best_score = np.full(len(points), -np.inf)
+    for j in range(k):  # k ≤ 16 passes, each vectorized over all points
+        lam = barycentric(x, cells, cand[:, j], points)
+        score = lam.min(axis=1)
+        better = score > best_score + 1e-14
+        best_cell[better], best_lam[better], best_score[better] = cand[better, j], lam[better], score[better]
+    outside = best_score < -1e-10
+    if np.any(outside):
+        lam = np.clip(best_lam[outside], 0.0, None)
+        best_lam[outside] = lam / lam.sum(axis=1, keepdims=True)
+    return best_cell, best_lam
+
+
+def interpolate_nodal(old_x, old_cells, values: dict[str, np.ndarray], points) -> dict[str, np.ndarray]:
+    """Every nodal field of the old cloud at ``points`` by the old shape functions."""
+    cell, lam = locate(old_x, old_cells, points)
+    nodes = old_cells[cell]
+    return {name: np.einsum("nk,nk...->n...", lam, v[nodes]) for name, v in values.items()}
+
+
+def closest_cells(old_x, old_cells, new_x, new_cells) -> np.ndarray:
+    """For each new tetrahedron, the old one whose centroid is closest to its centroid."""
+    _, idx = cKDTree(old_x[old_cells].mean(axis=1)).query(new_x[new_cells].mean(axis=1))
+    return idx

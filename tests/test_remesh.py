@@ -1,0 +1,125 @@
+"""PFEM regeneration steps on synthetic clouds (no mesh library but gmsh's Delaunay)."""
+
+import numpy as np
+import pytest
+
+from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, remesh, tetrahedralize
+from pfemx.remesh.particles import boundary_particles
+from pfemx.remesh.quality import boundary_faces, min_dihedral_deg, radius_ratio, volumes
+from pfemx.remesh.transfer import interpolate_nodal
+
+KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+
+
+def structured(n=4, size=1.0):
+    """Kuhn (6-tet) mesh of the cube [0, size]³ with n divisions: positions and tets."""
+    g = np.linspace(0, size, n + 1)
+    X = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    idx = np.arange((n + 1) ** 3).reshape(n + 1, n + 1, n + 1)
+    i, j, k = np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij")
+    corners = np.stack([idx[i + a, j + b, k + c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], -1).reshape(-1, 8)
+    tets = corners[:, KUHN].reshape(-1, 4)
+    v = volumes(X, tets)
+    tets[v < 0] = tets[v < 0][:, [0, 2, 1, 3]]
+    return X, tets
+
+
+def jittered_cloud(n=5, amplitude=0.15, seed=0):
+    """A cube cloud with interior particles moved off the grid, tessellated by Delaunay."""
+    x, tets = structured(n)
+    rng = np.random.default_rng(seed)
+    interior = ~boundary_particles(len(x), tets)
+    x[interior] += amplitude / n * rng.uniform(-1, 1, (interior.sum(), 3))
+    return Cloud(x, tetrahedralize(x, boundary_faces(tets)))
+
+
+def test_quality_measures_of_a_regular_tetrahedron():
+    x = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
+    c = np.array([[0, 1, 2, 3]])
+    if volumes(x, c)[0] < 0:
+        c = c[:, [0, 2, 1, 3]]
+    assert radius_ratio(x, c)[0] == pytest.approx(1.0, rel=1e-12)
+    assert min_dihedral_deg(x, c)[0] == pytest.approx(np.degrees(np.arccos(1 / 3)), rel=1e-12)
+    flat = x.copy()
+    flat[3] = [0.0, 0.0, -1.0 + 1e-6]  # nearly coplanar: a sliver
+    assert radius_ratio(flat, c)[0] < 1e-4
+
+
+def test_constrained_delaunay_of_a_concave_domain_removes_the_outside():
+    x, tets = structured(4)
+    centroid = x[tets].mean(axis=1)
+    L = tets[~((centroid[:, 0] > 0.5) & (centroid[:, 1] > 0.5))]  # L-shaped prism, volume 0.75
+    used = np.unique(L)
+    renum = np.full(len(x), -1)
+    renum[used] = np.arange(len(used))
+    xL, L = x[used], renum[L]
+    new = tetrahedralize(xL, boundary_faces(L))
+    v = volumes(xL, new)
+    assert np.all(v > 0)
+    assert v.sum() == pytest.approx(0.75, rel=1e-12)
+    # every boundary face of the input is a face of the output
+    f_in = np.sort(boundary_faces(L), axis=1)
+    f_out = np.sort(boundary_faces(new), axis=1)
+    assert {tuple(f) for f in f_in} == {tuple(f) for f in f_out}
+
+
+def test_missing_boundary_is_reported():
+    x, tets = structured(2)
+    faces = boundary_faces(tets)[:-3]  # an open surface
+    with pytest.raises(RemeshError):
+        tetrahedralize(x, faces)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_remesh_conserves_volume_orientation_and_bookkeeping(seed):
+    cloud = jittered_cloud(seed=seed)
+    # a few interior particles get a twin 1 % of the spacing away: these must be thinned
+    rng = np.random.default_rng(seed)
+    interior = np.flatnonzero(~boundary_particles(cloud.n_particles, cloud.cells))[:8]
+    x = np.vstack([cloud.x, cloud.x[interior] + 0.002 * rng.standard_normal((8, 3))])
+    cloud = Cloud(x, tetrahedralize(x, boundary_faces(cloud.cells)))
+    cloud.nodal["u"] = np.random.default_rng(seed).standard_normal((cloud.n_particles, 3))
+    cloud.cell_data["ep"] = np.full((cloud.n_cells, 1), 0.7)
+    new, rep = remesh(cloud, RemeshCriteria(h_max=0.2, remove_fraction=0.35, smooth_threshold=0.5))
+    assert rep.inserted > 0 and rep.removed >= 8 and rep.smoothed > 0
+    assert rep.slivers == 0 and rep.min_quality >= 0.05  # quality control removed every sliver
+    assert rep.particles_after == rep.particles_before + rep.inserted - rep.removed == new.n_particles
+    assert len(np.unique(new.ids)) == new.n_particles
+    v = volumes(new.x, new.cells)
+    assert np.all(v > 0)
+    assert v.sum() == pytest.approx(1.0, rel=1e-10) and rep.volume_after == pytest.approx(rep.volume_before, rel=1e-10)
+    # boundary particles are all kept with their positions and values
+    on_b = boundary_particles(cloud.n_particles, cloud.cells)
+    old = dict(zip(cloud.ids[on_b], cloud.x[on_b]))
+    for i, pid in enumerate(new.ids):
+        if pid in old:
+            np.testing.assert_array_equal(new.x[i], old[pid])
+
+
+def test_interpolation_is_exact_for_linear_fields():
+    cloud = jittered_cloud(seed=3)
+    A = np.array([[1.0, -2.0, 0.5], [0.3, 0.1, -0.7], [2.0, 0.0, 1.0]])
+    b = np.array([0.1, -0.2, 0.3])
+    cloud.nodal["u"] = cloud.x @ A.T + b
+    new, rep = remesh(cloud, RemeshCriteria(h_max=0.15, remove_fraction=0.3, smooth_field=None))
+    assert rep.inserted > 10
+    np.testing.assert_allclose(new.nodal["u"], new.x @ A.T + b, atol=1e-12)
+    pts = np.random.default_rng(4).uniform(0.05, 0.95, (200, 3))
+    np.testing.assert_allclose(interpolate_nodal(cloud.x, cloud.cells, cloud.nodal, pts)["u"], pts @ A.T + b,
+                               atol=1e-12)
+
+
+def test_no_change_remesh_carries_everything_exactly():
+    cloud = jittered_cloud(seed=5)
+    rng = np.random.default_rng(5)
+    cloud.nodal["u"] = rng.standard_normal((cloud.n_particles, 3))
+    cloud.cell_data["b"] = rng.standard_normal((cloud.n_cells, 9))
+    new, rep = remesh(cloud, RemeshCriteria(remove_fraction=0.0, smooth_field=None, min_quality=0.0))
+    assert rep.inserted == rep.removed == rep.smoothed == 0
+    same = {tuple(sorted(c)) for c in cloud.cells} == {tuple(sorted(c)) for c in new.cells}
+    assert same  # a Delaunay cloud in general position re-tessellates to itself
+    np.testing.assert_array_equal(new.x, cloud.x)
+    np.testing.assert_array_equal(new.nodal["u"], cloud.nodal["u"])
+    order_old = np.lexsort(np.sort(cloud.cells, axis=1).T)
+    order_new = np.lexsort(np.sort(new.cells, axis=1).T)
+    np.testing.assert_array_equal(new.cell_data["b"][order_new], cloud.cell_data["b"][order_old])
