@@ -372,20 +372,40 @@ def test_bad_scene_names_key_line_and_expectation(edit, key, expected, where):
     check_bad(edit(BASE), key, expected, where)
 
 
-RESERVED = [("remesh", "PFEM remeshing")]
+def test_remesh_section_parsed_with_defaults():
+    import tomllib
+
+    raw = tomllib.loads(BASE)
+    raw["remesh"] = {"every": 2, "plastic_work": 5.0}
+    s = scene_from_dict(raw)
+    assert "remesh" in s.effects
+    assert (s.remesh.every, s.remesh.plastic_work, s.remesh.h_max, s.remesh.remove_fraction) == (2, 5.0, None, 0.3)
 
 
-@pytest.mark.parametrize(("section", "what"), RESERVED, ids=[s for s, _ in RESERVED])
-def test_reserved_section_is_refused(section, what):
-    text = BASE + f"\n[{section}]\nenabled = true\n"
-    err = check_bad(text, section, rf"declares {what}, which this version of pfemx does not provide yet",
-                    f"[{section}]")
-    assert "unknown section" not in str(err)
+@pytest.mark.parametrize(("entry", "key", "expected"), [
+    ({"every": 0}, "remesh.every", r"must be > 0"),
+    ({"remove_fraction": 1.5}, "remesh.remove_fraction", r"must be in \[0, 1\)"),
+    ({"min_quality": 2.0}, "remesh.min_quality", r"a radius ratio is at most 1"),
+    ({"h_max": -1.0}, "remesh.h_max", r"must be > 0 \[mm\]"),
+    ({"reconnect": "yes"}, "remesh.reconnect", r"expected true or false"),
+    ({"interval": 1}, "remesh.interval", r"unknown key"),
+], ids=["every", "remove_fraction", "min_quality", "h_max", "reconnect", "unknown"])
+def test_bad_remesh_section(entry, key, expected):
+    import tomllib
+
+    raw = tomllib.loads(BASE)
+    raw["remesh"] = entry
+    with pytest.raises(SceneError, match=rf"^scene key '{re.escape(key)}': {expected}"):
+        scene_from_dict(raw)
 
 
-def test_reserved_section_refused_in_a_dict_scene():
-    raw = {"remesh": {"interval": 1}}
-    with pytest.raises(SceneError, match=r"^scene key 'remesh': declares PFEM remeshing, which this version"):
+def test_remesh_needs_finite_kinematics():
+    import tomllib
+
+    raw = tomllib.loads(BASE)
+    raw["formulation"]["kinematics"] = "linear"
+    raw["remesh"] = {}
+    with pytest.raises(SceneError, match=r"^scene key 'remesh': remeshing moves particles"):
         scene_from_dict(raw)
 
 
@@ -609,5 +629,5 @@ def test_replace_revalidates():
     assert info.value.line is None  # a replaced scene has no text to locate the key in
     with pytest.raises(SceneError, match=pattern("formulation.type", "expected one of")):
         s.replace(**{"formulation.type": "p"})
-    with pytest.raises(SceneError, match=pattern("remesh", "does not provide yet")):
+    with pytest.raises(SceneError, match=pattern("remesh.interval", "unknown key")):
         s.replace(**{"remesh.interval": 1})

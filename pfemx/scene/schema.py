@@ -20,13 +20,13 @@ from .expressions import ScalarFunction, parse_scalar_function
 
 __all__ = [
     "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Scene",
-    "Solver", "TimeStepping", "scene_from_dict",
+    "Remesh", "Solver", "TimeStepping", "scene_from_dict",
 ]
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
-PLANNED_SECTIONS = {"remesh": "PFEM remeshing"}
+PLANNED_SECTIONS: dict[str, str] = {}
 TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output",
-            "plasticity", "thermal", "dynamics", "contact"}
+            "plasticity", "thermal", "dynamics", "contact", "remesh"}
 
 #: hardening law → (required keys, optional keys with defaults); units in docs/scenes.md
 HARDENING = {
@@ -164,6 +164,28 @@ class Wall:
 
 
 @dataclass(frozen=True)
+class Remesh:
+    """PFEM domain regeneration (seed Box 1) every ``every`` steps; lengths in mm.
+
+    ``h_max``: split the longest edge of elements longer than this (None: ``h_factor`` × the
+    initial mean edge length); ``plastic_work``: also split elements whose plastic work of the
+    last step per unit volume exceeds this [MPa] (None: off); ``remove_fraction``: remove interior
+    particles closer than this fraction of the local size; ``smooth_threshold``: Laplacian
+    smoothing where ēᵖ ≥ this; ``min_quality``: radius-ratio bound for slivers;
+    ``reconnect``: re-tessellate even when no particle was added, removed or moved.
+    """
+
+    every: int = 1
+    h_max: float | None = None
+    h_factor: float = 1.5
+    plastic_work: float | None = None
+    remove_fraction: float = 0.3
+    smooth_threshold: float = 0.5
+    min_quality: float = 0.05
+    reconnect: bool = True
+
+
+@dataclass(frozen=True)
 class BoundaryCondition:
     """One condition on one region. ``type``: displacement | velocity | symmetry | traction | pressure.
 
@@ -234,6 +256,7 @@ class Scene:
     thermal: Thermal | None = None
     dynamics: Dynamics | None = None
     walls: tuple[Wall, ...] = ()
+    remesh: Remesh | None = None
     raw: dict = field(compare=False, repr=False, default_factory=dict)
     source: str | None = field(compare=False, default=None)
     base_dir: str = field(compare=False, default=".")
@@ -252,6 +275,8 @@ class Scene:
             eff.append("contact")
         if any(bc.type in ("traction", "pressure") for bc in self.bcs):
             eff.append("surface_loads")
+        if self.remesh is not None:
+            eff.append("remesh")
         return tuple(eff)
 
     def replace(self, **changes) -> Scene:
@@ -663,6 +688,32 @@ def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[Wall, ...
     return tuple(walls)
 
 
+def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
+    key = "remesh"
+    r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
+                     "min_quality", "reconnect"})
+    if formulation.kinematics != "finite":
+        r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
+    reconnect = d.get("reconnect", True)
+    if not isinstance(reconnect, bool):
+        r.fail(f"{key}.reconnect", f"expected true or false, got {reconnect!r}")
+    h_max = r.number(d, key, "h_max", -1.0)
+    if "h_max" in d and h_max <= 0:
+        r.fail(f"{key}.h_max", f"must be > 0 [mm], got {h_max}")
+    work = r.number(d, key, "plastic_work", -1.0)
+    if "plastic_work" in d and work <= 0:
+        r.fail(f"{key}.plastic_work", f"must be > 0 [MPa], got {work}")
+    frac = r.number(d, key, "remove_fraction", 0.3, nonneg=True)
+    if frac >= 1.0:
+        r.fail(f"{key}.remove_fraction", f"must be in [0, 1), got {frac}")
+    q = r.number(d, key, "min_quality", 0.05, nonneg=True)
+    if q >= 1.0:
+        r.fail(f"{key}.min_quality", f"a radius ratio is at most 1; got {q}")
+    return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
+                  r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
+                  r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect)
+
+
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
                     base_dir: str = ".") -> Scene:
     """Validate a scene given as a (TOML-shaped) dict; raises :class:`SceneError` on the first fault."""
@@ -695,5 +746,6 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
     walls = _contact(r, raw["contact"], regions) if "contact" in raw else ()
+    remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
-                 plasticity, thermal, dynamics, walls, raw=copy.deepcopy(raw), source=source, base_dir=base_dir)
+                 plasticity, thermal, dynamics, walls, remesh, raw=copy.deepcopy(raw), source=source, base_dir=base_dir)
