@@ -19,11 +19,18 @@ __all__ = ["Body", "create_body"]
 
 @dataclass
 class Body:
-    """A mesh with the gmsh facet tags and physical names it came with (if any)."""
+    """A mesh with the gmsh facet tags and physical names it came with (if any).
+
+    A regenerated body (PFEM) carries instead the persistent id of each local geometry node
+    (``node_ids``) and, per named region, which nodes belong to it (``node_regions``): regions
+    are attached to the particles at t = 0 and follow them.
+    """
 
     mesh: mesh.Mesh
     facet_tags: mesh.MeshTags | None = None
     physical: dict[str, int] | None = None
+    node_ids: np.ndarray | None = None
+    node_regions: dict[str, np.ndarray] | None = None
 
 
 def _trilinear(corners: np.ndarray, xi: np.ndarray) -> np.ndarray:

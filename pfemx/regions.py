@@ -9,7 +9,7 @@ from .geometry import Body
 from .scene import SceneError
 from .scene.schema import AXES, Region
 
-__all__ = ["BoundaryTags", "locate_region_facets", "region_marker", "tag_facets"]
+__all__ = ["BoundaryTags", "locate_region_facets", "node_to_vertex", "region_marker", "tag_facets"]
 
 
 class BoundaryTags:
@@ -88,11 +88,36 @@ def region_marker(r: Region):
     raise ValueError(f"region '{r.name}' of kind '{r.kind}' has no geometric marker")
 
 
+def node_to_vertex(m: mesh.Mesh) -> np.ndarray:
+    """(local geometry nodes,) topology vertex of each node (P1 geometry: one vertex per node)."""
+    tdim = m.topology.dim
+    m.topology.create_connectivity(tdim, 0)
+    c2v = m.topology.connectivity(tdim, 0).array.reshape(-1, tdim + 1)
+    g = m.geometry.dofmaps[0]
+    n2v = np.full(m.geometry.x.shape[0], -1, dtype=np.int32)
+    n2v[g.ravel()] = c2v[: len(g)].ravel()
+    return n2v
+
+
+def _facets_of_nodes(m: mesh.Mesh, flags: np.ndarray) -> np.ndarray:
+    """Exterior facets whose every node is flagged (regions carried by particles)."""
+    fdim = m.topology.dim - 1
+    m.topology.create_connectivity(fdim, 0)
+    exterior = mesh.exterior_facet_indices(m.topology)
+    n2v = node_to_vertex(m)
+    vflag = np.zeros(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=bool)
+    vflag[n2v[flags]] = True
+    f2v = m.topology.connectivity(fdim, 0).array.reshape(-1, fdim + 1)
+    return exterior[np.all(vflag[f2v[exterior]], axis=1)].astype(np.int32)
+
+
 def locate_region_facets(body: Body, r: Region) -> np.ndarray:
     """Local boundary facets (dim 2) of region ``r``; a region selecting nothing anywhere is an error."""
     m = body.mesh
     fdim = m.topology.dim - 1
     m.topology.create_connectivity(fdim, m.topology.dim)
+    if body.node_regions is not None:
+        return _facets_of_nodes(m, body.node_regions[r.name]) if r.kind != "point" else np.empty(0, np.int32)
     if r.kind == "physical":
         if body.facet_tags is None or body.physical is None:
             raise SceneError(f"regions.{r.name}.physical", "the mesh carries no facet physical groups")

@@ -28,13 +28,15 @@ from .effects.dynamics import Newmark
 from .effects.plasticity import J2Plasticity
 from .effects.thermal import Thermal
 from .forms.kinematics import volumetric_kirchhoff
-from .geometry import create_body
+from .geometry import Body, create_body
 from .io import FieldSeries, HistoryWriter
+from .remesh import RemeshCriteria, RemeshError, remesh
+from .remesh.adapter import distribute_cloud, gather_cloud
 from .scene import Scene
 from .solver import StepControl, StepFailure, StepSolver
 from .solver.snes import reason_name
 
-__all__ = ["Result", "run"]
+__all__ = ["Result", "regenerate", "run"]
 
 log = logging.getLogger("pfemx")
 
@@ -75,36 +77,269 @@ def _ensure_progress_handler():
 
 
 class _Probes:
-    """Particles nearest to given points at t = 0, followed through the run (particles = nodes)."""
+    """Particles nearest to given points at t = 0, followed through the run by their persistent
+    id (particles are the nodes; a regeneration keeps them: they are marked fixed)."""
 
     def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]]):
         comm = mech.mesh.comm
         x = mech.mesh.geometry.x
         n_owned = mech.mesh.geometry.index_map().size_local
-        self.mech, self.items = mech, []
+        self.items = []
         for name, p in probes.items():
             d = np.linalg.norm(x[:n_owned] - np.asarray(p), axis=1)
             i = int(np.argmin(d)) if n_owned else -1
             dist = float(d[i]) if n_owned else np.inf
             best, owner = comm.allreduce((dist, comm.rank), op=MPI.MINLOC)
-            self.items.append((name, owner, i if comm.rank == owner else -1, best))
+            pid = comm.bcast(int(mech.node_ids[i]) if comm.rank == owner else None, root=owner)
+            self.items.append((name, pid, best))
 
-    def values(self) -> dict[str, float]:
-        comm = self.mech.mesh.comm
-        U = self.mech.nodal(self.mech.U.x.array, 3)
-        s = self.mech.scalar_nodal()
+    @property
+    def ids(self) -> np.ndarray:
+        """Persistent particle ids of the probes."""
+        return np.array([pid for _, pid, _ in self.items], dtype=np.int64)
+
+    def values(self, mech: Mechanics) -> dict[str, float]:
+        comm = mech.mesh.comm
+        n_owned = mech.mesh.geometry.index_map().size_local
+        U = mech.nodal(mech.U.x.array, 3)
+        s = mech.scalar_nodal()
         out = {}
-        for name, owner, i, _ in self.items:
-            v = np.zeros(4)
-            if comm.rank == owner:
-                v[:3] = U[i]
+        for name, pid, _ in self.items:
+            v = np.zeros(5)
+            hit = np.flatnonzero(mech.node_ids[:n_owned] == pid)
+            if len(hit):
+                i = hit[0]
+                v[:3], v[4] = U[i], 1.0
                 if s is not None:
                     v[3] = s[i]
-            v = comm.bcast(v, root=owner)
+            v = comm.allreduce(v, op=MPI.SUM)  # exactly one rank owns the particle
             out[f"{name}_ux"], out[f"{name}_uy"], out[f"{name}_uz"] = map(float, v[:3])
             if s is not None:
-                out[f"{name}_{self.mech.scalar_name}"] = float(v[3])
+                out[f"{name}_{mech.scalar_name}"] = float(v[3])
         return out
+
+
+class _Model:
+    """Everything a scene builds on one mesh: the declared effects, the step solver, the forms of
+    the measured quantities. A regeneration (PFEM) builds a new one from the particle cloud;
+    the forms come from the JIT cache, so a rebuild compiles nothing."""
+
+    def __init__(self, scene: Scene, body, timers: dict, *, state=None, h_min: float | None = None):
+        comm = body.mesh.comm
+        self.scene, self.comm, self.timers = scene, comm, timers
+        self.registry = registry = {}
+        mech = self.mech = Mechanics(scene, body, registry)
+        plastic = self.plastic = None
+        if "plasticity" in scene.effects:
+            plastic = self.plastic = mech.plasticity = J2Plasticity(mech, registry)
+        self.loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
+        self.dynamics = None
+        if "dynamics" in scene.effects:
+            self.dynamics = mech.dynamics = Newmark(mech, registry)
+        self.walls = Walls(mech, registry, h_min=h_min) if "contact" in scene.effects else None
+        # last: the heat equation builds its form at once, which freezes the shared boundary tags
+        thermal = self.thermal = None
+        if "thermal" in scene.effects:
+            thermal = self.thermal = Thermal(mech, registry)
+            if thermal.thermal_pressure is not None:
+                mech.tau_vol = volumetric_kirchhoff(mech.kappa, thermal.thermal_pressure)
+            if plastic is not None:
+                plastic.theta_cell = thermal.theta_cell
+        if state is not None:
+            self.load(state.nodal, state.cell_data)
+        F = mech.residual()
+        for effect in (self.loads, self.dynamics, self.walls):
+            if effect is not None:
+                F = F + effect.residual()
+        J = ufl.derivative(F, mech.w)
+        forms = ["residual", "jacobian"] + (["surface_loads"] if self.loads is not None else [])
+        if thermal is not None:
+            forms += ["heat_residual", "heat_jacobian"]
+        if self.dynamics is not None:
+            forms += ["mass", "kinetic_energy"]
+        if self.walls is not None:
+            forms += ["contact"]
+
+        admissible = None
+        if mech.kinematics == "finite":
+            Q0 = fem.functionspace(mech.mesh, ("DG", 0))
+            det_expr = fem.Expression(mech.step_jacobian_det(), Q0.element.interpolation_points)
+            cells = np.arange(mech.mesh.topology.index_map(3).size_local, dtype=np.int32)
+
+            def admissible():
+                local = det_expr.eval(mech.mesh, cells)
+                ok = bool(local.size == 0 or (np.all(np.isfinite(local)) and local.min() > 0.0))
+                return bool(comm.allreduce(ok, op=MPI.LAND))
+
+        self.solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
+                                 timers=timers, admissible=admissible,
+                                 hooks=(plastic.update,) if plastic is not None else ())
+        self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
+        self.energy_form = fem.form(mech.strain_energy())
+        self.volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
+        forms += ["strain_energy", "volume"]
+        self.ncell = mech.mesh.topology.index_map(3).size_local
+        self.cells_local = np.arange(self.ncell, dtype=np.int32)
+        Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
+        self.stress_expr = fem.Expression(mech.cauchy_now(), Qs.element.interpolation_points)
+        forms.append("cauchy_stress")
+        self.forms_built = forms
+        self.phases = PHASES + (("thermal",) if thermal is not None else ())
+
+    # ---------------------------------------------------------------- sizes
+    @property
+    def n_cells(self) -> int:
+        return self.mech.mesh.topology.index_map(3).size_global
+
+    @property
+    def n_particles(self) -> int:
+        return self.mech.mesh.topology.index_map(0).size_global
+
+    @property
+    def n_dofs(self) -> int:
+        return self.mech.W.dofmap.index_map.size_global * self.mech.W.dofmap.index_map_bs
+
+    # ---------------------------------------------------------------- state
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """Nodal and cell arrays of every effect (what a regeneration carries)."""
+        nodal, cells = self.mech.state()
+        if self.plastic is not None:
+            cells.update(self.plastic.state())
+        if self.dynamics is not None:
+            nodal.update(self.dynamics.state())
+        if self.thermal is not None:
+            nodal.update(self.thermal.state())
+        return nodal, cells
+
+    def load(self, nodal: dict[str, np.ndarray], cells: dict[str, np.ndarray]) -> None:
+        self.mech.load(nodal, cells)
+        if self.plastic is not None:
+            self.plastic.load(cells)
+        if self.dynamics is not None:
+            self.dynamics.load(nodal)
+        if self.thermal is not None:
+            self.thermal.load(nodal)
+
+    # ---------------------------------------------------------------- measures
+    def cell_stress(self) -> np.ndarray:
+        """Cauchy stress of the converged state per local cell, (cells, 3, 3) [MPa]."""
+        return self.stress_expr.eval(self.mech.mesh, self.cells_local).reshape(-1, 3, 3)
+
+    def J_cells(self) -> np.ndarray:
+        J_n = self.mech.J_n
+        return J_n.x.array[J_n.function_space.dofmap.list[: self.ncell, 0]]
+
+    def stress_measures(self, S: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
+        comm = self.comm
+        dev = S - np.trace(S, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+        vm = np.sqrt(1.5 * np.einsum("cij,cij->c", dev, dev))
+        s1 = np.linalg.eigvalsh(0.5 * (S + S.transpose(0, 2, 1)))[:, -1]
+        out = {"sigma1_max": comm.allreduce(float(s1.max()) if s1.size else -np.inf, op=MPI.MAX),
+               "von_mises_max": comm.allreduce(float(vm.max()) if vm.size else -np.inf, op=MPI.MAX)}
+        if self.plastic is not None:
+            ep = self.plastic.ep_cells()
+            out["ep_max"] = comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX)
+        if self.mech.J_n is not None:  # every element positively oriented: J > 0 (promise 2)
+            Jc = self.J_cells()
+            out["J_min"] = comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)
+        if self.thermal is not None:
+            out["theta_min"], out["theta_max"] = self.thermal.extremes()
+            out["heat_content"] = self.thermal.heat_content()
+        return out, vm
+
+    def residual_vector(self):
+        """Assembled residual of the current iterate without Dirichlet rows applied (PETSc Vec)."""
+        if self.plastic is not None:
+            self.plastic.update()
+        vec = petsc.assemble_vector(self.solver.F)
+        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return vec
+
+    def reactions(self) -> dict[str, float]:
+        vec = petsc.assemble_vector(self.solver.F)
+        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        arr = vec.getArray(readonly=True)
+        # at equilibrium this vector holds the support reactions: the run's force scale
+        self.solver.force_scale = max(self.solver.force_scale, vec.norm())
+        res = {}
+        for name, dofs in self.reaction_dofs.items():
+            for c, d in zip("xyz", dofs):
+                res[f"R_{name}_{c}"] = float(self.comm.allreduce(arr[d].sum(), op=MPI.SUM))
+        vec.destroy()
+        return res
+
+    def integral(self, form) -> float:
+        return float(self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM))
+
+    def write_fields(self, series: FieldSeries, step: int, t: float, S: np.ndarray, vm: np.ndarray):
+        t0 = time.perf_counter()
+        mech = self.mech
+        m = mech.mesh
+        pdata = {"u": mech.nodal(mech.U.x.array, 3), "particle_id": mech.node_ids.astype(float)}
+        if mech.scalar_name is not None:
+            pdata[mech.scalar_name] = mech.scalar_nodal()
+        if self.thermal is not None:
+            pdata["theta"] = self.thermal.nodal()
+        if self.dynamics is not None:
+            pdata["v"] = mech.nodal(self.dynamics.v.x.array, 3)
+        cdata = {"sigma": S.reshape(-1, 9), "von_mises": vm}
+        if mech.J_n is not None:
+            cdata["J"] = self.J_cells()
+        if self.plastic is not None:
+            cdata["ep"] = self.plastic.ep_cells()
+        series.write(step, t, m.geometry.x, m.geometry.dofmaps[0][: self.ncell], pdata, cdata)
+        self.timers["output"] += time.perf_counter() - t0
+
+    def destroy(self):
+        """Free the PETSc objects of this mesh."""
+        self.solver.destroy()
+        if self.thermal is not None:
+            self.thermal.destroy()
+
+
+def _criteria(r, h_mean: float, plastic: bool) -> RemeshCriteria:
+    """The pipeline's criteria from a scene's ``[remesh]`` (h_max default: h_factor × initial mean edge)."""
+    return RemeshCriteria(
+        h_max=r.h_max if r.h_max is not None else r.h_factor * h_mean,
+        refine_field="work" if (r.plastic_work is not None and plastic) else None,
+        refine_threshold=r.plastic_work if r.plastic_work is not None else np.inf,
+        remove_fraction=r.remove_fraction, smooth_field="ep" if plastic else None,
+        smooth_threshold=r.smooth_threshold, min_quality=r.min_quality)
+
+
+def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None):
+    """One PFEM regeneration: gather the cloud on rank 0, remesh it (or, with ``criteria`` None,
+    keep its tessellation), distribute the new mesh and build a new model carrying the state.
+
+    Returns ``(new_model, report)``; the old model is destroyed. If the tessellation fails
+    (:class:`RemeshError`) the old model is returned unchanged with ``report`` None.
+    """
+    comm = model.comm
+    nodal, cells = model.state()
+    cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, nodal, cells, fixed_ids)
+    report, error = None, None
+    if comm.rank == 0:
+        if criteria is None:
+            new = cloud
+        else:
+            try:
+                new, report = remesh(cloud, criteria)
+            except RemeshError as err:
+                new, error = None, str(err)
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        log.warning(f"pfemx: regeneration failed ({error}); the mesh is kept") if comm.rank == 0 else None
+        return model, None
+    report = comm.bcast(report, root=0)
+    local = distribute_cloud(comm, new if comm.rank == 0 else None)
+    regions = {name: local.nodal[f"region:{name}"] > 0.5 for name in model.scene.regions}
+    body = Body(local.mesh, node_ids=local.ids, node_regions=regions)
+    h_min = model.walls.h_min if model.walls is not None else None
+    force_scale = model.solver.force_scale
+    model.destroy()
+    new_model = _Model(model.scene, body, model.timers, state=local, h_min=h_min)
+    new_model.solver.force_scale = force_scale
+    return new_model, report
 
 
 def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True) -> Result:
@@ -129,166 +364,74 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         out.mkdir(parents=True, exist_ok=True)
     comm.Barrier()
 
-    # -- build only the declared effects -------------------------------------------------
-    registry: dict = {}
-    body = create_body(comm, scene.geometry, scene.base_dir)
-    mech = Mechanics(scene, body, registry)
-    plastic = None
-    if "plasticity" in scene.effects:
-        plastic = mech.plasticity = J2Plasticity(mech, registry)
-    loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
-    dynamics = None
-    if "dynamics" in scene.effects:
-        dynamics = mech.dynamics = Newmark(mech, registry)
-    walls = Walls(mech, registry) if "contact" in scene.effects else None
-    # last: the heat equation builds its form at once, which freezes the shared boundary tags
-    thermal = None
-    if "thermal" in scene.effects:
-        thermal = Thermal(mech, registry)
-        if thermal.thermal_pressure is not None:
-            mech.tau_vol = volumetric_kirchhoff(mech.kappa, thermal.thermal_pressure)
-        if plastic is not None:
-            plastic.theta_cell = thermal.theta_cell
-    F = mech.residual()
-    for effect in (loads, dynamics, walls):
-        if effect is not None:
-            F = F + effect.residual()
-    J = ufl.derivative(F, mech.w)
-    forms_built = ["residual", "jacobian"] + (["surface_loads"] if loads is not None else [])
-    if thermal is not None:
-        forms_built += ["heat_residual", "heat_jacobian"]
-    if dynamics is not None:
-        forms_built += ["mass", "kinetic_energy"]
-    if walls is not None:
-        forms_built += ["contact"]
-    phases = PHASES + (("thermal",) if thermal is not None else ())
-    timers = dict.fromkeys(phases, 0.0)
+    timers = dict.fromkeys(PHASES + ("thermal", "remesh"), 0.0)
+    model = _Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
+    phases = model.phases + (("remesh",) if scene.remesh is not None else ())
+    timers = model.timers
+    probes = _Probes(model.mech, scene.output.probes)
+    initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
+               "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
+               "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
+               "initial_kinetic_energy": model.dynamics.initial_kinetic_energy if model.dynamics else None,
+               "h_min": model.walls.h_min if model.walls is not None else None}
+    criteria = None
+    if scene.remesh is not None:
+        from .remesh.particles import local_size
 
-    admissible = None
-    if mech.kinematics == "finite":
-        Q0 = fem.functionspace(mech.mesh, ("DG", 0))
-        det_expr = fem.Expression(mech.step_jacobian_det(), Q0.element.interpolation_points)
-        cells = np.arange(mech.mesh.topology.index_map(3).size_local, dtype=np.int32)
-
-        def admissible():
-            local = det_expr.eval(mech.mesh, cells)
-            ok = bool(local.size == 0 or (np.all(np.isfinite(local)) and local.min() > 0.0))
-            return bool(comm.allreduce(ok, op=MPI.LAND))
-
-    solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
-                        timers=timers, admissible=admissible,
-                        hooks=(plastic.update,) if plastic is not None else ())
-    probes = _Probes(mech, scene.output.probes)
-    reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
-    energy_form = fem.form(mech.strain_energy())
-    volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
-    forms_built += ["strain_energy", "volume"]
-    ncell_local = mech.mesh.topology.index_map(3).size_local
-    cells_local = np.arange(ncell_local, dtype=np.int32)
-    Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
-    stress_expr = fem.Expression(mech.cauchy_now(), Qs.element.interpolation_points)
-    forms_built.append("cauchy_stress")
-
-    def cell_stress() -> np.ndarray:
-        """Cauchy stress of the converged state per local cell, (cells, 3, 3) [MPa]."""
-        return stress_expr.eval(mech.mesh, cells_local).reshape(-1, 3, 3)
-
-    def stress_measures(S: np.ndarray) -> dict[str, float]:
-        dev = S - np.trace(S, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
-        vm = np.sqrt(1.5 * np.einsum("cij,cij->c", dev, dev))
-        s1 = np.linalg.eigvalsh(0.5 * (S + S.transpose(0, 2, 1)))[:, -1]
-        out = {"sigma1_max": comm.allreduce(float(s1.max()) if s1.size else -np.inf, op=MPI.MAX),
-               "von_mises_max": comm.allreduce(float(vm.max()) if vm.size else -np.inf, op=MPI.MAX)}
-        if plastic is not None:
-            ep = plastic.ep_cells()
-            out["ep_max"] = comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX)
-        if mech.J_n is not None:  # every element positively oriented: J > 0 (seed's promise 2)
-            Jc = mech.J_n.x.array[mech.J_n.function_space.dofmap.list[:ncell_local, 0]]
-            out["J_min"] = comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)
-        if thermal is not None:
-            out["theta_min"], out["theta_max"] = thermal.extremes()
-            out["heat_content"] = thermal.heat_content()
-        return out, vm
-
-    n_cells = mech.mesh.topology.index_map(3).size_global
-    n_particles = mech.mesh.topology.index_map(0).size_global
-    n_dofs = mech.W.dofmap.index_map.size_global * mech.W.dofmap.index_map_bs
+        cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, {}, {})
+        h_mean = comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if comm.rank == 0 else None, root=0)
+        criteria = _criteria(scene.remesh, h_mean, model.plastic is not None)
+    fixed_ids = probes.ids
+    for name, r in scene.regions.items():  # point regions are particles that must survive
+        if r.kind == "point":
+            own = model.mech.node_regions[name][: model.mech.mesh.geometry.index_map().size_local]
+            fixed_ids = np.concatenate([fixed_ids, *comm.allgather(model.mech.node_ids[: len(own)][own])])
 
     columns = ["step", "time", "dt", "newton_iterations", "residual", "cutbacks"]
     for name in scene.output.reactions:
         columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
-    columns += list(probes.values())
+    columns += list(probes.values(model.mech))
     columns += ["strain_energy", "volume", "sigma1_max", "von_mises_max"]
-    columns += ["J_min"] if mech.J_n is not None else []
-    columns += (["ep_max", "plastic_work"] if plastic is not None else [])
-    columns += ["theta_min", "theta_max", "heat_content"] if thermal else []
-    columns += ["kinetic_energy"] if dynamics is not None else []
-    columns += [f"F_{w.name}" for w in scene.walls] + (["penetration_max"] if walls is not None else [])
+    columns += ["J_min"] if model.mech.J_n is not None else []
+    columns += (["ep_max", "plastic_work"] if model.plastic is not None else [])
+    columns += ["theta_min", "theta_max", "heat_content"] if model.thermal else []
+    columns += ["kinetic_energy"] if model.dynamics is not None else []
+    columns += [f"F_{w.name}" for w in scene.walls] + (["penetration_max"] if model.walls is not None else [])
+    columns += ["particles", "cells", "inserted", "removed"] if scene.remesh is not None else []
     columns += [f"t_{p}" for p in phases] + ["t_step"]
     history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
     series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
 
-    def reactions() -> dict[str, float]:
-        vec = petsc.assemble_vector(solver.F)
-        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        arr = vec.getArray(readonly=True)
-        # at equilibrium this vector holds the support reactions: the run's force scale
-        solver.force_scale = max(solver.force_scale, vec.norm())
-        res = {}
-        for name, dofs in reaction_dofs.items():
-            for c, d in zip("xyz", dofs):
-                res[f"R_{name}_{c}"] = float(comm.allreduce(arr[d].sum(), op=MPI.SUM))
-        vec.destroy()
-        return res
-
-    def integral(form) -> float:
-        return float(comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM))
-
-    initial_volume = integral(volume_form)
-
-    def write_fields(step: int, t: float, S: np.ndarray, vm: np.ndarray):
-        t0 = time.perf_counter()
-        m = mech.mesh
-        pdata = {"u": mech.nodal(mech.U.x.array, 3)}
-        if mech.scalar_name is not None:
-            pdata[mech.scalar_name] = mech.scalar_nodal()
-        if thermal is not None:
-            pdata["theta"] = thermal.nodal()
-        cdata = {"sigma": S.reshape(-1, 9), "von_mises": vm}
-        if mech.J_n is not None:
-            cdata["J"] = mech.J_n.x.array[mech.J_n.function_space.dofmap.list[:ncell_local, 0]]
-        if plastic is not None:
-            cdata["ep"] = plastic.ep_cells()
-        series.write(step, t, m.geometry.x, m.geometry.dofmaps[0][:ncell_local], pdata, cdata)
-        timers["output"] += time.perf_counter() - t0
-
+    initial_volume = model.integral(model.volume_form)
     rows: list[dict] = []
     control = StepControl(scene.time)
     status, message = "completed", ""
     step, dt_prev, total_newton = 0, None, 0
     plastic_work = 0.0
+    remesh_failures = 0
     if series is not None:
-        S0 = cell_stress()
-        write_fields(0, control.t, S0, stress_measures(S0)[1])
+        S0 = model.cell_stress()
+        model.write_fields(series, 0, control.t, S0, model.stress_measures(S0)[1])
     last = {}
     if progress and comm.rank == 0:
         log.info(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
-                 f"{n_cells} tets, {n_particles} particles, {n_dofs} dofs, {comm.size} rank(s), "
-                 f"effects: {', '.join(scene.effects)}")
+                 f"{initial['cells']} tets, {initial['particles']} particles, {initial['dofs']} dofs, "
+                 f"{comm.size} rank(s), effects: {', '.join(scene.effects)}")
     try:
         while not control.finished:
+            mech, solver = model.mech, model.solver
             step_t0 = time.perf_counter()
             before = dict(timers)
             dt = control.propose()
             t_new = control.t + dt
             mech.update_bcs(t_new, dt)
-            if loads is not None:
-                loads.update(t_new)
+            if model.loads is not None:
+                model.loads.update(t_new)
             backup = mech.w.x.array.copy()
-            if plastic is not None:
-                plastic.dt = dt
-            if dynamics is not None:
-                dynamics.dt.value = dt
+            if model.plastic is not None:
+                model.plastic.dt = dt
+            if model.dynamics is not None:
+                model.dynamics.dt.value = dt
             mech.predict(dt, dt_prev)
             res = solver.solve()
             if not res.converged:
@@ -304,34 +447,46 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             row = {"step": step, "time": t_new, "dt": dt, "newton_iterations": res.iterations,
                    "residual": float(res.residuals[-1]) if res.residuals.size else 0.0,
                    "cutbacks": control.consecutive_cutbacks}
-            row.update(reactions())
-            if walls is not None:
-                row.update(walls.forces())
+            row.update(model.reactions())
+            if model.walls is not None:
+                row.update(model.walls.forces())
             t0 = time.perf_counter()
             mech.commit(dt)
             timers["constitutive"] += time.perf_counter() - t0
-            if thermal is not None:  # isothermal split: heat conduction on the configuration reached
-                J_old = mech.J_n_old[thermal.cell_dofs]
-                timers["thermal"] += thermal.step(t_new, dt, plastic.work if plastic is not None else None, J_old)
+            if model.thermal is not None:  # isothermal split: heat conduction on the configuration reached
+                J_old = mech.J_n_old[model.thermal.cell_dofs]
+                work = model.plastic.work if model.plastic is not None else None
+                timers["thermal"] += model.thermal.step(t_new, dt, work, J_old)
             control.accept(dt, res.iterations)
             dt_prev = dt
-            row.update(probes.values())
-            if plastic is not None:
-                plastic_work += plastic.step_work()
+            row.update(probes.values(mech))
+            if model.plastic is not None:
+                plastic_work += model.plastic.step_work()
                 row["plastic_work"] = plastic_work
-            if dynamics is not None:
-                row["kinetic_energy"] = dynamics.kinetic_energy()
-            if walls is not None:
-                row["penetration_max"] = walls.penetration()
-            S_cells = cell_stress()
-            measures, vm_cells = stress_measures(S_cells)
+            if model.dynamics is not None:
+                row["kinetic_energy"] = model.dynamics.kinetic_energy()
+            if model.walls is not None:
+                row["penetration_max"] = model.walls.penetration()
+            S_cells = model.cell_stress()
+            measures, vm_cells = model.stress_measures(S_cells)
             row.update(measures)
-            row["strain_energy"] = integral(energy_form)
-            row["volume"] = integral(volume_form)  # current volume [mm³] (the mesh moved)
+            row["strain_energy"] = model.integral(model.energy_form)
+            row["volume"] = model.integral(model.volume_form)  # current volume [mm³] (the mesh moved)
             row["residual_history"] = res.residuals
             write_now = series is not None and scene.output.interval > 0 and step % scene.output.interval == 0
             if series is not None and (write_now or control.finished):
-                write_fields(step, t_new, S_cells, vm_cells)
+                model.write_fields(series, step, t_new, S_cells, vm_cells)
+            if scene.remesh is not None:  # Box 1: regenerate the domain for the next step
+                row["inserted"] = row["removed"] = 0
+                if step % scene.remesh.every == 0 and not control.finished:
+                    t0 = time.perf_counter()
+                    model, rep = regenerate(model, criteria, fixed_ids)
+                    timers["remesh"] += time.perf_counter() - t0
+                    if rep is None:
+                        remesh_failures += 1
+                    else:
+                        row["inserted"], row["removed"] = rep.inserted, rep.removed
+                row["particles"], row["cells"] = model.n_particles, model.n_cells
             for p in phases:
                 row[f"t_{p}"] = timers[p] - before[p]
             row["t_step"] = time.perf_counter() - step_t0
@@ -340,8 +495,9 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             if history is not None:
                 history.write(row)
             if progress and comm.rank == 0:
+                extra = f"  particles {row['particles']}" if scene.remesh is not None else ""
                 log.info(f"step {step:4d}  t = {t_new:.6g}  dt = {dt:.3g}  newton {res.iterations:2d}  "
-                         f"|R| = {row['residual']:.2e}")
+                         f"|R| = {row['residual']:.2e}{extra}")
     except (StepFailure, FloatingPointError) as err:  # FloatingPointError: the heat equation failed
         status, message = "failed", str(err)
         if progress and comm.rank == 0:
@@ -349,9 +505,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     finally:
         if history is not None:
             history.close()
-        solver.destroy()
-        if thermal is not None:
-            thermal.destroy()
+        model.destroy()
 
     wall = time.perf_counter() - wall0
     summary = {
@@ -359,15 +513,18 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "message": message, "time_reached": control.t, "end_time": scene.time.end, "steps": step,
         "cutbacks": control.total_cutbacks, "newton_iterations": total_newton,
         "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
-        "effects": list(scene.effects), "spaces": sorted(k for k, v in registry.items() if hasattr(v, "mesh")),
-        "fields": ["u"] + ([mech.scalar_name] if mech.scalar_name else []) + (["theta"] if thermal else []),
-        "history_fields": [n for n in ("b_n", "J_n") if n in registry] + (["ep"] if plastic else []),
-        "forms": forms_built, "cells": n_cells, "particles": n_particles, "initial_volume": initial_volume, "dofs": n_dofs, "ranks": comm.size,
+        "effects": list(scene.effects), "spaces": initial["spaces"],
+        "fields": ["u"] + ([model.mech.scalar_name] if model.mech.scalar_name else [])
+        + (["theta"] if model.thermal else []) + (["v"] if model.dynamics else []),
+        "history_fields": [n for n in ("b_n", "J_n") if n in model.registry] + (["ep"] if model.plastic else []),
+        "forms": initial["forms"], "cells": initial["cells"], "particles": initial["particles"],
+        "initial_volume": initial_volume, "dofs": initial["dofs"], "ranks": comm.size,
+        "final_cells": model.n_cells, "final_particles": model.n_particles,
+        "remesh_failures": remesh_failures if scene.remesh is not None else None,
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),
-        "initial_kinetic_energy": dynamics.initial_kinetic_energy if dynamics is not None else None,
-        "h_min": walls.h_min if walls is not None else None,
+        "initial_kinetic_energy": initial["initial_kinetic_energy"], "h_min": initial["h_min"],
     }
     if out is not None and comm.rank == 0:
         tmp = out / "summary.json.tmp"

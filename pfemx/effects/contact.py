@@ -39,7 +39,7 @@ def _min_edge(m: mesh.Mesh) -> float:
 class Walls:
     """Penalty terms of every declared wall; ``forces()`` gives each wall's normal force [N]."""
 
-    def __init__(self, mech, registry: dict):
+    def __init__(self, mech, registry: dict, h_min: float | None = None):
         self.mech = mech
         m = mech.mesh
         m.topology.create_connectivity(m.topology.dim, 0)
@@ -48,7 +48,8 @@ class Walls:
         all_facets = mesh.exterior_facet_indices(m.topology)
         groups = [mech.boundary.request(mech.facets[w.region] if w.region is not None else all_facets)
                   for w in mech.scene.walls]
-        self.h_min = _min_edge(m)
+        # a regenerated mesh keeps the penalty of the initial one (κ must not jump at a remesh)
+        self.h_min = _min_edge(m) if h_min is None else h_min
         E = mech.scene.material.E
         x = ufl.SpatialCoordinate(m)
         du, _ = mech.split(mech.w)

@@ -86,6 +86,16 @@ class Newmark:
         self.v.x.scatter_forward()
         self.a.x.scatter_forward()
 
+    def state(self) -> dict[str, np.ndarray]:
+        """Nodal v [mm/s] and a [mm/s²] at the geometry nodes."""
+        return {"v": self.mech.nodal(self.v.x.array, 3), "a": self.mech.nodal(self.a.x.array, 3)}
+
+    def load(self, nodal: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state` on a new mesh (replaces the initial velocity)."""
+        for f, k in ((self.v, "v"), (self.a, "a")):
+            f.x.array.reshape(-1, 3)[self.mech.g2v] = nodal[k]
+            f.x.scatter_forward()
+
     def kinetic_energy(self) -> float:
         """½ ∫ ρ₀ v·v dV₀ [N·mm] over all ranks (call after the commit)."""
         return float(self.mech.mesh.comm.allreduce(fem.assemble_scalar(self.kinetic_form), op=MPI.SUM))

@@ -87,7 +87,10 @@ class Mechanics:
         self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
         self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
         self._geometry_map()
+        self.node_ids = body.node_ids if body.node_ids is not None else \
+            np.asarray(m.geometry.input_global_indices, dtype=np.int64)
         self._build_bcs()
+        self.node_regions = body.node_regions if body.node_regions is not None else self._initial_node_regions()
         from ..regions import BoundaryTags
 
         self.boundary = BoundaryTags(m)  # one facet tagging shared by every boundary integral
@@ -152,7 +155,11 @@ class Mechanics:
                 sub = self.Wu.sub(i)
                 Vi, _ = sub.collapse()
                 region = s.regions[bc.region]
-                if region.kind == "point":
+                if region.kind == "point" and self.body.node_regions is not None:  # carried by particles
+                    from ..regions import node_to_vertex
+                    verts = node_to_vertex(m)[self.body.node_regions[bc.region]]
+                    dofs = fem.locate_dofs_topological((sub, Vi), 0, verts)
+                elif region.kind == "point":
                     from ..regions import region_marker
                     dofs = fem.locate_dofs_geometrical((sub, Vi), region_marker(region))
                 else:
@@ -164,6 +171,58 @@ class Mechanics:
                 self.bcs.append(fem.dirichletbc(g, dofs, sub))
                 self._bc_updates.append((g, i, fn, bc.type))
         self.registry["bc_spaces"] = len(self._bc_updates)
+
+    def _initial_node_regions(self) -> dict[str, np.ndarray]:
+        """Which geometry nodes each region holds at t = 0 (the particles carry it from then on)."""
+        from ..regions import node_to_vertex, region_marker
+
+        m = self.mesh
+        fdim = m.topology.dim - 1
+        m.topology.create_connectivity(fdim, 0)
+        f2v = m.topology.connectivity(fdim, 0)
+        v2n = np.empty(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=np.int32)
+        n2v = node_to_vertex(m)
+        v2n[n2v] = np.arange(len(n2v), dtype=np.int32)
+        out = {}
+        for name, r in self.scene.regions.items():
+            flags = np.zeros(len(n2v), dtype=bool)
+            if r.kind == "point":
+                flags = region_marker(r)(m.geometry.x.T)
+            elif len(self.facets[name]):
+                flags[v2n[f2v.array.reshape(-1, fdim + 1)[self.facets[name]].ravel()]] = True
+            out[name] = flags
+        return out
+
+    # ---------------------------------------------------------------- state (PFEM regeneration)
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(nodal, cell) arrays that define the converged state: per geometry node and per cell."""
+        nodal = {"u": self.nodal(self.U.x.array, 3), "du_prev": self.nodal(self.du_prev, 3)}
+        if self.scalar_name is not None:
+            nodal["s"] = self.scalar_nodal()
+        for name, flags in self.node_regions.items():
+            nodal[f"region:{name}"] = flags.astype(float)
+        cells = {}
+        if self.kinematics == "finite":
+            cells["b"] = self.b_n.x.array.reshape(-1, 9)[self.b_n.function_space.dofmap.list[:, 0]]
+            cells["J"] = self.J_n.x.array[self.J_n.function_space.dofmap.list[:, 0]]
+        return nodal, cells
+
+    def load(self, nodal: dict[str, np.ndarray], cells: dict[str, np.ndarray]) -> None:
+        """Set the state from :meth:`state`-shaped arrays of this mesh's nodes and cells."""
+        self.U.x.array.reshape(-1, 3)[self.g2v] = nodal["u"]
+        self.du_prev = np.zeros_like(self.U.x.array)
+        self.du_prev.reshape(-1, 3)[self.g2v] = nodal["du_prev"]
+        if self.scalar_name is not None:
+            gdofs = self.mesh.geometry.dofmaps[0]
+            g2s = np.empty(self.mesh.geometry.x.shape[0], dtype=np.int32)
+            g2s[gdofs.ravel()] = self.Vs.dofmap.list.ravel()
+            self.w.x.array[self.s_map[g2s]] = nodal["s"]
+        if self.kinematics == "finite":
+            self.b_n.x.array.reshape(-1, 9)[self.b_n.function_space.dofmap.list[:, 0]] = cells["b"]
+            self.J_n.x.array[self.J_n.function_space.dofmap.list[:, 0]] = cells["J"]
+        for f in (self.U, self.w, self.b_n, self.J_n):
+            if f is not None:
+                f.x.scatter_forward()
 
     def update_bcs(self, t_new: float, dt: float):
         """Set the increment Δu prescribed on each condition for the step ending at ``t_new``."""

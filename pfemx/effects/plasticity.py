@@ -100,6 +100,18 @@ class J2Plasticity:
         """Plastic work of the last committed step over the body, ∫ ΔWᵖ dV₀ [N·mm] (all ranks)."""
         return float(self.mech.mesh.comm.allreduce(fem.assemble_scalar(self.work_form), op=MPI.SUM))
 
+    def state(self) -> dict[str, np.ndarray]:
+        """Cell history for a regeneration: ēᵖ and the plastic work of the last step [MPa]."""
+        dofs = self.f["ep_n"].function_space.dofmap.list[:, 0]
+        return {"ep": self.f["ep_n"].x.array[dofs], "work": self.work_fn.x.array[dofs]}
+
+    def load(self, cells: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state` on a new mesh (values per local cell)."""
+        dofs = self.f["ep_n"].function_space.dofmap.list[:, 0]
+        self.f["ep_n"].x.array[dofs] = cells["ep"]
+        self.work_fn.x.array[dofs] = cells["work"]
+        self.work = self.work_fn.x.array[self.cell_dofs].copy()
+
     def ep_cells(self) -> np.ndarray:
         """ēᵖ per local cell."""
         return self.f["ep_n"].x.array[self.cell_dofs].copy()

@@ -123,6 +123,20 @@ class Thermal:
         g2t[gdofs.ravel()] = self.V.dofmap.list.ravel()
         return self.theta.x.array[g2t]
 
+    def state(self) -> dict[str, np.ndarray]:
+        """θ [K] at the geometry nodes."""
+        return {"theta": self.nodal()}
+
+    def load(self, nodal: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state` on a new mesh."""
+        gdofs = self.mech.mesh.geometry.dofmaps[0]
+        g2t = np.empty(self.mech.mesh.geometry.x.shape[0], dtype=np.int32)
+        g2t[gdofs.ravel()] = self.V.dofmap.list.ravel()
+        self.theta.x.array[g2t] = nodal["theta"]
+        self.theta.x.scatter_forward()
+        self.theta_n.x.array[:] = self.theta.x.array
+        self.theta_cell.interpolate(self.theta)
+
     def destroy(self):
         """Free PETSc objects."""
         self.solver.destroy()
