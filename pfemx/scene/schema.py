@@ -19,8 +19,8 @@ from .errors import SceneError, locate_key
 from .expressions import ScalarFunction, parse_scalar_function
 
 __all__ = [
-    "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Scene",
-    "Remesh", "Solver", "TimeStepping", "scene_from_dict",
+    "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Remesh", "Scene",
+    "Solver", "TimeStepping", "scene_from_dict",
 ]
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
