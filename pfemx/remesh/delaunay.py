@@ -17,6 +17,9 @@ from .quality import FACES, volumes
 
 __all__ = ["RemeshError", "tetrahedralize"]
 
+#: a tetrahedron below this fraction of the median volume is flat (coplanar particles)
+FLAT_VOLUME = 1e-9
+
 
 class RemeshError(RuntimeError):
     """The cloud could not be tessellated with its boundary (the caller keeps the old mesh)."""
@@ -80,7 +83,12 @@ def tetrahedralize(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     hull = (counts[inv] == 1) & ~constraint[inv]  # a hull face that is not a boundary face: outside
     outside_labels = np.unique(label[tet_of[hull]])
     inside = ~np.isin(label, outside_labels)
-    tets = tets[inside]
+    # coplanar particles on a flat boundary face (a symmetry plane, the wall) give zero-volume
+    # tetrahedra between two pairs of boundary triangles: drop them, the other pair of
+    # triangles becomes the boundary there (same surface, volume unchanged)
+    vol = volumes(x, tets)
+    flat = vol <= FLAT_VOLUME * np.median(vol[inside]) if np.any(inside) else np.zeros(len(tets), bool)
+    tets = tets[inside & ~flat]
     used = np.zeros(len(x), dtype=bool)
     used[tets.ravel()] = True
     if not used.all():
