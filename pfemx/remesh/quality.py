@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["boundary_faces", "edges", "min_dihedral_deg", "radius_ratio", "volumes"]
+__all__ = ["boundary_faces", "edges", "min_dihedral_deg", "peel_boundary_slivers", "radius_ratio", "volumes"]
 
 #: the faces of a positively oriented tet (a, b, c, d), each ordered with an outward normal
 FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
@@ -56,3 +56,39 @@ def boundary_faces(cells: np.ndarray) -> np.ndarray:
     key = np.sort(f, axis=1)
     _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     return f[counts[inv.ravel()] == 1]
+
+
+def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds: int = 4) -> tuple[np.ndarray, int]:
+    """Remove slivers that lie on the boundary (seed §2.5: flat elements are rejected).
+
+    A sliver whose four particles are all boundary particles cannot be repaired by removing an
+    interior particle; when it also has a face on the boundary, deleting it moves the surface
+    inward by the sliver's (nearly zero) volume — what the α-shape does with flat boundary
+    elements. A sliver is kept if deleting it would leave a particle without an element.
+
+    Returns the remaining cells and the number of elements removed.
+    """
+    removed = 0
+    for _ in range(rounds):
+        q = radius_ratio(x, cells)
+        bad = q < q_min
+        if not np.any(bad):
+            break
+        f = np.sort(cells[:, FACES].reshape(-1, 3), axis=1)
+        _, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
+        on_surface = (counts[inv.ravel()] == 1).reshape(-1, 4)
+        on_b = np.zeros(len(x), dtype=bool)
+        faces_b = cells[:, FACES][on_surface]
+        on_b[faces_b.ravel()] = True
+        cand = bad & on_surface.any(axis=1) & on_b[cells].all(axis=1)
+        if not np.any(cand):
+            break
+        uses = np.bincount(cells.ravel(), minlength=len(x))
+        lost = np.bincount(cells[cand].ravel(), minlength=len(x))
+        orphan = (uses - lost) == 0
+        cand &= ~orphan[cells].any(axis=1)
+        if not np.any(cand):
+            break
+        cells = cells[~cand]
+        removed += int(cand.sum())
+    return cells, removed
