@@ -79,3 +79,30 @@ def test_necking_two_ranks_equal_serial(tmp_path):
     a, b = curves(tmp_path / "np1"), curves(tmp_path / "np2")
     assert a.shape == b.shape and a.shape[0] >= 100
     np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-8)
+
+
+def test_remeshing_two_ranks_equal_serial(tmp_path):
+    """PFEM regeneration under MPI: the cloud is gathered on rank 0, remeshed there and the new
+    mesh distributed by DOLFINx; the Taylor impact with remeshing every step gives the serial
+    history on 2 ranks (same cloud → same mesh → same solution to solver tolerance)."""
+    taylor = ROOT / "demos" / "taylor" / "taylor.toml"
+    args = ["run", str(taylor), "--quiet", "--set", "geometry.size=1.2", "--set", "time.end=1.2e-6",
+            "--set", "remesh.every=1", "--set", "output.interval=3"]
+    from pfemx.cli import main
+
+    assert main([*args, "--out", str(tmp_path / "serial")]) == 0
+    h1 = read_history(tmp_path / "serial" / "history.csv")
+    run_mpi(2, ["-m", "pfemx.cli", *args, "--out", str(tmp_path / "np2")])
+    h2 = read_history(tmp_path / "np2" / "history.csv")
+    assert h1["inserted"].sum() > 0  # the regeneration did add particles
+    np.testing.assert_array_equal(h2["particles"], h1["particles"])
+    np.testing.assert_array_equal(h2["cells"], h1["cells"])
+    for col in ("rim_ux", "top_uz", "volume"):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-6, err_msg=col)
+    # the largest ēᵖ sits in one corner element, the most sensitive value to the Newton tolerance
+    np.testing.assert_allclose(h2["ep_max"], h1["ep_max"], rtol=1e-5)
+    # energies against the energy in play (Newton stops at rtol 1e-8 of the force scale)
+    E0 = h1["kinetic_energy"][0] + h1["strain_energy"][0] + h1["plastic_work"][0]
+    for col in ("kinetic_energy", "strain_energy", "plastic_work"):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=0, atol=1e-6 * E0, err_msg=col)
+    assert (tmp_path / "np2" / "fields" / "step_000003_r1.vtu").exists()
