@@ -9,6 +9,10 @@ raised so the caller can fall back (add auxiliary points, or keep the old mesh).
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -25,6 +29,25 @@ class RemeshError(RuntimeError):
     """The cloud could not be tessellated with its boundary (the caller keeps the old mesh)."""
 
 
+@contextlib.contextmanager
+def _silenced_c_output():
+    """HXT prints progress and recovery messages from C straight to the process's stdout/stderr;
+    a failed recovery is reported by :class:`RemeshError` instead, so those lines are dropped."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        os.dup2(null.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+
+
 def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import gmsh
 
@@ -33,8 +56,10 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
         gmsh.initialize(interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.Verbosity", 1)  # HXT's progress lines are noise in a run log
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT: the only constrained 3D Delaunay in gmsh
-        tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
+        with _silenced_c_output():
+            tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
     finally:
         if started:
             gmsh.finalize()
