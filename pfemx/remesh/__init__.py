@@ -5,8 +5,11 @@ fields and the tetrahedra with their Gauss-point history; each step of Box 1 map
 a new one and reports what it did, so every step unit-tests on synthetic clouds.
 """
 
+from .alpha_shape import AlphaShape, alpha_shape
+from .boundary import BoundaryRefinement, refine_surface
 from .cloud import Cloud
 from .delaunay import RemeshError, tetrahedralize
 from .pipeline import RemeshCriteria, RemeshReport, remesh
 
-__all__ = ["Cloud", "RemeshCriteria", "RemeshError", "RemeshReport", "remesh", "tetrahedralize"]
+__all__ = ["AlphaShape", "BoundaryRefinement", "Cloud", "RemeshCriteria", "RemeshError", "RemeshReport", "alpha_shape",
+           "refine_surface", "remesh", "tetrahedralize"]

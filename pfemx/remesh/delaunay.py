@@ -84,7 +84,6 @@ def tetrahedralize(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = volumes(x, tets)
     swap = v < 0
     tets[swap] = tets[swap][:, [0, 2, 1, 3]]
-    tets = tets[np.abs(v) > 0]
     # faces of every tet, keyed independent of orientation
     f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
     keys, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
@@ -113,6 +112,7 @@ def tetrahedralize(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     # triangles becomes the boundary there (same surface, volume unchanged)
     vol = volumes(x, tets)
     flat = vol <= FLAT_VOLUME * np.median(vol[inside]) if np.any(inside) else np.zeros(len(tets), bool)
+    flat &= constraint[inv.reshape(-1, 4)].any(axis=1)  # an interior flat tet would leave a hole
     tets = tets[inside & ~flat]
     used = np.zeros(len(x), dtype=bool)
     used[tets.ravel()] = True

@@ -7,7 +7,8 @@ from scipy.spatial import cKDTree
 
 from .quality import EDGES, boundary_faces
 
-__all__ = ["boundary_particles", "edge_lengths", "insertion_points", "local_size", "too_close"]
+__all__ = ["boundary_particles", "circumcenters", "edge_lengths", "insertion_points", "local_size",
+           "sliver_repair_points", "too_close"]
 
 
 def boundary_particles(n: int, cells: np.ndarray) -> np.ndarray:
@@ -73,3 +74,61 @@ def too_close(x: np.ndarray, h: np.ndarray, fraction: float, keep: np.ndarray) -
     out[j[drop_j]] = True
     out[i[drop_i]] = True
     return out
+
+
+def circumcenters(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """(c, 3) centres of the circumscribed spheres [mm] (inf-safe for flat elements)."""
+    p = x[cells]
+    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    num = (np.einsum("ij,ij->i", a, a)[:, None] * np.cross(b, c) + np.einsum("ij,ij->i", b, b)[:, None]
+           * np.cross(c, a) + np.einsum("ij,ij->i", c, c)[:, None] * np.cross(a, b))
+    det = 2.0 * np.einsum("ij,ij->i", a, np.cross(b, c))
+    safe = np.where(np.abs(det) > 0, det, 1e-300)
+    return p[:, 0] + num / safe[:, None]
+
+
+def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spacing: float = 0.3) -> np.ndarray:
+    """New particles that break slivers no particle removal can repair (all four on the boundary).
+
+    A Delaunay tessellation keeps a sliver only while its circumsphere is empty; a particle at the
+    circumcentre — or, when that falls outside the body, at the mean centroid of the sliver's
+    neighbours, which lies inside — destroys it (Delaunay refinement). Candidates closer than
+    ``spacing`` × the sliver's mean edge to an existing particle are dropped.
+    """
+    if not np.any(bad):
+        return np.empty((0, 3))
+    from .quality import FACES
+    from .transfer import locate
+
+    which = np.flatnonzero(bad)
+    cc = circumcenters(x, cells[which])
+    finite = np.all(np.isfinite(cc), axis=1)
+    _, lam = locate(x, cells, np.where(finite[:, None], cc, x[cells[which]].mean(axis=1)))
+    inside = finite & (lam.min(axis=1) > 1e-9) & np.all(np.isfinite(lam), axis=1)
+    # fallback: mean centroid of the elements sharing a face with the sliver
+    f = np.sort(cells[:, FACES].reshape(-1, 3), axis=1)
+    _, inv = np.unique(f, axis=0, return_inverse=True)
+    inv = inv.reshape(-1, 4)
+    owner = np.repeat(np.arange(len(cells)), 4)
+    order = np.argsort(inv.ravel(), kind="stable")
+    sorted_faces, sorted_owner = inv.ravel()[order], owner[order]
+    centroids = x[cells].mean(axis=1)
+    neigh_mean = np.empty((len(which), 3))
+    for k, c in enumerate(which):  # only the few slivers left after removal: not a hot loop
+        lo = np.searchsorted(sorted_faces, inv[c], side="left")
+        hi = np.searchsorted(sorted_faces, inv[c], side="right")
+        nb = np.concatenate([sorted_owner[a:b] for a, b in zip(lo, hi)])
+        nb = nb[nb != c]
+        neigh_mean[k] = centroids[np.concatenate([[c], nb])].mean(axis=0)
+    pts = np.where(inside[:, None], cc, neigh_mean)
+    h = edge_lengths(x, cells[which]).mean(axis=1)
+    d, _ = cKDTree(x).query(pts)
+    keep = d > spacing * h
+    pts = pts[keep]
+    if len(pts) > 1:  # two slivers sharing a circumcentre get one particle
+        tree = cKDTree(pts)
+        pairs = tree.query_pairs(r=spacing * float(h[keep].min()), output_type="ndarray")
+        drop = np.zeros(len(pts), dtype=bool)
+        drop[np.maximum(pairs[:, 0], pairs[:, 1])] = True
+        pts = pts[~drop]
+    return pts

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .boundary import long_edges, refine_surface
 from .cloud import Cloud
 from .delaunay import tetrahedralize
 from .particles import boundary_particles, edge_lengths, insertion_points, local_size, too_close
@@ -27,6 +28,13 @@ class RemeshCriteria:
     ``smooth_threshold``: Laplacian smoothing where the nodal mean of that cell field (ēᵖ)
     reaches the threshold (seed: ēᵖ ≥ 0.5); ``min_quality``: radius ratio below which an
     element counts as a sliver in the report.
+
+    ``refine_boundary``: also split the boundary edges longer than ``h_max`` at their
+    Hermite-corrected midpoints (:mod:`pfemx.remesh.boundary`: a curved surface stays curved;
+    edges sharper than ``feature_angle`` [deg] stay straight unless ``curve_ridges``), which
+    re-triangulates the boundary; off by default, so the boundary surface is kept exactly.
+    ``symmetry_planes``: ((n, c), …) planes n·x = c of a symmetric part model (quarter Taylor
+    bar), which make the normals of the curved surface at its rim on them exact (mirrored).
     """
 
     h_max: float | None = None
@@ -36,6 +44,10 @@ class RemeshCriteria:
     smooth_field: str | None = "ep"
     smooth_threshold: float = 0.5
     min_quality: float = 0.05
+    refine_boundary: bool = False
+    feature_angle: float = 30.0
+    curve_ridges: bool = False
+    symmetry_planes: tuple = ()
 
 
 @dataclass
@@ -56,11 +68,19 @@ class RemeshReport:
 
 
 def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
-    """Regenerate the tessellation of ``cloud``; the boundary surface is preserved exactly."""
+    """Regenerate the tessellation of ``cloud``; the boundary surface is preserved exactly (or, with
+    ``criteria.refine_boundary``, refined with new particles on the Hermite curves of its edges)."""
     x, cells = cloud.x, cloud.cells
     n0 = len(x)
     on_b = boundary_particles(n0, cells)
     faces = boundary_faces(cells)
+    # 0. boundary refinement (optional): new boundary particles n0 … n0 + nb − 1, faces re-triangulated
+    bnd_pts, bnd_edges = np.empty((0, 3)), np.empty((0, 2), dtype=np.int64)
+    if criteria.refine_boundary and criteria.h_max is not None:
+        ref = refine_surface(x, faces, long_edges(x, faces, criteria.h_max), feature_angle=criteria.feature_angle,
+                             curve_ridges=criteria.curve_ridges, symmetry_planes=criteria.symmetry_planes)
+        bnd_pts, bnd_edges, faces = ref.points, ref.edges, ref.faces
+    nb = len(bnd_pts)
     # 1. refine: midpoints of the longest interior edges of flagged elements
     flagged = np.zeros(len(cells), dtype=bool)
     if criteria.h_max is not None:
@@ -72,16 +92,20 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     keep_always = on_b | cloud.fixed
     drop = too_close(x, local_size(x, cells), criteria.remove_fraction, keep_always)
     kept = np.flatnonzero(~drop)
-    # 3. nodal values: kept particles exactly, inserted ones by the old shape functions
+    # 3. nodal values: kept particles exactly, inserted ones by the old shape functions (on a
+    #    boundary edge these are linear along the edge: the mean of its two ends)
     ins_vals = interpolate_nodal(x, cells, cloud.nodal, new_pts) if len(new_pts) else \
         {k: v[:0] for k, v in cloud.nodal.items()}
-    y = np.vstack([x[kept], new_pts])
-    nodal = {k: np.concatenate([v[kept], ins_vals[k]]) for k, v in cloud.nodal.items()}
-    renumber = np.full(n0, -1, dtype=np.int64)
+    bnd_vals = {k: 0.5 * (v[bnd_edges[:, 0]] + v[bnd_edges[:, 1]]) for k, v in cloud.nodal.items()}
+    y = np.vstack([x[kept], bnd_pts, new_pts])
+    nodal = {k: np.concatenate([v[kept], bnd_vals[k], ins_vals[k]]) for k, v in cloud.nodal.items()}
+    renumber = np.full(n0 + nb, -1, dtype=np.int64)
     renumber[kept] = np.arange(len(kept))
+    renumber[n0:] = len(kept) + np.arange(nb)
     new_faces = renumber[faces]
-    ids = np.concatenate([cloud.ids[kept], cloud.ids.max(initial=-1) + 1 + np.arange(len(new_pts))])
-    fixed = np.concatenate([cloud.fixed[kept], np.zeros(len(new_pts), dtype=bool)])
+    n_new = nb + len(new_pts)
+    ids = np.concatenate([cloud.ids[kept], cloud.ids.max(initial=-1) + 1 + np.arange(n_new)])
+    fixed = np.concatenate([cloud.fixed[kept], np.zeros(n_new, dtype=bool)])
     smooth = criteria.smooth_field is not None and criteria.smooth_field in cloud.cell_data
     hot = np.zeros(len(y), dtype=bool)
     if smooth:  # particles whose surrounding old elements have ēᵖ (nodal mean) above the threshold
@@ -89,7 +113,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         nodal_mean = np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n0) / \
             np.maximum(np.bincount(cells.ravel(), minlength=n0), 1)
         hot = np.concatenate([nodal_mean[kept] >= criteria.smooth_threshold,
-                              np.full(len(new_pts), nodal_mean.max(initial=0) >= criteria.smooth_threshold)])
+                              np.full(n_new, nodal_mean.max(initial=0) >= criteria.smooth_threshold)])
     # 4. constrained Delaunay with the preserved boundary faces
     new_cells = tetrahedralize(y, new_faces)
     # 5. smoothing in plastic zones, values re-interpolated at the moved positions
@@ -130,7 +154,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     cell_data = {k: v[src] for k, v in cloud.cell_data.items()}
     q = radius_ratio(y, new_cells)
     report = RemeshReport(
-        inserted=len(new_pts), removed=int(drop.sum()) + sliver_drops, smoothed=smoothed, particles_before=n0,
+        inserted=n_new, removed=int(drop.sum()) + sliver_drops, smoothed=smoothed, particles_before=n0,
         particles_after=len(y), cells_before=len(cells), cells_after=len(new_cells),
         volume_before=float(volumes(x, cells).sum()), volume_after=float(volumes(y, new_cells).sum()),
         min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()))

@@ -89,6 +89,25 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         cand &= ~orphan[cells].any(axis=1)
         if not np.any(cand):
             break
+        # the new surface must stay a 2-manifold (every edge in exactly two boundary faces):
+        # HXT's face recovery is not robust to anything else
+        for _ in range(4):
+            bad_edges = _non_manifold_edges(cells[~cand])
+            if len(bad_edges) == 0:
+                break
+            on_bad = np.zeros(len(x), dtype=bool)
+            on_bad[bad_edges.ravel()] = True
+            cand &= ~(on_bad[cells].sum(axis=1) >= 2)
+        if not np.any(cand) or len(_non_manifold_edges(cells[~cand])):
+            break
         cells = cells[~cand]
         removed += int(cand.sum())
     return cells, removed
+
+
+def _non_manifold_edges(cells: np.ndarray) -> np.ndarray:
+    """Edges of the boundary surface that do not belong to exactly two boundary faces."""
+    f = boundary_faces(cells)
+    e = np.sort(f[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    keys, counts = np.unique(e, axis=0, return_counts=True)
+    return keys[counts != 2]

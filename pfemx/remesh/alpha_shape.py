@@ -1,0 +1,119 @@
+"""α-shape of a particle cloud (seed §2.1 step 2: boundary definition when nodes separate or re-enter).
+
+The unconstrained Delaunay tessellation of the particles fills their convex hull; the α-shape
+keeps only the tetrahedra whose circumradius is small compared with the particle spacing,
+
+    R_e < α h_e,
+
+so a tet bridging a gap, a concavity or a detached particle (R_e of the order of the gap) is
+dropped, and the kept tets define the domain and its boundary faces. Particles left in no kept
+tet are the "free particles" of PFEM (they fly on ballistically until they re-enter a domain).
+With h the particle spacing, a regular grid gives R_e = (√3/2) h ≈ 0.87 h, so α ≈ 1.2 … 1.5
+recovers a block and rejects bridges wider than ~2 α h.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .delaunay import RemeshError, _gmsh_tetrahedralize
+from .quality import FACES, boundary_faces, volumes
+
+__all__ = ["AlphaShape", "alpha_shape", "circumradius", "components", "nearest_spacing"]
+
+
+class AlphaShape(NamedTuple):
+    """Result of :func:`alpha_shape`.
+
+    ``tets`` (c, 4) kept tetrahedra, positively oriented; ``faces`` (m, 3) their boundary
+    triangles, outward oriented; ``free`` (n,) True for particles in no kept tetrahedron.
+    """
+
+    tets: np.ndarray
+    faces: np.ndarray
+    free: np.ndarray
+
+
+def circumradius(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Circumradius R_e (c,) [mm] of each tetrahedron; ``inf`` for a flat one.
+
+    With a, b, c the edge vectors from the first vertex, the circumcentre offset is
+    (|a|² (b×c) + |b|² (c×a) + |c|² (a×b)) / (2 a·(b×c)), and R_e is its length.
+    """
+    p = x[tets]
+    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    bc = np.cross(b, c)
+    det = np.einsum("ij,ij->i", a, bc)
+    num = (np.einsum("ij,ij->i", a, a)[:, None] * bc + np.einsum("ij,ij->i", b, b)[:, None] * np.cross(c, a)
+           + np.einsum("ij,ij->i", c, c)[:, None] * np.cross(a, b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R = np.linalg.norm(num, axis=1) / np.abs(2.0 * det)
+    return np.where(det != 0.0, R, np.inf)
+
+
+def nearest_spacing(x: np.ndarray) -> np.ndarray:
+    """(n,) distance of each particle to its nearest neighbour [mm] (the local spacing h)."""
+    d, _ = cKDTree(x).query(x, k=2)
+    return d[:, 1]
+
+
+def alpha_shape(x: np.ndarray, alpha: float, h: float | np.ndarray | None = None, *,
+                flat_tol: float = 1e-10) -> AlphaShape:
+    """Domain of the cloud ``x`` (n, 3) by the α-shape criterion R_e < α h_e.
+
+    Args:
+        x: particle positions [mm].
+        alpha: the α of the criterion (dimensionless; ≈ 1.2 … 1.5 for a well spaced cloud).
+        h: particle spacing [mm]: a scalar (global), or (n,) per particle (local; h_e is then
+            the mean over the four vertices of the tet). Default: the mean nearest-neighbour
+            distance of the cloud.
+        flat_tol: tets with |V| ≤ flat_tol · h_e³ count as flat (zero volume) and are dropped.
+
+    The Delaunay tessellation is gmsh's HXT (exact predicates: a cospherical grid gives no flat
+    tets, unlike Qhull's triangulated output, whose flat tets would leave non-conforming faces).
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    n = len(x)
+    if n < 4:
+        return AlphaShape(np.empty((0, 4), np.int64), np.empty((0, 3), np.int64), np.ones(n, bool))
+    tets, steiner = _gmsh_tetrahedralize(x, np.empty((0, 3), dtype=np.int64))
+    if len(steiner):  # an unconstrained Delaunay never needs them: the point set is broken
+        raise RemeshError(f"unconstrained Delaunay added {len(steiner)} Steiner points")
+    if h is None:
+        h = float(nearest_spacing(x).mean())
+    h_e = np.mean(np.asarray(h, dtype=float)[tets], axis=1) if np.ndim(h) else np.full(len(tets), float(h))
+    v = volumes(x, tets)
+    swap = v < 0
+    tets[swap] = tets[swap][:, [0, 2, 1, 3]]
+    keep = (np.abs(v) > flat_tol * h_e**3) & (circumradius(x, tets) < alpha * h_e)
+    tets = tets[keep]
+    free = np.ones(n, dtype=bool)
+    free[tets.ravel()] = False
+    return AlphaShape(tets, boundary_faces(tets), free)
+
+
+def components(n: int, tets: np.ndarray) -> np.ndarray:
+    """(n,) label of the body each particle belongs to; −1 for free particles.
+
+    A body is a set of tets connected through shared faces. A particle where two bodies touch
+    only at a vertex or an edge gets one of their labels.
+    """
+    label = np.full(n, -1, dtype=np.int64)
+    if len(tets) == 0:
+        return label
+    f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
+    _, inv = np.unique(f, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    tet_of = np.repeat(np.arange(len(tets)), 4)
+    order = np.argsort(inv, kind="stable")
+    fi, ti = inv[order], tet_of[order]
+    pair = np.flatnonzero(fi[1:] == fi[:-1])  # a face shared by two tets links them
+    g = coo_matrix((np.ones(len(pair)), (ti[pair], ti[pair + 1])), shape=(len(tets), len(tets)))
+    _, body = connected_components(g, directed=False)
+    label[tets.ravel()] = np.repeat(body, 4)
+    return label
