@@ -19,11 +19,14 @@
 # mass matrix; the impact face keeps zero normal displacement (frictionless wall), and a penalty
 # wall catches lateral particles that fold onto it.
 #
-# **Not yet PFEM.** This version runs on the initial tetrahedral mesh (no remeshing yet): the
-# elements at the impact corner distort, which costs step cutbacks. The remeshing pipeline of
-# Box 1 is the next step of this benchmark.
+# **PFEM.** With `--remesh-every N` (default 5) the domain is regenerated every N steps
+# (seed Box 1): particles inserted at the midpoint of the longest edge of elements longer than
+# 1.5 × the initial mean edge, too-close interior particles removed, Laplacian smoothing where
+# ēᵖ ≥ 0.5, constrained Delaunay reconnection with the boundary particles (symmetry walls
+# included) kept, history from the closest old element. `--remesh-every 0` runs on the initial
+# mesh (the elements at the impact corner then distort, which costs step cutbacks).
 #
-# Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8]`.
+# Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8] [--remesh-every 5]`.
 
 # +
 import argparse
@@ -42,13 +45,16 @@ PUBLISHED = [("seed PFEM u-p", 6.47, None), ("seed PFEM u-phi", 6.43, None),
 
 
 def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path | None = None,
-             progress: bool = False) -> dict:
-    """One Taylor run; returns radius/length histories, energies and the final state."""
+             progress: bool = False, remesh_every: int = 0) -> dict:
+    """One Taylor run (remeshing every ``remesh_every`` steps, 0: never); returns radius/length
+    histories, energies, particle counts and the final state."""
     from mpi4py import MPI
 
-    scene = pfemx.load_scene(HERE / "taylor.toml").replace(**{
-        "formulation.type": formulation, "geometry.size": size, "time.end": end,
-        "output.fields": out is not None})
+    changes = {"formulation.type": formulation, "geometry.size": size, "time.end": end,
+               "output.fields": out is not None}
+    if remesh_every:
+        changes["remesh.every"] = remesh_every
+    scene = pfemx.load_scene(HERE / "taylor.toml").replace(**changes)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
@@ -62,6 +68,8 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         "kinetic": 4 * h["kinetic_energy"], "energy": energy,
         "initial_kinetic_model": 4 * r.summary["initial_kinetic_energy"],
         "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "wall_s": wall, "history": h,
+        "remesh_every": remesh_every, "final_particles": r.summary["final_particles"],
+        "final_cells": r.summary["final_cells"], "initial_particles": r.summary["particles"],
     }
 # -
 
@@ -103,7 +111,9 @@ def write_outputs(results: list[dict], out: Path) -> str:
         lines.append(f"| {name} | — | {rad} | {length or '—'} | — | — | — |")
     for r in results:
         bal = r["energy"][-1] / KE0
-        lines.append(f"| pfemx {r['formulation']} | h = {r['size']} mm ({r['cells']} tets), {r['steps']} steps, "
+        mesh = "no remeshing" if not r["remesh_every"] else \
+            f"remesh every {r['remesh_every']} steps → {r['final_cells']} tets / {r['final_particles']} particles"
+        lines.append(f"| pfemx {r['formulation']} | h = {r['size']} mm ({r['cells']} tets), {mesh}, {r['steps']} steps, "
                      f"{r['cutbacks']} cutbacks | {r['radius'][-1]:.3f} | {r['length'][-1]:.3f} | "
                      f"{r['ep_max'][-1]:.2f} | {100 * bal:.1f} % | {r['wall_s']:.0f} |")
     table = "\n".join(lines)
@@ -147,9 +157,10 @@ if __name__ == "__main__":
     p.add_argument("--size", type=float, default=1.2, help="gmsh element size [mm]")
     p.add_argument("--end", type=float, default=8e-5, help="end time [s]")
     p.add_argument("--formulations", default="u-p,u-phi")
+    p.add_argument("--remesh-every", type=int, default=5, help="steps between regenerations (0: none)")
     a = p.parse_args()
     out = Path(a.out)
-    results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0)
+    results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0, remesh_every=a.remesh_every)
                for f in a.formulations.split(",")]
     if MPI.COMM_WORLD.rank == 0:
         print(write_outputs(results, out))

@@ -9,8 +9,9 @@ import numpy as np
 from .boundary import long_edges, refine_surface
 from .cloud import Cloud
 from .delaunay import tetrahedralize
-from .particles import boundary_particles, edge_lengths, insertion_points, local_size, too_close
-from .quality import boundary_faces, radius_ratio, volumes
+from .particles import (boundary_particles, edge_lengths, insertion_points, local_size, sliver_repair_points,
+                        too_close)
+from .quality import boundary_faces, peel_boundary_slivers, radius_ratio, volumes
 from .smoothing import laplacian_smoothing
 from .transfer import closest_cells, interpolate_nodal
 
@@ -65,6 +66,7 @@ class RemeshReport:
     volume_after: float
     min_quality: float
     slivers: int
+    peeled: int = 0  # boundary slivers removed from the surface (the volume drops by theirs)
 
 
 def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
@@ -128,18 +130,31 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
                 nodal[k][moved] = vals[k]
             y, smoothed = z, len(moved)
             new_cells = tetrahedralize(y, new_faces)  # reconnect the smoothed cloud (Delaunay)
-    # 6. quality control: an interior particle of a sliver is dropped and the cloud re-tessellated
-    sliver_drops = 0
-    for _ in range(3):
+    # 6. quality control. A sliver with an interior particle loses it; a sliver of four boundary
+    #    particles gets a new particle at its circumcentre (Delaunay refinement); what is left
+    #    of boundary slivers is peeled off the surface (flat elements rejected, seed §2.5)
+    sliver_drops = repairs = 0
+    for _ in range(4):
         q = radius_ratio(y, new_cells)
         bad = q < criteria.min_quality
         if not np.any(bad):
             break
         on_b_new = boundary_particles(len(y), new_cells)
-        cand = np.unique(new_cells[bad].ravel())
-        cand = cand[~on_b_new[cand] & ~fixed[cand]]
-        if len(cand) == 0:
+        removable = ~on_b_new & ~fixed
+        has_interior = removable[new_cells].any(axis=1)
+        cand = np.unique(new_cells[bad & has_interior].ravel())
+        cand = cand[removable[cand]]
+        pts = sliver_repair_points(y, new_cells, bad & ~has_interior)
+        if len(cand) == 0 and len(pts) == 0:
             break
+        if len(pts):
+            vals = interpolate_nodal(x, cells, cloud.nodal, pts)
+            y = np.vstack([y, pts])
+            nodal = {k: np.concatenate([v, vals[k]]) for k, v in nodal.items()}
+            ids = np.concatenate([ids, ids.max(initial=-1) + 1 + np.arange(len(pts))])
+            fixed = np.concatenate([fixed, np.zeros(len(pts), dtype=bool)])
+            hot = np.concatenate([hot, np.zeros(len(pts), dtype=bool)])
+            repairs += len(pts)
         keep = np.ones(len(y), dtype=bool)
         keep[cand] = False
         ren = np.full(len(y), -1, dtype=np.int64)
@@ -149,13 +164,14 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         new_faces = ren[new_faces]
         new_cells = tetrahedralize(y, new_faces)
         sliver_drops += len(cand)
+    new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality)
     # 7. Gauss-point history from the closest old element
     src = closest_cells(x, cells, y, new_cells)
     cell_data = {k: v[src] for k, v in cloud.cell_data.items()}
     q = radius_ratio(y, new_cells)
     report = RemeshReport(
-        inserted=n_new, removed=int(drop.sum()) + sliver_drops, smoothed=smoothed, particles_before=n0,
+        inserted=n_new + repairs, removed=int(drop.sum()) + sliver_drops, smoothed=smoothed, particles_before=n0,
         particles_after=len(y), cells_before=len(cells), cells_after=len(new_cells),
         volume_before=float(volumes(x, cells).sum()), volume_after=float(volumes(y, new_cells).sum()),
-        min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()))
+        min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()), peeled=peeled)
     return Cloud(y, new_cells, nodal, cell_data, ids, fixed), report

@@ -57,6 +57,8 @@ def interpolate_nodal(old_x, old_cells, values: dict[str, np.ndarray], points) -
 
 
 def closest_cells(old_x, old_cells, new_x, new_cells) -> np.ndarray:
-    """For each new tetrahedron, the old one whose centroid is closest to its centroid."""
-    _, idx = cKDTree(old_x[old_cells].mean(axis=1)).query(new_x[new_cells].mean(axis=1))
-    return idx
+    """For each new tetrahedron, the closest old one: the old element that contains its centroid
+    (distance zero — for the children of a split element, their parent), or, for a centroid just
+    outside the old mesh (concave boundary), the element it is least outside of."""
+    cell, _ = locate(old_x, old_cells, new_x[new_cells].mean(axis=1))
+    return cell
