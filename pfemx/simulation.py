@@ -311,14 +311,22 @@ class _Model:
             self.thermal.destroy()
 
 
-def _criteria(r, h_mean: float, plastic: bool) -> RemeshCriteria:
-    """The pipeline's criteria from a scene's ``[remesh]`` (h_max default: h_factor × initial mean edge)."""
+def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
+    """The pipeline's criteria from a scene's ``[remesh]`` (h_max default: h_factor × initial mean
+    edge); the planes of the symmetry conditions keep the boundary refinement's normals exact."""
+    from .scene.schema import AXES
+
+    r = scene.remesh
+    planes = tuple((tuple(float(i == AXES[reg.axis]) for i in range(3)), reg.value)
+                   for bc in scene.bcs if bc.type == "symmetry"
+                   for reg in [scene.regions[bc.region]] if reg.kind == "plane")
     return RemeshCriteria(
         h_max=r.h_max if r.h_max is not None else r.h_factor * h_mean,
         refine_field="work" if (r.plastic_work is not None and plastic) else None,
         refine_threshold=r.plastic_work if r.plastic_work is not None else np.inf,
         remove_fraction=r.remove_fraction, smooth_field="ep" if plastic else None,
-        smooth_threshold=r.smooth_threshold, min_quality=r.min_quality)
+        smooth_threshold=r.smooth_threshold, min_quality=r.min_quality, reconnect=r.reconnect,
+        refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes)
 
 
 def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None):
@@ -401,7 +409,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
 
         cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, {}, {})
         h_mean = comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if comm.rank == 0 else None, root=0)
-        criteria = _criteria(scene.remesh, h_mean, model.plastic is not None)
+        criteria = _criteria(scene, h_mean, model.plastic is not None)
     fixed_ids = probes.ids
     for name, r in scene.regions.items():  # point regions are particles that must survive
         if r.kind == "point":

@@ -42,3 +42,37 @@ def test_base_mushrooms_and_bar_shortens(early):
     assert np.all(np.diff(early["radius"]) > -1e-9) and early["radius"][-1] > 5.0
     assert np.all(np.diff(early["length"]) < 1e-9) and early["length"][-1] < 29.0
     assert early["particles"] > 0 and early["ep_max"][-1] > 1.0
+
+
+@pytest.fixture(scope="module")
+def remeshed():
+    """The same 20 µs with the PFEM regeneration every 5 steps (u–p)."""
+    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5)
+
+
+def test_remeshed_energy_balance_and_positive_elements(remeshed):
+    assert remeshed["status"] == "completed"
+    bal = remeshed["energy"] / remeshed["initial_kinetic_model"]
+    assert np.all(np.abs(bal - 1) < 0.02), (bal.min(), bal.max())
+    h = remeshed["history"]
+    assert h["J_min"].min() > 0
+    assert remeshed["penetration"].max() < 0.01 * remeshed["h_min"]
+
+
+def test_remeshed_particle_bookkeeping(remeshed):
+    h = remeshed["history"]
+    # every row: particles after this step's regeneration = before + inserted − removed
+    before = np.concatenate([[remeshed["initial_particles"]], h["particles"][:-1]])
+    np.testing.assert_array_equal(h["particles"], before + h["inserted"] - h["removed"])
+    assert h["inserted"].sum() > 0 and h["removed"].sum() > 0  # the regeneration did both
+    assert remeshed["final_particles"] == h["particles"][-1]
+    assert remeshed["history"]["cells"][-1] == remeshed["final_cells"]
+
+
+def test_remeshed_mushrooms_like_the_fixed_mesh(remeshed, early):
+    # regeneration changes the discretization, not the physics: radius and length at 20 µs
+    # agree with the run on the initial mesh to a few per cent
+    if early["formulation"] != "u-p":
+        pytest.skip("compared with the u-p run")
+    assert remeshed["radius"][-1] == pytest.approx(early["radius"][-1], rel=0.05)
+    assert remeshed["length"][-1] == pytest.approx(early["length"][-1], rel=0.01)

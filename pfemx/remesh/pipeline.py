@@ -36,6 +36,7 @@ class RemeshCriteria:
     re-triangulates the boundary; off by default, so the boundary surface is kept exactly.
     ``symmetry_planes``: ((n, c), …) planes n·x = c of a symmetric part model (quarter Taylor
     bar), which make the normals of the curved surface at its rim on them exact (mirrored).
+    ``reconnect``: False keeps the tessellation when no particle is added, removed or moved.
     """
 
     h_max: float | None = None
@@ -49,6 +50,7 @@ class RemeshCriteria:
     feature_angle: float = 30.0
     curve_ridges: bool = False
     symmetry_planes: tuple = ()
+    reconnect: bool = True
 
 
 @dataclass
@@ -114,8 +116,16 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         field = cloud.cell_data[criteria.smooth_field].reshape(len(cells), -1)[:, 0]
         nodal_mean = np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n0) / \
             np.maximum(np.bincount(cells.ravel(), minlength=n0), 1)
-        hot = np.concatenate([nodal_mean[kept] >= criteria.smooth_threshold,
-                              np.full(n_new, nodal_mean.max(initial=0) >= criteria.smooth_threshold)])
+        # a new particle is hot where the interpolated nodal mean is (boundary ones never move)
+        new_mean = interpolate_nodal(x, cells, {"m": nodal_mean}, new_pts)["m"] if len(new_pts) else np.empty(0)
+        hot = np.concatenate([nodal_mean[kept] >= criteria.smooth_threshold, np.zeros(nb, dtype=bool),
+                              new_mean >= criteria.smooth_threshold])
+    if not criteria.reconnect and n_new == 0 and len(kept) == n0 and \
+            not np.any(hot & ~on_b[kept] & ~fixed):  # nothing to change: keep the mesh as it is
+        volume = float(volumes(x, cells).sum())
+        q = radius_ratio(x, cells)
+        return cloud, RemeshReport(0, 0, 0, n0, n0, len(cells), len(cells), volume, volume, float(q.min()),
+                                   int((q < criteria.min_quality).sum()))
     # 4. constrained Delaunay with the preserved boundary faces
     new_cells = tetrahedralize(y, new_faces)
     # 5. smoothing in plastic zones, values re-interpolated at the moved positions

@@ -172,7 +172,9 @@ class Remesh:
     last step per unit volume exceeds this [MPa] (None: off); ``remove_fraction``: remove interior
     particles closer than this fraction of the local size; ``smooth_threshold``: Laplacian
     smoothing where ēᵖ ≥ this; ``min_quality``: radius-ratio bound for slivers;
-    ``reconnect``: re-tessellate even when no particle was added, removed or moved.
+    ``reconnect``: re-tessellate even when no particle was added, removed or moved;
+    ``refine_boundary``: also split long boundary edges at Hermite-corrected midpoints (curved
+    surfaces stay curved; symmetry planes and sharp edges stay exact).
     """
 
     every: int = 1
@@ -183,6 +185,7 @@ class Remesh:
     smooth_threshold: float = 0.5
     min_quality: float = 0.05
     reconnect: bool = True
+    refine_boundary: bool = False
 
 
 @dataclass(frozen=True)
@@ -691,12 +694,15 @@ def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[Wall, ...
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     key = "remesh"
     r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
-                     "min_quality", "reconnect"})
+                     "min_quality", "reconnect", "refine_boundary"})
     if formulation.kinematics != "finite":
         r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
     reconnect = d.get("reconnect", True)
     if not isinstance(reconnect, bool):
         r.fail(f"{key}.reconnect", f"expected true or false, got {reconnect!r}")
+    refine_boundary = d.get("refine_boundary", False)
+    if not isinstance(refine_boundary, bool):
+        r.fail(f"{key}.refine_boundary", f"expected true or false, got {refine_boundary!r}")
     h_max = r.number(d, key, "h_max", -1.0)
     if "h_max" in d and h_max <= 0:
         r.fail(f"{key}.h_max", f"must be > 0 [mm], got {h_max}")
@@ -711,7 +717,7 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
         r.fail(f"{key}.min_quality", f"a radius ratio is at most 1; got {q}")
     return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
                   r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
-                  r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect)
+                  r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary)
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
