@@ -46,8 +46,9 @@ def test_base_mushrooms_and_bar_shortens(early):
 
 @pytest.fixture(scope="module")
 def remeshed():
-    """The same 20 µs with the PFEM regeneration every 5 steps (u–p)."""
-    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5)
+    """The same 20 µs with the PFEM regeneration every 5 steps of 0.1 µs (u–p): at 0.2 µs the
+    energy balance of the remeshed run drifts to +3.3 % (first order in Δt), at 0.1 µs to +1.9 %."""
+    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5, dt=1e-7)
 
 
 def test_remeshed_energy_balance_and_positive_elements(remeshed):

@@ -45,7 +45,7 @@ PUBLISHED = [("seed PFEM u-p", 6.47, None), ("seed PFEM u-phi", 6.43, None),
 
 
 def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path | None = None,
-             progress: bool = False, remesh_every: int = 0) -> dict:
+             progress: bool = False, remesh_every: int = 0, dt: float | None = None) -> dict:
     """One Taylor run (remeshing every ``remesh_every`` steps, 0: never); returns radius/length
     histories, energies, particle counts and the final state."""
     from mpi4py import MPI
@@ -54,6 +54,8 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
                "output.fields": out is not None}
     if remesh_every:
         changes["remesh.every"] = remesh_every
+    if dt is not None:  # time step [s] (taylor.toml: 0.2 µs)
+        changes["time.dt"] = changes["time.dt_max"] = dt
     scene = pfemx.load_scene(HERE / "taylor.toml").replace(**changes)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
@@ -68,7 +70,7 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         "kinetic": 4 * h["kinetic_energy"], "energy": energy,
         "initial_kinetic_model": 4 * r.summary["initial_kinetic_energy"],
         "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "wall_s": wall, "history": h,
-        "remesh_every": remesh_every, "final_particles": r.summary["final_particles"],
+        "remesh_every": remesh_every, "dt": scene.time.dt, "final_particles": r.summary["final_particles"],
         "final_cells": r.summary["final_cells"], "initial_particles": r.summary["particles"],
     }
 # -
@@ -113,7 +115,8 @@ def write_outputs(results: list[dict], out: Path) -> str:
         bal = r["energy"][-1] / KE0
         mesh = "no remeshing" if not r["remesh_every"] else \
             f"remesh every {r['remesh_every']} steps → {r['final_cells']} tets / {r['final_particles']} particles"
-        lines.append(f"| pfemx {r['formulation']} | h = {r['size']} mm ({r['cells']} tets), {mesh}, {r['steps']} steps, "
+        lines.append(f"| pfemx {r['formulation']} | h = {r['size']} mm ({r['cells']} tets), {mesh}, "
+                     f"dt = {r['dt'] * 1e6:g} µs, {r['steps']} steps, "
                      f"{r['cutbacks']} cutbacks | {r['radius'][-1]:.3f} | {r['length'][-1]:.3f} | "
                      f"{r['ep_max'][-1]:.2f} | {100 * bal:.1f} % | {r['wall_s']:.0f} |")
     table = "\n".join(lines)
@@ -158,9 +161,11 @@ if __name__ == "__main__":
     p.add_argument("--end", type=float, default=8e-5, help="end time [s]")
     p.add_argument("--formulations", default="u-p,u-phi")
     p.add_argument("--remesh-every", type=int, default=5, help="steps between regenerations (0: none)")
+    p.add_argument("--dt", type=float, default=1e-7, help="time step [s]")
     a = p.parse_args()
     out = Path(a.out)
-    results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0, remesh_every=a.remesh_every)
+    results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0, remesh_every=a.remesh_every,
+                        dt=a.dt)
                for f in a.formulations.split(",")]
     if MPI.COMM_WORLD.rank == 0:
         print(write_outputs(results, out))
