@@ -10,6 +10,7 @@ converged step.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import platform
@@ -347,7 +348,15 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
             try:
                 new, report = remesh(cloud, criteria)
             except RemeshError as err:
-                new, error = None, str(err)
+                # fallback: reconnect the particles as they are (no insertion, removal, smoothing);
+                # if even that fails, the caller keeps the old mesh
+                plain = dataclasses.replace(criteria, h_max=None, refine_field=None, remove_fraction=0.0,
+                                            smooth_field=None, refine_boundary=False)
+                try:
+                    new, report = remesh(cloud, plain)
+                    log.warning(f"pfemx: regeneration failed ({err}); particles reconnected without changes")
+                except RemeshError as err2:
+                    new, error = None, f"{err}; plain reconnection: {err2}"
     error = comm.bcast(error, root=0)
     if error is not None:
         log.warning(f"pfemx: regeneration failed ({error}); the mesh is kept") if comm.rank == 0 else None
