@@ -327,7 +327,8 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         refine_threshold=r.plastic_work if r.plastic_work is not None else np.inf,
         remove_fraction=r.remove_fraction, smooth_field="ep" if plastic else None,
         smooth_threshold=r.smooth_threshold, min_quality=r.min_quality, reconnect=r.reconnect,
-        refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes)
+        refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes,
+        alpha=r.alpha)
 
 
 def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None):

@@ -389,7 +389,8 @@ def test_remesh_section_parsed_with_defaults():
     ({"h_max": -1.0}, "remesh.h_max", r"must be > 0 \[mm\]"),
     ({"reconnect": "yes"}, "remesh.reconnect", r"expected true or false"),
     ({"interval": 1}, "remesh.interval", r"unknown key"),
-], ids=["every", "remove_fraction", "min_quality", "h_max", "reconnect", "unknown"])
+    ({"alpha": 0.5}, "remesh.alpha", r"expected a number in \(0.8, 10\)"),
+], ids=["every", "remove_fraction", "min_quality", "h_max", "reconnect", "unknown", "alpha"])
 def test_bad_remesh_section(entry, key, expected):
     import tomllib
 

@@ -24,7 +24,8 @@ from scipy.spatial import cKDTree
 from .delaunay import RemeshError, _gmsh_tetrahedralize
 from .quality import FACES, boundary_faces, volumes
 
-__all__ = ["AlphaShape", "alpha_shape", "circumradius", "components", "nearest_spacing"]
+__all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "components", "nearest_spacing",
+           "neighbour_spacing"]
 
 
 class AlphaShape(NamedTuple):
@@ -62,6 +63,14 @@ def nearest_spacing(x: np.ndarray) -> np.ndarray:
     return d[:, 1]
 
 
+def neighbour_spacing(x: np.ndarray, k: int = 6) -> np.ndarray:
+    """(n,) mean distance of each particle to its ``k`` nearest neighbours [mm]: the local
+    spacing h of a cloud (on a cubic grid: the grid step)."""
+    k = min(k, len(x) - 1)
+    d, _ = cKDTree(x).query(x, k=k + 1)
+    return d[:, 1:].mean(axis=1)
+
+
 def alpha_shape(x: np.ndarray, alpha: float, h: float | np.ndarray | None = None, *,
                 flat_tol: float = 1e-10) -> AlphaShape:
     """Domain of the cloud ``x`` (n, 3) by the α-shape criterion R_e < α h_e.
@@ -95,6 +104,53 @@ def alpha_shape(x: np.ndarray, alpha: float, h: float | np.ndarray | None = None
     free = np.ones(n, dtype=bool)
     free[tets.ravel()] = False
     return AlphaShape(tets, boundary_faces(tets), free)
+
+
+def alpha_tessellation(x: np.ndarray, alpha: float, h: np.ndarray, rounds: int = 4) -> np.ndarray:
+    """Tetrahedra of the α-shape of ``x`` with every particle kept in the domain (PFEM remeshing
+    where the boundary may change: separation, folding, contact).
+
+    A particle the α-criterion leaves free (a detached particle of a chip, or one in a stretched
+    zone) would be lost to a finite-element mesh; it takes back, round by round, the incident
+    Delaunay tetrahedron of smallest R_e / h_e — the one the criterion was closest to keeping.
+
+    Args:
+        x: particle positions (n, 3) [mm]; h: (n,) local particle spacing [mm].
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    tets, steiner = _gmsh_tetrahedralize(x, np.empty((0, 3), dtype=np.int64))
+    if len(steiner):
+        raise RemeshError(f"unconstrained Delaunay added {len(steiner)} Steiner points")
+    v = volumes(x, tets)
+    swap = v < 0
+    tets[swap] = tets[swap][:, [0, 2, 1, 3]]
+    h_e = np.asarray(h, dtype=float)[tets].mean(axis=1)
+    proper = np.abs(v) > 1e-10 * h_e**3
+    tets, h_e = tets[proper], h_e[proper]
+    ratio = circumradius(x, tets) / h_e
+    keep = ratio < alpha
+    for _ in range(rounds):
+        used = np.zeros(len(x), dtype=bool)
+        used[tets[keep].ravel()] = True
+        if used.all():
+            break
+        # for each free particle, its incident tet with the smallest ratio
+        cand = np.flatnonzero(~used[tets].all(axis=1) & ~keep & (~used[tets]).any(axis=1))
+        owner = tets[cand]
+        best = np.full(len(x), -1, dtype=np.int64)
+        best_ratio = np.full(len(x), np.inf)
+        for j in range(4):  # four vectorized passes over the candidates
+            p = owner[:, j]
+            better = (~used[p]) & (ratio[cand] < best_ratio[p])
+            order = np.argsort(-ratio[cand][better])  # smaller ratios written last win
+            best[p[better][order]] = cand[better][order]
+            best_ratio[p[better][order]] = ratio[cand][better][order]
+        keep[best[best >= 0]] = True
+    used = np.zeros(len(x), dtype=bool)
+    used[tets[keep].ravel()] = True
+    if not used.all():
+        raise RemeshError(f"{int((~used).sum())} particles are in no tetrahedron of the α-shape")
+    return tets[keep]
 
 
 def components(n: int, tets: np.ndarray) -> np.ndarray:

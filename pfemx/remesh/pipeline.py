@@ -8,6 +8,7 @@ import numpy as np
 
 from .boundary import long_edges, refine_surface
 from .cloud import Cloud
+from .alpha_shape import alpha_tessellation, neighbour_spacing
 from .delaunay import tetrahedralize
 from .particles import (boundary_particles, edge_lengths, insertion_points, local_size, sliver_repair_points,
                         too_close)
@@ -37,6 +38,10 @@ class RemeshCriteria:
     ``symmetry_planes``: ((n, c), …) planes n·x = c of a symmetric part model (quarter Taylor
     bar), which make the normals of the curved surface at its rim on them exact (mirrored).
     ``reconnect``: False keeps the tessellation when no particle is added, removed or moved.
+    ``alpha``: tessellate by the α-shape of the unconstrained Delaunay (R_e < α h_e, h the local
+    spacing) instead of the constrained one, so the boundary follows separation, folding and
+    contact (seed §2.1); h is the mean distance to the six nearest particles; None keeps the
+    boundary surface.
     """
 
     h_max: float | None = None
@@ -51,6 +56,7 @@ class RemeshCriteria:
     curve_ridges: bool = False
     symmetry_planes: tuple = ()
     reconnect: bool = True
+    alpha: float | None = None
 
 
 @dataclass
@@ -76,6 +82,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     ``criteria.refine_boundary``, refined with new particles on the Hermite curves of its edges)."""
     x, cells = cloud.x, cloud.cells
     n0 = len(x)
+    src_nodal = cloud.nodal
     on_b = boundary_particles(n0, cells)
     faces = boundary_faces(cells)
     # 0. boundary refinement (optional): new boundary particles n0 … n0 + nb − 1, faces re-triangulated
@@ -98,11 +105,11 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     kept = np.flatnonzero(~drop)
     # 3. nodal values: kept particles exactly, inserted ones by the old shape functions (on a
     #    boundary edge these are linear along the edge: the mean of its two ends)
-    ins_vals = interpolate_nodal(x, cells, cloud.nodal, new_pts) if len(new_pts) else \
-        {k: v[:0] for k, v in cloud.nodal.items()}
-    bnd_vals = {k: 0.5 * (v[bnd_edges[:, 0]] + v[bnd_edges[:, 1]]) for k, v in cloud.nodal.items()}
+    ins_vals = interpolate_nodal(x, cells, src_nodal, new_pts) if len(new_pts) else \
+        {k: v[:0] for k, v in src_nodal.items()}
+    bnd_vals = {k: 0.5 * (v[bnd_edges[:, 0]] + v[bnd_edges[:, 1]]) for k, v in src_nodal.items()}
     y = np.vstack([x[kept], bnd_pts, new_pts])
-    nodal = {k: np.concatenate([v[kept], bnd_vals[k], ins_vals[k]]) for k, v in cloud.nodal.items()}
+    nodal = {k: np.concatenate([v[kept], bnd_vals[k], ins_vals[k]]) for k, v in src_nodal.items()}
     renumber = np.full(n0 + nb, -1, dtype=np.int64)
     renumber[kept] = np.arange(len(kept))
     renumber[n0:] = len(kept) + np.arange(nb)
@@ -126,8 +133,15 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         q = radius_ratio(x, cells)
         return cloud, RemeshReport(0, 0, 0, n0, n0, len(cells), len(cells), volume, volume, float(q.min()),
                                    int((q < criteria.min_quality).sum()))
-    # 4. constrained Delaunay with the preserved boundary faces
-    new_cells = tetrahedralize(y, new_faces)
+    def tessellate(y, faces):
+        if criteria.alpha is None:  # constrained Delaunay with the preserved boundary faces
+            return tetrahedralize(y, faces)
+        # the boundary may change; the spacing comes from the particles, not the old elements
+        # (which stretch across a separation)
+        return alpha_tessellation(y, criteria.alpha, neighbour_spacing(y))
+
+    # 4. tessellation
+    new_cells = tessellate(y, new_faces)
     # 5. smoothing in plastic zones, values re-interpolated at the moved positions
     smoothed = 0
     movable = hot & ~boundary_particles(len(y), new_cells) & ~fixed
@@ -135,11 +149,11 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         z = laplacian_smoothing(y, new_cells, movable)
         moved = np.flatnonzero(np.any(z != y, axis=1))
         if len(moved):
-            vals = interpolate_nodal(x, cells, cloud.nodal, z[moved])
+            vals = interpolate_nodal(x, cells, src_nodal, z[moved])
             for k in nodal:
                 nodal[k][moved] = vals[k]
             y, smoothed = z, len(moved)
-            new_cells = tetrahedralize(y, new_faces)  # reconnect the smoothed cloud (Delaunay)
+            new_cells = tessellate(y, new_faces)  # reconnect the smoothed cloud (Delaunay)
     # 6. quality control. A sliver with an interior particle loses it; a sliver of four boundary
     #    particles gets a new particle at its circumcentre (Delaunay refinement); what is left
     #    of boundary slivers is peeled off the surface (flat elements rejected, seed §2.5)
@@ -158,7 +172,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         if len(cand) == 0 and len(pts) == 0:
             break
         if len(pts):
-            vals = interpolate_nodal(x, cells, cloud.nodal, pts)
+            vals = interpolate_nodal(x, cells, src_nodal, pts)
             y = np.vstack([y, pts])
             nodal = {k: np.concatenate([v, vals[k]]) for k, v in nodal.items()}
             ids = np.concatenate([ids, ids.max(initial=-1) + 1 + np.arange(len(pts))])
@@ -172,7 +186,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         y, ids, fixed, hot = y[keep], ids[keep], fixed[keep], hot[keep]
         nodal = {k: v[keep] for k, v in nodal.items()}
         new_faces = ren[new_faces]
-        new_cells = tetrahedralize(y, new_faces)
+        new_cells = tessellate(y, new_faces)
         sliver_drops += len(cand)
     new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality)
     # 7. Gauss-point history from the closest old element

@@ -174,7 +174,8 @@ class Remesh:
     smoothing where ēᵖ ≥ this; ``min_quality``: radius-ratio bound for slivers;
     ``reconnect``: re-tessellate even when no particle was added, removed or moved;
     ``refine_boundary``: also split long boundary edges at Hermite-corrected midpoints (curved
-    surfaces stay curved; symmetry planes and sharp edges stay exact).
+    surfaces stay curved; symmetry planes and sharp edges stay exact); ``alpha``: detect the
+    boundary by the α-shape (R_e < α h) so it follows separation and folding (None: keep it).
     """
 
     every: int = 1
@@ -186,6 +187,7 @@ class Remesh:
     min_quality: float = 0.05
     reconnect: bool = True
     refine_boundary: bool = False
+    alpha: float | None = None
 
 
 @dataclass(frozen=True)
@@ -694,12 +696,16 @@ def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[Wall, ...
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     key = "remesh"
     r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
-                     "min_quality", "reconnect", "refine_boundary"})
+                     "min_quality", "reconnect", "refine_boundary", "alpha"})
     if formulation.kinematics != "finite":
         r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
     reconnect = d.get("reconnect", True)
     if not isinstance(reconnect, bool):
         r.fail(f"{key}.reconnect", f"expected true or false, got {reconnect!r}")
+    alpha = r.number(d, key, "alpha", -1.0)
+    if "alpha" in d and not 0.8 < alpha < 10.0:
+        r.fail(f"{key}.alpha", f"expected a number in (0.8, 10) (R_e < alpha h; a cubic grid needs > 0.87), got {alpha}")
+    alpha = alpha if "alpha" in d else None
     refine_boundary = d.get("refine_boundary", False)
     if not isinstance(refine_boundary, bool):
         r.fail(f"{key}.refine_boundary", f"expected true or false, got {refine_boundary!r}")
@@ -717,7 +723,8 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
         r.fail(f"{key}.min_quality", f"a radius ratio is at most 1; got {q}")
     return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
                   r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
-                  r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary)
+                  r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary,
+                  alpha)
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,

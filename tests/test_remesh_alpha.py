@@ -1,0 +1,69 @@
+"""α-shape regeneration: the boundary follows the particles when the body separates (seed §2.1)."""
+
+import numpy as np
+import pytest
+
+from pfemx.remesh import Cloud, RemeshCriteria, remesh, tetrahedralize
+from pfemx.remesh.alpha_shape import alpha_tessellation, components
+from pfemx.remesh.quality import boundary_faces, volumes
+
+
+def _bar(rng, n=4, height=2):
+    """Jittered grid of [0, 1]² × [0, height] (n per mm), constrained-Delaunay tessellated."""
+    g = np.linspace(0, 1, n + 1)
+    gz = np.linspace(0, height, height * n + 1)
+    x = np.stack(np.meshgrid(g, g, gz, indexing="ij"), axis=-1).reshape(-1, 3)
+    hi = np.array([1.0, 1.0, height])
+    interior = np.all((x > 1e-9) & (x < hi - 1e-9), axis=1)
+    x[interior] += rng.uniform(-0.12, 0.12, (int(interior.sum()), 3)) / n
+    from scipy.spatial import Delaunay
+
+    faces = boundary_faces(np.asarray(Delaunay(x).simplices, dtype=np.int64))
+    return Cloud(x, tetrahedralize(x, faces))
+
+
+def _separated(gap=0.6):
+    cloud = _bar(np.random.default_rng(1))
+    x = cloud.x.copy()
+    x[x[:, 2] > 1.1, 2] += gap  # the upper half flies off (split between grid layers 1.0 and 1.25)
+    cloud.x = x
+    cloud.nodal["u"] = np.where(x[:, 2:3] > 1.1 + gap, gap, 0.0) * np.array([0.0, 0.0, 1.0])
+    return cloud
+
+
+def test_alpha_regeneration_separates_the_bodies():
+    cloud = _separated()
+    crit = RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None, alpha=1.5)
+    new, rep = remesh(cloud, crit)
+    assert rep.particles_after == rep.particles_before + rep.inserted - rep.removed
+    label = components(new.n_particles, new.cells)
+    assert len(np.unique(label)) == 2 and label.min() >= 0  # two bodies, no particle lost
+    zc = new.x[new.cells][:, :, 2]
+    assert not np.any((zc.min(axis=1) < 1.1) & (zc.max(axis=1) > 1.7))  # no tet spans the gap
+    v = volumes(new.x, new.cells)
+    assert v.min() > 0
+    # the blocks keep their volumes — 1 mm³ below the gap (grid layers z ≤ 1, jittered top
+    # surface) and 0.75 mm³ above (layers 1.25 … 2): the α-shape loses only surface slivers
+    assert v.sum() == pytest.approx(1.75, rel=0.03)
+    kept = np.isin(cloud.ids, new.ids)
+    np.testing.assert_array_equal(new.nodal["u"][: kept.sum()], cloud.nodal["u"][kept])  # carried exactly
+
+
+def test_constrained_regeneration_keeps_the_old_boundary():
+    # the contrast that makes the test above meaningful: without α the bridge stays
+    cloud = _separated()
+    new, _ = remesh(cloud, RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None))
+    assert len(np.unique(components(new.n_particles, new.cells))) == 1
+    assert volumes(new.x, new.cells).sum() > 2.5
+
+
+def test_alpha_tessellation_keeps_a_stray_particle():
+    cloud = _bar(np.random.default_rng(2), height=1)
+    x = np.vstack([cloud.x, [[0.5, 0.5, 1.3]]])  # a particle 0.3 mm above the top face
+    h = np.full(len(x), 0.25)
+    tets = alpha_tessellation(x, 1.3, h)
+    used = np.zeros(len(x), dtype=bool)
+    used[tets.ravel()] = True
+    assert used.all()  # rescued by its best incident tetrahedron, not lost
+    assert np.sum(np.any(tets == len(x) - 1, axis=1)) >= 1
+    assert volumes(x, tets).min() > 0
