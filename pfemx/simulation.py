@@ -43,6 +43,9 @@ log = logging.getLogger("pfemx")
 
 PHASES = ("assembly", "solve", "constitutive", "output")
 
+#: α of the α-shape a regeneration falls back to when the boundary surface cannot be recovered
+FALLBACK_ALPHA = 1.6
+
 
 @dataclass
 class Result:
@@ -349,15 +352,21 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
             try:
                 new, report = remesh(cloud, criteria)
             except RemeshError as err:
-                # fallback: reconnect the particles as they are (no insertion, removal, smoothing);
+                # the boundary surface could not be recovered (it folds, or a particle crossed it):
+                # let the α-shape find the new boundary (seed §2.1); then a plain α reconnection;
                 # if even that fails, the caller keeps the old mesh
-                plain = dataclasses.replace(criteria, h_max=None, refine_field=None, remove_fraction=0.0,
-                                            smooth_field=None, refine_boundary=False)
-                try:
-                    new, report = remesh(cloud, plain)
-                    log.warning(f"pfemx: regeneration failed ({err}); particles reconnected without changes")
-                except RemeshError as err2:
-                    new, error = None, f"{err}; plain reconnection: {err2}"
+                error = str(err)
+                alpha = dataclasses.replace(criteria, alpha=criteria.alpha or FALLBACK_ALPHA, refine_boundary=False)
+                plain = dataclasses.replace(alpha, h_max=None, refine_field=None, remove_fraction=0.0,
+                                            smooth_field=None)
+                for fallback in (alpha, plain):
+                    try:
+                        new, report = remesh(cloud, fallback)
+                        log.warning(f"pfemx: regeneration failed ({err}); boundary re-detected by the α-shape")
+                        error = None
+                        break
+                    except RemeshError as err2:
+                        error += f"; fallback: {err2}"
     error = comm.bcast(error, root=0)
     if error is not None:
         log.warning(f"pfemx: regeneration failed ({error}); the mesh is kept") if comm.rank == 0 else None
