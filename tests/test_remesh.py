@@ -123,3 +123,20 @@ def test_no_change_remesh_carries_everything_exactly():
     order_old = np.lexsort(np.sort(cloud.cells, axis=1).T)
     order_new = np.lexsort(np.sort(new.cells, axis=1).T)
     np.testing.assert_array_equal(new.cell_data["b"][order_new], cloud.cell_data["b"][order_old])
+
+
+def test_reconnect_false_keeps_a_structured_mesh_but_reconnect_true_does_not():
+    # the Kuhn mesh of a cube is not a unique Delaunay tessellation (cospherical vertices):
+    # reconnection may change it; with reconnect = False and nothing to insert, remove or
+    # move, the mesh and its history are kept as they are
+    x, tets = structured(4)
+    cloud = Cloud(x, tets, {"u": x.copy()}, {"b": np.arange(len(tets), dtype=float)})
+    keep = RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None, reconnect=False)
+    same, rep = remesh(cloud, keep)
+    assert same is cloud and rep.inserted == rep.removed == 0 and rep.cells_after == len(tets)
+    # once particles are inserted, reconnection happens regardless
+    moved = Cloud(x, tets, {"u": x.copy()}, {"b": np.arange(len(tets), dtype=float)})
+    crit = RemeshCriteria(h_max=0.2, remove_fraction=0.0, smooth_field=None, reconnect=False)
+    new, rep2 = remesh(moved, crit)
+    assert rep2.inserted > 0 and new is not moved
+    assert volumes(new.x, new.cells).sum() == pytest.approx(1.0, rel=1e-10)
