@@ -17,9 +17,18 @@ def _demo():
     return mod
 
 
+_RUNS: dict = {}
+
+
+def _early(formulation):
+    if formulation not in _RUNS:
+        _RUNS[formulation] = _demo().run_case(formulation, size=1.2, end=2e-5)
+    return _RUNS[formulation]
+
+
 @pytest.fixture(scope="module", params=["u-p", "u-phi"])
 def early(request):
-    return _demo().run_case(request.param, size=1.2, end=2e-5)
+    return _early(request.param)
 
 
 def test_energy_balance(early):
@@ -70,10 +79,9 @@ def test_remeshed_particle_bookkeeping(remeshed):
     assert remeshed["history"]["cells"][-1] == remeshed["final_cells"]
 
 
-def test_remeshed_mushrooms_like_the_fixed_mesh(remeshed, early):
+def test_remeshed_mushrooms_like_the_fixed_mesh(remeshed):
     # regeneration changes the discretization, not the physics: radius and length at 20 µs
     # agree with the run on the initial mesh to a few per cent
-    if early["formulation"] != "u-p":
-        pytest.skip("compared with the u-p run")
+    early = _early("u-p")
     assert remeshed["radius"][-1] == pytest.approx(early["radius"][-1], rel=0.05)
     assert remeshed["length"][-1] == pytest.approx(early["length"][-1], rel=0.01)
