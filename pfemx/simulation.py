@@ -28,6 +28,7 @@ from .effects.contact import Walls
 from .effects.dynamics import Newmark
 from .effects.plasticity import J2Plasticity
 from .effects.thermal import Thermal
+from .effects.tools import Tools
 from .forms.kinematics import volumetric_kirchhoff
 from .geometry import Body, create_body
 from .io import FieldSeries, HistoryWriter
@@ -140,7 +141,8 @@ class _Model:
         self.dynamics = None
         if "dynamics" in scene.effects:
             self.dynamics = mech.dynamics = Newmark(mech, registry)
-        self.walls = Walls(mech, registry, h_min=h_min) if "contact" in scene.effects else None
+        self.walls = Walls(mech, registry, h_min=h_min) if scene.walls else None
+        self.tools = Tools(mech, registry, h_min=self.walls.h_min if self.walls else h_min) if scene.tools else None
         # last: the heat equation builds its form at once, which freezes the shared boundary tags
         thermal = self.thermal = None
         if "thermal" in scene.effects:
@@ -152,7 +154,7 @@ class _Model:
         if state is not None:
             self.load(state.nodal, state.cell_data)
         F = mech.residual()
-        for effect in (self.loads, self.dynamics, self.walls):
+        for effect in (self.loads, self.dynamics, self.walls, self.tools):
             if effect is not None:
                 F = F + effect.residual()
         J = ufl.derivative(F, mech.w)
@@ -163,6 +165,8 @@ class _Model:
             forms += ["mass", "kinetic_energy"]
         if self.walls is not None:
             forms += ["contact"]
+        if self.tools is not None:
+            forms += ["tool_contact"]
 
         admissible = None
         if mech.kinematics == "finite":
@@ -175,9 +179,10 @@ class _Model:
                 ok = bool(local.size == 0 or (np.all(np.isfinite(local)) and local.min() > 0.0))
                 return bool(comm.allreduce(ok, op=MPI.LAND))
 
+        hooks = (plastic.update,) if plastic is not None else ()  # run at every iterate, before assembly
+        hooks += (self.tools.refresh,) if self.tools is not None else ()
         self.solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
-                                 timers=timers, admissible=admissible,
-                                 hooks=(plastic.update,) if plastic is not None else ())
+                                 timers=timers, admissible=admissible, hooks=hooks)
         self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
         self.energy_form = fem.form(mech.strain_energy())
         self.volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
@@ -253,8 +258,8 @@ class _Model:
 
     def residual_vector(self):
         """Assembled residual of the current iterate without Dirichlet rows applied (PETSc Vec)."""
-        if self.plastic is not None:
-            self.plastic.update()
+        for hook in self.solver.hooks:  # return map, tool gaps at the current iterate
+            hook()
         vec = petsc.assemble_vector(self.solver.F)
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         return vec
@@ -285,6 +290,16 @@ class _Model:
                 res[f"R_{name}_{c}"] = float(self.comm.allreduce(arr[d].sum(), op=MPI.SUM))
         vec.destroy()
         return res
+
+    @property
+    def h_min(self) -> float | None:
+        """Shortest initial edge that sets the default contact penalty [mm] (None without contact)."""
+        contact = self.walls or self.tools
+        return contact.h_min if contact is not None else None
+
+    def penetration(self) -> float:
+        """Largest penetration of a particle into any wall or tool [mm]."""
+        return max(c.penetration() for c in (self.walls, self.tools) if c is not None)
 
     def integral(self, form) -> float:
         return float(self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM))
@@ -375,12 +390,15 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     local = distribute_cloud(comm, new if comm.rank == 0 else None)
     regions = {name: local.nodal[f"region:{name}"] > 0.5 for name in model.scene.regions}
     body = Body(local.mesh, node_ids=local.ids, node_regions=regions)
-    h_min = model.walls.h_min if model.walls is not None else None
+    h_min = model.h_min
+    tool_time = model.tools.t if model.tools is not None else None
     force_scale = model.solver.force_scale
     model.destroy()
     dt = float(model.dynamics.dt.value) if model.dynamics is not None else None
     new_model = _Model(model.scene, body, model.timers, state=local, h_min=h_min)
     new_model.solver.force_scale = force_scale
+    if tool_time is not None:  # the tools stay where the step left them
+        new_model.tools.update(tool_time)
     if dt is not None:
         new_model.dynamics.dt.value = dt
         if new_model.plastic is not None:
@@ -421,7 +439,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
                "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
                "initial_kinetic_energy": model.dynamics.initial_kinetic_energy if model.dynamics else None,
-               "h_min": model.walls.h_min if model.walls is not None else None}
+               "h_min": model.h_min}
     criteria = None
     if scene.remesh is not None:
         from .remesh.particles import local_size
@@ -444,7 +462,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     columns += (["ep_max", "plastic_work"] if model.plastic is not None else [])
     columns += ["theta_min", "theta_max", "heat_content"] if model.thermal else []
     columns += ["kinetic_energy"] if model.dynamics is not None else []
-    columns += [f"F_{w.name}" for w in scene.walls] + (["penetration_max"] if model.walls is not None else [])
+    columns += [f"F_{w.name}" for w in scene.walls] + Tools.columns(scene)
+    columns += ["penetration_max"] if model.h_min is not None else []
     columns += ["particles", "cells", "inserted", "removed"] if scene.remesh is not None else []
     columns += [f"t_{p}" for p in phases] + ["t_step"]
     history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
@@ -475,6 +494,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             mech.update_bcs(t_new, dt)
             if model.loads is not None:
                 model.loads.update(t_new)
+            if model.tools is not None:
+                model.tools.update(t_new)
             backup = mech.w.x.array.copy()
             if model.plastic is not None:
                 model.plastic.dt = dt
@@ -498,6 +519,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             row.update(model.reactions())
             if model.walls is not None:
                 row.update(model.walls.forces())
+            if model.tools is not None:
+                row.update(model.tools.forces())
             t0 = time.perf_counter()
             mech.commit(dt)
             timers["constitutive"] += time.perf_counter() - t0
@@ -513,8 +536,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                 row["plastic_work"] = plastic_work
             if model.dynamics is not None:
                 row["kinetic_energy"] = model.dynamics.kinetic_energy()
-            if model.walls is not None:
-                row["penetration_max"] = model.walls.penetration()
+            if model.h_min is not None:
+                row["penetration_max"] = model.penetration()
             S_cells = model.cell_stress()
             measures, vm_cells = model.stress_measures(S_cells)
             row.update(measures)

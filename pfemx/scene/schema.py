@@ -20,7 +20,7 @@ from .expressions import ScalarFunction, parse_scalar_function
 
 __all__ = [
     "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Remesh", "Scene",
-    "Solver", "TimeStepping", "scene_from_dict",
+    "Solver", "TimeStepping", "Tool", "Wall", "scene_from_dict",
 ]
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
@@ -164,6 +164,32 @@ class Wall:
 
 
 @dataclass(frozen=True)
+class Tool:
+    """Rigid parametric cutting tool (seed §3, Fig. 3): rake and flank planes joined by a tip
+    cylinder of radius R [mm]; angles in degrees; the tip centre moves as ``tip`` + ``velocity``·t
+    [mm, mm/s]. See :class:`pfemx.tools.CuttingTool` for the frame. Penalty κ [N/mm³] (``None``:
+    ``penalty_factor`` × E / h_min of the initial mesh, as for walls)."""
+
+    name: str
+    radius: float
+    rake_angle: float
+    flank_angle: float
+    tip: tuple[float, float, float]
+    cutting_direction: tuple[float, float, float]
+    feed_direction: tuple[float, float, float]
+    width: float | None = None
+    inclination: float = 0.0
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    penalty: float | None = None
+    penalty_factor: float = 1000.0
+    region: str | None = None
+
+    def tip_at(self, t: float) -> tuple[float, float, float]:
+        """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
+        return tuple(c + v * t for c, v in zip(self.tip, self.velocity))
+
+
+@dataclass(frozen=True)
 class Remesh:
     """PFEM domain regeneration (seed Box 1) every ``every`` steps; lengths in mm.
 
@@ -262,6 +288,7 @@ class Scene:
     dynamics: Dynamics | None = None
     walls: tuple[Wall, ...] = ()
     remesh: Remesh | None = None
+    tools: tuple[Tool, ...] = ()
     raw: dict = field(compare=False, repr=False, default_factory=dict)
     source: str | None = field(compare=False, default=None)
     base_dir: str = field(compare=False, default=".")
@@ -276,7 +303,7 @@ class Scene:
             eff.append("thermal")
         if self.dynamics is not None:
             eff.append("dynamics")
-        if self.walls:
+        if self.walls or self.tools:
             eff.append("contact")
         if any(bc.type in ("traction", "pressure") for bc in self.bcs):
             eff.append("surface_loads")
@@ -663,34 +690,90 @@ def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
     return Dynamics(beta, gamma, v0)
 
 
-def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[Wall, ...]:
+def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[tuple[Wall, ...], tuple[Tool, ...]]:
     key = "contact"
-    r.table(d, key, {"wall"}, {"wall"})
-    walls_raw = d["wall"]
-    if not isinstance(walls_raw, list) or not walls_raw:
-        r.fail(f"{key}.wall", "expected an array of tables [[contact.wall]]")
-    walls = []
-    for i, w in enumerate(walls_raw):
-        wkey = f"{key}.wall[{i}]"
-        r.table(w, wkey, {"name", "point", "normal", "penalty", "penalty_factor", "region"}, {"point", "normal"})
-        name = w.get("name", f"wall{i}")
-        if not isinstance(name, str) or not name.isidentifier():
-            r.fail(f"{wkey}.name", f"expected a name made of letters, digits and _, got {name!r}")
-        normal = r.vector(w["normal"], f"{wkey}.normal")
-        if sum(c * c for c in normal) < 1e-24:
-            r.fail(f"{wkey}.normal", "must not be the zero vector")
-        region = w.get("region")
-        if region is not None and region not in regions:
-            r.fail(f"{wkey}.region", f"unknown region {region!r}; defined regions: {sorted(regions)}")
-        penalty = r.number(w, wkey, "penalty", -1.0)
-        if "penalty" in w and penalty <= 0:
-            r.fail(f"{wkey}.penalty", f"must be > 0 [N/mm^3], got {penalty}")
-        walls.append(Wall(name, r.vector(w["point"], f"{wkey}.point"), normal,
-                          penalty if penalty > 0 else None,
-                          r.number(w, wkey, "penalty_factor", 1000.0, positive=True), region))
+    r.table(d, key, {"wall", "tool"})
+    if "wall" not in d and "tool" not in d:
+        r.fail(key, "declares no contact body: expected [[contact.wall]] or [[contact.tool]] tables")
+    for kind in ("wall", "tool"):
+        if kind in d and (not isinstance(d[kind], list) or not d[kind]):
+            r.fail(f"{key}.{kind}", f"expected an array of tables [[contact.{kind}]]")
+    walls = tuple(_wall(r, f"{key}.wall[{i}]", i, w, regions) for i, w in enumerate(d.get("wall", [])))
+    tools = tuple(_tool(r, f"{key}.tool[{i}]", i, w, regions) for i, w in enumerate(d.get("tool", [])))
     if len({w.name for w in walls}) != len(walls):
         r.fail(f"{key}.wall", "wall names must be distinct")
-    return tuple(walls)
+    if len({t.name for t in tools}) != len(tools):
+        r.fail(f"{key}.tool", "tool names must be distinct")
+    return walls, tools
+
+
+def _contact_name(r: _Reader, wkey: str, w: dict, default: str) -> str:
+    name = w.get("name", default)
+    if not isinstance(name, str) or not name.isidentifier():
+        r.fail(f"{wkey}.name", f"expected a name made of letters, digits and _, got {name!r}")
+    return name
+
+
+def _contact_region(r: _Reader, wkey: str, w: dict, regions: dict[str, Region]) -> str | None:
+    region = w.get("region")
+    if region is not None and region not in regions:
+        r.fail(f"{wkey}.region", f"unknown region {region!r}; defined regions: {sorted(regions)}")
+    return region
+
+
+def _contact_penalty(r: _Reader, wkey: str, w: dict) -> tuple[float | None, float]:
+    penalty = r.number(w, wkey, "penalty", -1.0)
+    if "penalty" in w and penalty <= 0:
+        r.fail(f"{wkey}.penalty", f"must be > 0 [N/mm^3], got {penalty}")
+    return (penalty if penalty > 0 else None), r.number(w, wkey, "penalty_factor", 1000.0, positive=True)
+
+
+def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Wall:
+    r.table(w, wkey, {"name", "point", "normal", "penalty", "penalty_factor", "region"}, {"point", "normal"})
+    name = _contact_name(r, wkey, w, f"wall{i}")
+    normal = r.vector(w["normal"], f"{wkey}.normal")
+    if sum(c * c for c in normal) < 1e-24:
+        r.fail(f"{wkey}.normal", "must not be the zero vector")
+    region = _contact_region(r, wkey, w, regions)
+    penalty, factor = _contact_penalty(r, wkey, w)
+    return Wall(name, r.vector(w["point"], f"{wkey}.point"), normal, penalty, factor, region)
+
+
+def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
+    """One ``[[contact.tool]]``: the rules of :class:`pfemx.tools.CuttingTool`, checked key by key."""
+    r.table(w, wkey, {"name", "radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction",
+                      "width", "inclination", "velocity", "penalty", "penalty_factor", "region"},
+            {"radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction"})
+    name = _contact_name(r, wkey, w, f"tool{i}")
+    radius = r.number(w, wkey, "radius", positive=True)
+    angles = {}
+    for a in ("rake_angle", "flank_angle"):
+        angles[a] = r.number(w, wkey, a)
+        if not -90.0 < angles[a] < 90.0:
+            r.fail(f"{wkey}.{a}", f"must lie in (-90, 90) degrees, got {angles[a]}")
+    beta = 90.0 - angles["rake_angle"] - angles["flank_angle"]
+    if not 0.0 < beta < 180.0:
+        r.fail(f"{wkey}.flank_angle", f"wedge angle 90 - rake_angle - flank_angle = {beta} degrees must lie in (0, 180)")
+    dirs = {}
+    for a in ("cutting_direction", "feed_direction"):
+        dirs[a] = r.vector(w[a], f"{wkey}.{a}")
+        if math.hypot(*dirs[a]) < 1e-12:
+            r.fail(f"{wkey}.{a}", "must not be the zero vector")
+    c, f = dirs["cutting_direction"], dirs["feed_direction"]
+    cos_cf = sum(a * b for a, b in zip(c, f)) / (math.hypot(*c) * math.hypot(*f))
+    if abs(cos_cf) > 1e-9:
+        r.fail(f"{wkey}.feed_direction", f"must be orthogonal to cutting_direction (cosine of the angle {cos_cf:.3g})")
+    width = r.number(w, wkey, "width", -1.0)
+    if "width" in w and width <= 0:
+        r.fail(f"{wkey}.width", f"must be > 0 [mm] (omit it for a tool of infinite width), got {width}")
+    inclination = r.number(w, wkey, "inclination", 0.0)
+    if not -90.0 < inclination < 90.0:
+        r.fail(f"{wkey}.inclination", f"must lie in (-90, 90) degrees, got {inclination}")
+    velocity = r.vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else (0.0, 0.0, 0.0)
+    region = _contact_region(r, wkey, w, regions)
+    penalty, factor = _contact_penalty(r, wkey, w)
+    return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], r.vector(w["tip"], f"{wkey}.tip"), c, f,
+                width if width > 0 else None, inclination, velocity, penalty, factor, region)
 
 
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
@@ -758,7 +841,8 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     plasticity = _plasticity(r, raw["plasticity"], formulation) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
-    walls = _contact(r, raw["contact"], regions) if "contact" in raw else ()
+    walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
     remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
-                 plasticity, thermal, dynamics, walls, remesh, raw=copy.deepcopy(raw), source=source, base_dir=base_dir)
+                 plasticity, thermal, dynamics, walls, remesh, tools=tools, raw=copy.deepcopy(raw), source=source,
+                 base_dir=base_dir)
