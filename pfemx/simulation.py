@@ -264,6 +264,20 @@ class _Model:
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         return vec
 
+    def equilibrate(self) -> float | None:
+        """After a regeneration: the acceleration that balances the forces on this mesh (dynamics)."""
+        if self.dynamics is None:
+            return None
+        mech = self.mech
+        mech.w.x.array[mech.u_map] = 0.0
+        mech.w.x.scatter_forward()
+        vec = self.residual_vector()
+        n = mech.W.dofmap.index_map.size_local * mech.W.dofmap.index_map_bs
+        arr = np.zeros(mech.w.x.array.size)
+        arr[:n] = vec.getArray(readonly=True)
+        vec.destroy()
+        return self.dynamics.equilibrate(arr)
+
     def reactions(self) -> dict[str, float]:
         vec = petsc.assemble_vector(self.solver.F)
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
@@ -389,6 +403,8 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
         new_model.dynamics.dt.value = dt
         if new_model.plastic is not None:
             new_model.plastic.dt = dt
+        if criteria is not None:  # an unchanged mesh keeps its balanced acceleration exactly
+            new_model.equilibrate()
     return new_model, report
 
 

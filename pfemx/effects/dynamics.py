@@ -86,6 +86,72 @@ class Newmark:
         self.v.x.scatter_forward()
         self.a.x.scatter_forward()
 
+    def equilibrate(self, residual: np.ndarray) -> float:
+        """Make aₙ consistent with the balance of momentum on a new mesh (after a regeneration).
+
+        The nodal aₙ carried by the particles balanced the forces of the old mesh; on the new
+        one M a + f_int − f_ext ≠ 0, and Newmark's energy conservation needs the balance at the
+        start of the step. With R₀ the residual at Δu = 0 (``residual``: the W-ordered local
+        array, assembled with the current Δt), R₀ = M a_new(0) + f_int − f_ext, so the
+        consistent acceleration is a* = a_new(0) − M⁻¹ R₀ on the free dofs; prescribed dofs keep
+        theirs, and so do particles whose lumped mass is below ``1e-3`` × the median: a particle
+        held by a nearly flat element would get an enormous acceleration (and the next predictor
+        would invert elements). Returns ‖a* − aₙ‖ / ‖aₙ‖ (all ranks).
+        """
+        from .._dolfinx import petsc
+
+        mech = self.mech
+        Vu = mech.Vu
+        if not hasattr(self, "_mass"):
+            du, dv = ufl.TrialFunction(Vu), ufl.TestFunction(Vu)
+            self._mass = fem.form(self.rho * ufl.dot(du, dv) * mech.dx2)
+        im = Vu.dofmap.index_map
+        n_own = im.size_local * 3
+        # free dofs: not under any Dirichlet condition (Vu unrolled, local)
+        inv = np.full(mech.W.dofmap.index_map.size_local * mech.W.dofmap.index_map_bs
+                      + mech.W.dofmap.index_map.num_ghosts * mech.W.dofmap.index_map_bs, -1, dtype=np.int64)
+        inv[mech.u_map] = np.arange(len(mech.u_map))
+        fixed = np.zeros(len(mech.u_map), dtype=bool)
+        for bc in mech.bcs:
+            d = bc.dof_indices()[0]
+            loc = inv[d]
+            fixed[loc[loc >= 0]] = True
+        M = petsc.assemble_matrix(self._mass)
+        M.assemble()
+        lumped = M.createVecRight()
+        M.getRowSum(lumped)
+        m_own = lumped.array.copy()
+        comm = mech.mesh.comm
+        all_m = np.concatenate(comm.allgather(m_own))
+        light = m_own < 1e-3 * float(np.median(all_m))
+        blocks = im.local_to_global(np.arange(im.size_local, dtype=np.int32))
+        rows_global = (3 * blocks[:, None] + np.arange(3)).ravel()[fixed[:n_own]].astype(np.int32)
+        M.zeroRowsColumns(rows_global, diag=1.0)
+        b = M.createVecRight()
+        rhs = residual[mech.u_map[:n_own]].copy()
+        rhs[fixed[:n_own]] = 0.0
+        b.array[:] = rhs
+        x = b.duplicate()
+        ksp = PETSc.KSP().create(mech.mesh.comm)
+        ksp.setOperators(M)
+        ksp.setType("cg")
+        ksp.getPC().setType("jacobi")
+        ksp.setTolerances(rtol=1e-12, atol=0.0, max_it=1000)
+        ksp.solve(b, x)
+        dt = float(self.dt.value)
+        a_old = self.a.x.array[:n_own].copy()
+        v = self.v.x.array[:n_own]
+        a_new0 = -(dt * v + dt**2 * (0.5 - self.beta) * a_old) / (self.beta * dt**2)
+        keep = fixed[:n_own] | np.repeat(light.reshape(-1, 3).any(axis=1), 3)
+        a_star = np.where(keep, a_old, a_new0 - x.array)
+        self.a.x.array[:n_own] = a_star
+        self.a.x.scatter_forward()
+        for o in (ksp, M, b, x, lumped):
+            o.destroy()
+        num = comm.allreduce(float(np.sum((a_star - a_old) ** 2)), op=MPI.SUM)
+        den = comm.allreduce(float(np.sum(a_old**2)), op=MPI.SUM)
+        return float(np.sqrt(num / den)) if den > 0 else 0.0
+
     def state(self) -> dict[str, np.ndarray]:
         """Nodal v [mm/s] and a [mm/s²] at the geometry nodes."""
         return {"v": self.mech.nodal(self.v.x.array, 3), "a": self.mech.nodal(self.a.x.array, 3)}
