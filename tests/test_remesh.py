@@ -140,3 +140,24 @@ def test_reconnect_false_keeps_a_structured_mesh_but_reconnect_true_does_not():
     new, rep2 = remesh(moved, crit)
     assert rep2.inserted > 0 and new is not moved
     assert volumes(new.x, new.cells).sum() == pytest.approx(1.0, rel=1e-10)
+
+
+def test_regeneration_of_a_folded_taylor_rim():
+    """Regression: the particle cloud of the remeshed Taylor impact at 29 µs (u–p, h = 1.2 mm),
+    where lateral particles have rolled onto the wall. One boundary particle lies only in flat
+    elements of the wall plane; the tessellation used to fail on it ("1 particles are not in
+    any tetrahedron"). Now it is dropped (counted as removed) and the volume is kept."""
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / "data" / "taylor_fold_cloud.npz")
+    cloud = Cloud(d["x"], d["cells"], {"u": d["u"], "v": d["v"]}, {"ep": d["ep"], "work": d["work"]},
+                  d["ids"], d["fixed"])
+    crit = RemeshCriteria(h_max=float(d["h_max"]))
+    new, rep = remesh(cloud, crit)
+    assert rep.particles_after == rep.particles_before + rep.inserted - rep.removed == new.n_particles
+    assert len(np.unique(new.ids)) == new.n_particles
+    assert volumes(new.x, new.cells).min() > 0
+    assert rep.volume_after == pytest.approx(rep.volume_before, rel=1e-10)
+    survivors = np.isin(cloud.ids, new.ids)
+    assert survivors.sum() >= cloud.n_particles - rep.removed
+    assert np.all(cloud.fixed[~survivors] == False)  # noqa: E712  (probes are never dropped)

@@ -66,16 +66,20 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
     return np.asarray(tets, dtype=np.int64).reshape(-1, 4) - 1, np.asarray(steiner, dtype=float).reshape(-1, 3)
 
 
-def tetrahedralize(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def tetrahedralize(x: np.ndarray, faces: np.ndarray, orphans: str = "raise"):
     """Tetrahedra (c, 4), positively oriented, filling the region bounded by ``faces`` (m, 3).
 
     Args:
         x: particle positions (n, 3) [mm]; every particle must be used.
         faces: boundary triangles (indices into ``x``), a closed surface.
 
+        orphans: "raise" — a particle outside every tetrahedron is an error; "return" — return
+            ``(tets, orphan)`` with the (n,) mask of such particles (a particle that lay only in
+            flat boundary elements), for the caller to drop.
+
     Raises:
-        RemeshError: a boundary face was not recovered, gmsh added Steiner points, or a particle
-            ended up outside every tetrahedron.
+        RemeshError: a boundary face was not recovered, gmsh added Steiner points, or (with
+            ``orphans = "raise"``) a particle ended up outside every tetrahedron.
     """
     x = np.ascontiguousarray(x, dtype=float)
     tets, steiner = _gmsh_tetrahedralize(x, np.asarray(faces, dtype=np.int64))
@@ -113,9 +117,17 @@ def tetrahedralize(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     vol = volumes(x, tets)
     flat = vol <= FLAT_VOLUME * np.median(vol[inside]) if np.any(inside) else np.zeros(len(tets), bool)
     flat &= constraint[inv.reshape(-1, 4)].any(axis=1)  # an interior flat tet would leave a hole
+    tets_all = tets
     tets = tets[inside & ~flat]
     used = np.zeros(len(x), dtype=bool)
     used[tets.ravel()] = True
+    if orphans == "return":
+        # only a particle of dropped flat elements may be left over; anything else is a failure
+        flat_only = np.zeros(len(x), dtype=bool)
+        flat_only[tets_all[flat & inside].ravel()] = True
+        if np.any(~used & ~flat_only):
+            raise RemeshError(f"{int((~used & ~flat_only).sum())} particles are not in any tetrahedron")
+        return tets, ~used
     if not used.all():
         raise RemeshError(f"{int((~used).sum())} particles are not in any tetrahedron of the new mesh")
     return tets

@@ -9,7 +9,7 @@ import numpy as np
 from .boundary import long_edges, refine_surface
 from .cloud import Cloud
 from .alpha_shape import alpha_tessellation, neighbour_spacing
-from .delaunay import tetrahedralize
+from .delaunay import RemeshError, tetrahedralize
 from .particles import (boundary_particles, edge_lengths, insertion_points, local_size, sliver_repair_points,
                         too_close)
 from .quality import boundary_faces, peel_boundary_slivers, radius_ratio, volumes
@@ -133,15 +133,33 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         q = radius_ratio(x, cells)
         return cloud, RemeshReport(0, 0, 0, n0, n0, len(cells), len(cells), volume, volume, float(q.min()),
                                    int((q < criteria.min_quality).sum()))
-    def tessellate(y, faces):
-        if criteria.alpha is None:  # constrained Delaunay with the preserved boundary faces
-            return tetrahedralize(y, faces)
-        # the boundary may change; the spacing comes from the particles, not the old elements
-        # (which stretch across a separation)
-        return alpha_tessellation(y, criteria.alpha, neighbour_spacing(y))
+    orphan_drops = 0
+
+    def tessellate():
+        """Tessellate the current cloud; a boundary particle left only in flat elements (it has
+        folded into the plane of a face — the wall, a symmetry plane) is dropped from the cloud
+        and the boundary faces are taken from the new tessellation."""
+        nonlocal y, nodal, ids, fixed, hot, new_faces, orphan_drops
+        if criteria.alpha is not None:
+            # the boundary may change; the spacing comes from the particles, not the old
+            # elements (which stretch across a separation)
+            return alpha_tessellation(y, criteria.alpha, neighbour_spacing(y))
+        cells_, orphan = tetrahedralize(y, new_faces, orphans="return")
+        if np.any(orphan):
+            if np.any(fixed[orphan]):
+                raise RemeshError("a probe or point-region particle lies in flat elements only")
+            keep = ~orphan
+            ren = np.full(len(y), -1, dtype=np.int64)
+            ren[keep] = np.arange(int(keep.sum()))
+            y, ids, fixed, hot = y[keep], ids[keep], fixed[keep], hot[keep]
+            nodal = {k: v[keep] for k, v in nodal.items()}
+            cells_ = ren[cells_]
+            new_faces = boundary_faces(cells_)
+            orphan_drops += int(orphan.sum())
+        return cells_
 
     # 4. tessellation
-    new_cells = tessellate(y, new_faces)
+    new_cells = tessellate()
     # 5. smoothing in plastic zones, values re-interpolated at the moved positions
     smoothed = 0
     movable = hot & ~boundary_particles(len(y), new_cells) & ~fixed
@@ -153,7 +171,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
             for k in nodal:
                 nodal[k][moved] = vals[k]
             y, smoothed = z, len(moved)
-            new_cells = tessellate(y, new_faces)  # reconnect the smoothed cloud (Delaunay)
+            new_cells = tessellate()  # reconnect the smoothed cloud (Delaunay)
     # 6. quality control. A sliver with an interior particle loses it; a sliver of four boundary
     #    particles gets a new particle at its circumcentre (Delaunay refinement); what is left
     #    of boundary slivers is peeled off the surface (flat elements rejected, seed §2.5)
@@ -186,7 +204,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         y, ids, fixed, hot = y[keep], ids[keep], fixed[keep], hot[keep]
         nodal = {k: v[keep] for k, v in nodal.items()}
         new_faces = ren[new_faces]
-        new_cells = tessellate(y, new_faces)
+        new_cells = tessellate()
         sliver_drops += len(cand)
     new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality)
     # 7. Gauss-point history from the closest old element
@@ -194,7 +212,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     cell_data = {k: v[src] for k, v in cloud.cell_data.items()}
     q = radius_ratio(y, new_cells)
     report = RemeshReport(
-        inserted=n_new + repairs, removed=int(drop.sum()) + sliver_drops, smoothed=smoothed, particles_before=n0,
+        inserted=n_new + repairs, removed=int(drop.sum()) + sliver_drops + orphan_drops, smoothed=smoothed, particles_before=n0,
         particles_after=len(y), cells_before=len(cells), cells_after=len(new_cells),
         volume_before=float(volumes(x, cells).sum()), volume_after=float(volumes(y, new_cells).sum()),
         min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()), peeled=peeled)

@@ -64,7 +64,7 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
     A sliver whose four particles are all boundary particles cannot be repaired by removing an
     interior particle; when it also has a face on the boundary, deleting it moves the surface
     inward by the sliver's (nearly zero) volume — what the α-shape does with flat boundary
-    elements. A sliver is kept if deleting it would leave a particle without an element.
+    elements. Only slivers below a tenth of the median element volume are peeled. A sliver is kept if deleting it would leave a particle without an element.
 
     Returns the remaining cells and the number of elements removed.
     """
@@ -80,7 +80,9 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         on_b = np.zeros(len(x), dtype=bool)
         faces_b = cells[:, FACES][on_surface]
         on_b[faces_b.ravel()] = True
-        cand = bad & on_surface.any(axis=1) & on_b[cells].all(axis=1)
+        vol = np.abs(volumes(x, cells))
+        # only elements much smaller than usual: the surface may move by a sliver, not by a cell
+        cand = bad & on_surface.any(axis=1) & on_b[cells].all(axis=1) & (vol < 0.1 * np.median(vol))
         if not np.any(cand):
             break
         uses = np.bincount(cells.ravel(), minlength=len(x))
