@@ -161,3 +161,27 @@ def test_regeneration_of_a_folded_taylor_rim():
     survivors = np.isin(cloud.ids, new.ids)
     assert survivors.sum() >= cloud.n_particles - rep.removed
     assert np.all(cloud.fixed[~survivors] == False)  # noqa: E712  (probes are never dropped)
+
+
+@pytest.mark.parametrize("kw", [{}, {"return_inverse": True}, {"return_counts": True},
+                                {"return_inverse": True, "return_counts": True}])
+def test_unique_rows_equals_numpy(kw):
+    from pfemx.remesh.quality import unique_rows
+
+    a = np.random.default_rng(0).integers(0, 50, (5000, 3))
+    ref, got = np.unique(a, axis=0, **kw), unique_rows(a, **kw)
+    ref, got = (ref, got) if isinstance(ref, tuple) else ((ref,), (got,))
+    assert len(ref) == len(got)
+    for r, g in zip(ref, got):
+        np.testing.assert_array_equal(np.asarray(g).ravel(), np.asarray(r).ravel())
+
+
+def test_locate_finds_the_containing_element_of_every_interior_point():
+    # with only the 16 nearest centroids as candidates, 46 of these points used to be missed
+    from pfemx.remesh.transfer import locate
+
+    c = jittered_cloud(n=20)
+    pts = np.random.default_rng(0).uniform(0.05, 0.95, (20000, 3))
+    cell, lam = locate(c.x, c.cells, pts)
+    assert lam.min() > -1e-10
+    np.testing.assert_allclose(np.einsum("nk,nkj->nj", lam, c.x[c.cells[cell]]), pts, atol=1e-12)

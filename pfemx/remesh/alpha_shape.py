@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .delaunay import RemeshError, _gmsh_tetrahedralize
-from .quality import FACES, boundary_faces, volumes
+from .quality import FACES, boundary_faces, unique_rows, volumes
 
 __all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "components", "nearest_spacing",
            "neighbour_spacing"]
@@ -163,7 +163,7 @@ def components(n: int, tets: np.ndarray) -> np.ndarray:
     if len(tets) == 0:
         return label
     f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
-    _, inv = np.unique(f, axis=0, return_inverse=True)
+    _, inv = unique_rows(f, return_inverse=True)
     inv = inv.ravel()
     tet_of = np.repeat(np.arange(len(tets)), 4)
     order = np.argsort(inv, kind="stable")

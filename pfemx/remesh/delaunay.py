@@ -17,7 +17,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .quality import FACES, volumes
+from .quality import FACES, unique_rows, volumes
 
 __all__ = ["RemeshError", "tetrahedralize"]
 
@@ -90,7 +90,7 @@ def tetrahedralize(x: np.ndarray, faces: np.ndarray, orphans: str = "raise"):
     tets[swap] = tets[swap][:, [0, 2, 1, 3]]
     # faces of every tet, keyed independent of orientation
     f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
-    keys, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
+    keys, inv, counts = unique_rows(f, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     constraint = np.zeros(len(keys), dtype=bool)
     ck = np.sort(np.asarray(faces, dtype=np.int64), axis=1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .quality import EDGES, boundary_faces
+from .quality import EDGES, boundary_faces, unique_rows
 
 __all__ = ["boundary_particles", "circumcenters", "edge_lengths", "insertion_points", "local_size",
            "sliver_repair_points", "too_close"]
@@ -27,7 +27,7 @@ def edge_lengths(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
 def local_size(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """(n,) mean length of the edges around each particle [mm]."""
     e = np.sort(cells[:, EDGES].reshape(-1, 2), axis=1)
-    e = np.unique(e, axis=0)
+    e = unique_rows(e)
     L = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)
     total = np.bincount(e.ravel(), weights=np.repeat(L, 2), minlength=len(x))
     count = np.bincount(e.ravel(), minlength=len(x))
@@ -49,7 +49,7 @@ def insertion_points(x: np.ndarray, cells: np.ndarray, flagged: np.ndarray,
     a = c[np.arange(len(c)), longest[:, 0]]
     b = c[np.arange(len(c)), longest[:, 1]]
     interior = ~(on_boundary[a] & on_boundary[b])
-    e = np.unique(np.sort(np.column_stack([a[interior], b[interior]]), axis=1), axis=0)
+    e = unique_rows(np.sort(np.column_stack([a[interior], b[interior]]), axis=1))
     return 0.5 * (x[e[:, 0]] + x[e[:, 1]])
 
 
@@ -107,7 +107,7 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     inside = finite & (lam.min(axis=1) > 1e-9) & np.all(np.isfinite(lam), axis=1)
     # fallback: mean centroid of the elements sharing a face with the sliver
     f = np.sort(cells[:, FACES].reshape(-1, 3), axis=1)
-    _, inv = np.unique(f, axis=0, return_inverse=True)
+    _, inv = unique_rows(f, return_inverse=True)
     inv = inv.reshape(-1, 4)
     owner = np.repeat(np.arange(len(cells)), 4)
     order = np.argsort(inv.ravel(), kind="stable")

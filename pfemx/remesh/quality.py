@@ -4,11 +4,32 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["boundary_faces", "edges", "min_dihedral_deg", "peel_boundary_slivers", "radius_ratio", "volumes"]
+__all__ = ["boundary_faces", "edges", "min_dihedral_deg", "peel_boundary_slivers", "radius_ratio",
+           "unique_rows", "volumes"]
 
 #: the faces of a positively oriented tet (a, b, c, d), each ordered with an outward normal
 FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+def unique_rows(a: np.ndarray, return_inverse: bool = False, return_counts: bool = False):
+    """``np.unique(a, axis=0)`` for rows of non-negative indices, by one int64 key per row.
+
+    Same outputs in the same (lexicographic) order, several times faster: ``axis=0`` sorts
+    structured views, which dominated the cost of a regeneration on large clouds.
+    """
+    a = np.asarray(a, dtype=np.int64)
+    k = a.shape[1]
+    base = int(a.max(initial=0)) + 1
+    if a.size == 0 or base ** k >= 2**62:
+        return np.unique(a, axis=0, return_inverse=return_inverse, return_counts=return_counts)
+    key = a[:, 0].copy()
+    for j in range(1, k):
+        key = key * base + a[:, j]
+    out = np.unique(key, return_index=True, return_inverse=return_inverse, return_counts=return_counts)
+    rows = a[out[1]]
+    res = (rows,) + tuple(o.ravel() if i == 0 and return_inverse else o for i, o in enumerate(out[2:]))
+    return res if len(res) > 1 else rows
 
 
 def volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -47,14 +68,14 @@ def min_dihedral_deg(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
 def edges(cells: np.ndarray) -> np.ndarray:
     """Unique edges (e, 2), sorted pairs."""
     e = np.sort(cells[:, EDGES].reshape(-1, 2), axis=1)
-    return np.unique(e, axis=0)
+    return unique_rows(e)
 
 
 def boundary_faces(cells: np.ndarray) -> np.ndarray:
     """Faces that belong to one tetrahedron only, oriented outward (cells positively oriented)."""
     f = cells[:, FACES].reshape(-1, 3)
     key = np.sort(f, axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    _, inv, counts = unique_rows(key, return_inverse=True, return_counts=True)
     return f[counts[inv.ravel()] == 1]
 
 
@@ -75,7 +96,7 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         if not np.any(bad):
             break
         f = np.sort(cells[:, FACES].reshape(-1, 3), axis=1)
-        _, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
+        _, inv, counts = unique_rows(f, return_inverse=True, return_counts=True)
         on_surface = (counts[inv.ravel()] == 1).reshape(-1, 4)
         on_b = np.zeros(len(x), dtype=bool)
         faces_b = cells[:, FACES][on_surface]
@@ -111,5 +132,5 @@ def _non_manifold_edges(cells: np.ndarray) -> np.ndarray:
     """Edges of the boundary surface that do not belong to exactly two boundary faces."""
     f = boundary_faces(cells)
     e = np.sort(f[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
-    keys, counts = np.unique(e, axis=0, return_counts=True)
+    keys, counts = unique_rows(e, return_counts=True)
     return keys[counts != 2]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quality import EDGES, volumes
+from .quality import EDGES, unique_rows, volumes
 
 __all__ = ["laplacian_smoothing"]
 
@@ -17,7 +17,7 @@ def laplacian_smoothing(x: np.ndarray, cells: np.ndarray, movable: np.ndarray, *
     undone for every particle of that element, so the tessellation stays valid and no element
     loses more than 90 % of its volume.
     """
-    e = np.unique(np.sort(cells[:, EDGES].reshape(-1, 2), axis=1), axis=0)
+    e = unique_rows(np.sort(cells[:, EDGES].reshape(-1, 2), axis=1))
     count = np.bincount(e.ravel(), minlength=len(x)).astype(float)
     y = x.copy()
     v0 = volumes(x, cells)

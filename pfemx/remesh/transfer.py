@@ -30,18 +30,36 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16) ->
     (a particle just outside a concave boundary) takes the candidate where it is least outside,
     with its coordinates clipped to the element: the value is then that of the nearest face.
     """
-    centroids = x[cells].mean(axis=1)
-    k = min(k, len(cells))
-    _, cand = cKDTree(centroids).query(points, k=k)
-    cand = cand.reshape(len(points), k)
+    p = x[cells]
+    centroids = p.mean(axis=1)
+    tree = cKDTree(centroids)
+    # the inverse map of every old element once, then cheap vectorized passes over candidates
+    T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=2)
+    try:
+        Tinv = np.linalg.inv(T)
+    except np.linalg.LinAlgError:  # a flat old element: its pseudo-inverse still ranks candidates
+        Tinv = np.linalg.pinv(T)
     best_cell = np.zeros(len(points), dtype=np.int64)
     best_lam = np.zeros((len(points), 4))
     best_score = np.full(len(points), -np.inf)
-    for j in range(k):  # k ≤ 16 passes, each vectorized over all points
-        lam = barycentric(x, cells, cand[:, j], points)
-        score = lam.min(axis=1)
-        better = score > best_score + 1e-14
-        best_cell[better], best_lam[better], best_score[better] = cand[better, j], lam[better], score[better]
+    todo = np.arange(len(points))
+    # k nearest centroids first; the few points not inside any of them (elongated elements)
+    # search again with 4x and 16x more candidates
+    for kk in (k, 4 * k, 16 * k):
+        kk = min(kk, len(cells))
+        _, cand = tree.query(points[todo], k=kk)
+        cand = cand.reshape(len(todo), kk)
+        for j in range(kk):
+            c = cand[:, j]
+            lam3 = np.einsum("nij,nj->ni", Tinv[c], points[todo] - p[c, 0])
+            lam = np.column_stack([1.0 - lam3.sum(axis=1), lam3])
+            score = lam.min(axis=1)
+            better = score > best_score[todo] + 1e-14
+            idx = todo[better]
+            best_cell[idx], best_lam[idx], best_score[idx] = c[better], lam[better], score[better]
+        todo = todo[best_score[todo] < -1e-10]
+        if len(todo) == 0 or kk == len(cells):
+            break
     outside = best_score < -1e-10
     if np.any(outside):
         lam = np.clip(best_lam[outside], 0.0, None)
