@@ -55,15 +55,17 @@ def test_base_mushrooms_and_bar_shortens(early):
 
 @pytest.fixture(scope="module")
 def remeshed():
-    """The same 20 µs with the PFEM regeneration every 5 steps of 0.1 µs (u–p): at 0.2 µs the
-    energy balance of the remeshed run drifts to +3.3 % (first order in Δt), at 0.1 µs to +1.9 %."""
-    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5, dt=1e-7)
+    """The same 20 µs with the PFEM regeneration every 5 steps of 0.1 µs (u–p) and the demo's
+    slightly dissipative Newmark (γ = 0.6). With γ = ½ the remeshed balance drifts upward
+    (+1.9 % at 20 µs and 0.1 µs steps, +3.3 % at 0.2 µs; it still passes at 0.1 µs)."""
+    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5, dt=1e-7, gamma=0.6)
 
 
 def test_remeshed_energy_balance_and_positive_elements(remeshed):
     assert remeshed["status"] == "completed"
     bal = remeshed["energy"] / remeshed["initial_kinetic_model"]
     assert np.all(np.abs(bal - 1) < 0.02), (bal.min(), bal.max())
+    print(f"remeshed energy balance over 20 µs: {bal.min():.4f} … {bal.max():.4f}")
     h = remeshed["history"]
     assert h["J_min"].min() > 0
     assert remeshed["penetration"].max() < 0.01 * remeshed["h_min"]

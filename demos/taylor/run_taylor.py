@@ -24,7 +24,11 @@
 # 1.5 × the initial mean edge, too-close interior particles removed, Laplacian smoothing where
 # ēᵖ ≥ 0.5, constrained Delaunay reconnection with the boundary particles (symmetry walls
 # included) kept, history from the closest old element. `--remesh-every 0` runs on the initial
-# mesh (the elements at the impact corner then distort, which costs step cutbacks).
+# mesh (the elements at the impact corner then distort, which costs step cutbacks). With
+# remeshing the demo uses a slightly dissipative Newmark (γ = 0.6, β = (γ + ½)²/4): with the
+# energy-conserving rule (γ = ½) the high-frequency content each regeneration excites is never
+# damped, the energy balance drifts upward and an element of the folded rim collapses at
+# ≈ 36 µs; with γ = 0.6 the run completes.
 #
 # Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8] [--remesh-every 5]`.
 
@@ -45,7 +49,8 @@ PUBLISHED = [("seed PFEM u-p", 6.47, None), ("seed PFEM u-phi", 6.43, None),
 
 
 def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path | None = None,
-             progress: bool = False, remesh_every: int = 0, dt: float | None = None) -> dict:
+             progress: bool = False, remesh_every: int = 0, dt: float | None = None,
+             gamma: float | None = None) -> dict:
     """One Taylor run (remeshing every ``remesh_every`` steps, 0: never); returns radius/length
     histories, energies, particle counts and the final state."""
     from mpi4py import MPI
@@ -56,6 +61,9 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         changes["remesh.every"] = remesh_every
     if dt is not None:  # time step [s] (taylor.toml: 0.2 µs)
         changes["time.dt"] = changes["time.dt_max"] = dt
+    if gamma is not None:  # Newmark γ > ½ damps the high frequencies a regeneration excites
+        changes["dynamics.gamma"] = gamma
+        changes["dynamics.beta"] = 0.25 * (gamma + 0.5) ** 2
     scene = pfemx.load_scene(HERE / "taylor.toml").replace(**changes)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
@@ -70,7 +78,7 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         "kinetic": 4 * h["kinetic_energy"], "energy": energy,
         "initial_kinetic_model": 4 * r.summary["initial_kinetic_energy"],
         "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "wall_s": wall, "history": h,
-        "remesh_every": remesh_every, "dt": scene.time.dt, "final_particles": r.summary["final_particles"],
+        "remesh_every": remesh_every, "dt": scene.time.dt, "gamma": scene.dynamics.gamma, "final_particles": r.summary["final_particles"],
         "final_cells": r.summary["final_cells"], "initial_particles": r.summary["particles"],
     }
 # -
@@ -116,7 +124,7 @@ def write_outputs(results: list[dict], out: Path) -> str:
         mesh = "no remeshing" if not r["remesh_every"] else \
             f"remesh every {r['remesh_every']} steps → {r['final_cells']} tets / {r['final_particles']} particles"
         lines.append(f"| pfemx {r['formulation']} | h = {r['size']} mm ({r['cells']} tets), {mesh}, "
-                     f"dt = {r['dt'] * 1e6:g} µs, {r['steps']} steps, "
+                     f"dt = {r['dt'] * 1e6:g} µs, γ = {r['gamma']:g}, {r['steps']} steps, "
                      f"{r['cutbacks']} cutbacks | {r['radius'][-1]:.3f} | {r['length'][-1]:.3f} | "
                      f"{r['ep_max'][-1]:.2f} | {100 * bal:.1f} % | {r['wall_s']:.0f} |")
     table = "\n".join(lines)
@@ -162,10 +170,12 @@ if __name__ == "__main__":
     p.add_argument("--formulations", default="u-p,u-phi")
     p.add_argument("--remesh-every", type=int, default=5, help="steps between regenerations (0: none)")
     p.add_argument("--dt", type=float, default=1e-7, help="time step [s]")
+    p.add_argument("--gamma", type=float, default=0.6,
+                   help="Newmark gamma (beta = (gamma + 1/2)^2 / 4); 0.5 is the energy-conserving rule")
     a = p.parse_args()
     out = Path(a.out)
     results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0, remesh_every=a.remesh_every,
-                        dt=a.dt)
+                        dt=a.dt, gamma=a.gamma)
                for f in a.formulations.split(",")]
     if MPI.COMM_WORLD.rank == 0:
         print(write_outputs(results, out))
