@@ -58,6 +58,9 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.Verbosity", 1)  # HXT's progress lines are noise in a run log
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT: the only constrained 3D Delaunay in gmsh
+        # one thread: HXT's multithreaded insertion order makes the tessellation of a cloud with
+        # cospherical points depend on the run, and a PFEM run must be reproducible
+        gmsh.option.setNumber("General.NumThreads", 1)
         with _silenced_c_output():
             tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
     finally:
