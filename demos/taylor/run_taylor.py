@@ -63,7 +63,7 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         changes["time.dt"] = changes["time.dt_max"] = dt
     if gamma is not None:  # Newmark γ > ½ damps the high frequencies a regeneration excites
         changes["dynamics.gamma"] = gamma
-        changes["dynamics.beta"] = 0.25 * (gamma + 0.5) ** 2
+        changes["dynamics.beta"] = round(0.25 * (gamma + 0.5) ** 2, 12)
     scene = pfemx.load_scene(HERE / "taylor.toml").replace(**changes)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
