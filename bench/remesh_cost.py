@@ -14,14 +14,16 @@ plastic work), one :func:`pfemx.remesh.remesh` call is timed in total and per st
     delaunay     constrained Delaunay of the new cloud (gmsh HXT + exterior removal, checks)
     smooth       Laplacian smoothing where ēᵖ ≥ 0.5 (a quarter of the cube), re-interpolation
                  of the moved particles and re-tessellation
-    quality      radius-ratio control: drop interior particles of slivers, re-tessellate
-    transfer     cell history from the closest old element (k-d tree on centroids)
+    quality      radius-ratio control: drop interior particles of slivers, repair or peel
+                 boundary slivers, re-tessellate (a few rounds)
+    transfer     cell history from the old element containing each new centroid (closest_cells)
     report       volumes and qualities for the RemeshReport
 
 The steps are timed inside the one call (the pipeline's helper functions are wrapped while it
 runs; a step spans from its first helper to the next step's), so their sum is the total. Next
 to it, in the same run and on the same (old) cloud: a bare ``gmsh.algorithm.tetrahedralize``
-(HXT, ``Mesh.Algorithm3D`` = 10) without and with the boundary triangles as constraint; and the
+(HXT, ``Mesh.Algorithm3D`` = 10, one thread like pfemx's own calls: ``--hxt-threads``) without
+and with the boundary triangles as constraint; and the
 DOLFINx side of a regeneration on the new cloud — mesh distribution (``distribute_cloud``), the
 model rebuild (``_Model`` of a quasi-static u–p J2-plastic uniaxial scene carrying the state;
 forms from the JIT cache, warmed up on a small cloud first), gathering the cloud back
@@ -36,8 +38,9 @@ converge on the u–p saddle point here (marked ✗).
     python bench/remesh_cost.py --linear gamg
 
 Writes ``remesh_cost.csv``, ``remesh_cost.png`` (time vs particles, log–log) and ``remesh_cost.md``
-in ``--out`` after every size (a long run can be stopped) and prints the markdown tables (the ratios remesh / tetrahedralize and remesh / Newton are of the
-same run) and the scaling exponents (slope of log t over log n).
+in ``--out`` after every size (a long run can be stopped) and prints the markdown tables (the
+ratios remesh / tetrahedralize and remesh / Newton are of the same run) and the scaling
+exponents (slope of log t over log n).
 """
 
 from __future__ import annotations
@@ -181,7 +184,7 @@ def step_times(log: list, t_start: float, t_end: float) -> dict:
     return out
 
 
-def bare_hxt(x: np.ndarray, faces: np.ndarray) -> dict:
+def bare_hxt(x: np.ndarray, faces: np.ndarray, threads: int) -> dict:
     """gmsh.algorithm.tetrahedralize on numpy arrays, gmsh initialized outside the timing."""
     import gmsh
 
@@ -190,6 +193,7 @@ def bare_hxt(x: np.ndarray, faces: np.ndarray) -> dict:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.Verbosity", 1)
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)
+        gmsh.option.setNumber("General.NumThreads", threads)  # pfemx's own calls use one thread
         flat = np.ascontiguousarray(x, dtype=float).ravel()
         tri = (np.asarray(faces, dtype=np.uint64) + 1).ravel()
         with delaunay._silenced_c_output():
@@ -260,13 +264,13 @@ def dolfinx_side(comm, scene, cloud: Cloud | None, newton: bool) -> dict:
 
 
 # ---------------------------------------------------------------------------------------- a size
-def measure(comm, scene, n: int, rng, jitter: float, newton_max: float) -> dict:
+def measure(comm, scene, n: int, rng, jitter: float, newton_max: float, hxt_threads: int = 1) -> dict:
     row: dict = {"n_target": n}
     new = None
     if comm.rank == 0:
         cloud, faces, row["setup_tet_s"] = make_cloud(n, rng, jitter)
         row.update(particles=cloud.n_particles, cells=cloud.n_cells, boundary_faces=len(faces))
-        row.update(bare_hxt(cloud.x, faces))
+        row.update(bare_hxt(cloud.x, faces, hxt_threads))
         crit = criteria_for(cloud)
         try:
             with traced() as log:
@@ -378,6 +382,8 @@ def main():
     p.add_argument("--linear", default="mumps", choices=("mumps", "gamg"), help="linear solver of the Newton step")
     p.add_argument("--jitter", type=float, default=0.25, help="interior jitter, fraction of the grid spacing")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hxt-threads", type=int, default=1,
+                   help="General.NumThreads of the bare HXT calls (pfemx.remesh.delaunay uses 1; 0: all cores)")
     a = p.parse_args()
     comm = MPI.COMM_WORLD
     sizes = [int(float(v)) for v in a.sizes.split(",")]
@@ -390,7 +396,7 @@ def main():
         out.mkdir(parents=True, exist_ok=True)
     for n in sizes:
         t0 = time.perf_counter()
-        rows.append(measure(comm, scene, n, rng, a.jitter, a.newton_max))
+        rows.append(measure(comm, scene, n, rng, a.jitter, a.newton_max, a.hxt_threads))
         if comm.rank == 0:
             r = rows[-1]
             print(f"n = {r['particles']}: remesh {r['remesh_s']:.2f} s, HXT {r['hxt_s']:.2f} s, "
