@@ -9,11 +9,13 @@ Use from Python::
     scene = scene.replace(**{"material.nu": 0.3})
     result = pfemx.run(scene, out="results/cook")
     result.history["tip_uy"]
+    table = pfemx.study(scene, vary={"geometry.divisions": [[8, 8, 1], [16, 16, 1]]}, out="results/study")
 """
 
 __version__ = "0.1.0"
 
 from .scene import Scene, SceneError, load_scene, scene_from_dict, scene_from_text
+from .study import study  # the function shadows the module name: use `from pfemx.study import ...` for the rest
 
 
 def run(scene, out=None, **kwargs):
@@ -31,4 +33,4 @@ def plot_history(*args, **kwargs):
 
 
 __all__ = ["Scene", "SceneError", "__version__", "load_scene", "plot_history", "run", "scene_from_dict",
-           "scene_from_text"]
+           "scene_from_text", "study"]

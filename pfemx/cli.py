@@ -1,4 +1,5 @@
-"""Command line: ``pfemx run SCENE --out DIR``, ``pfemx check SCENE``, ``pfemx plot CSV``."""
+"""Command line: ``pfemx run SCENE --out DIR``, ``pfemx check SCENE``, ``pfemx plot CSV``,
+``pfemx study SCENE --out DIR --vary KEY=V1,V2``."""
 
 from __future__ import annotations
 
@@ -41,6 +42,24 @@ def _cmd_run(a) -> int:
     return 0 if result.completed else 3
 
 
+def _cmd_study(a) -> int:
+    from . import load_scene
+    from .study import parse_vary_option, study
+
+    scene = load_scene(a.scene)
+    if a.set:
+        scene = scene.replace(**_overrides(a.set))
+    vary = dict(parse_vary_option(v) for v in a.vary)
+    table = study(scene, vary, a.out, jobs=a.jobs, cache=not a.no_cache, progress=not a.quiet)
+    shown = [c for c in table.columns if c in table.spec.vary or c.endswith("_error") or c in
+             ("dofs", "status", "wall_time", "pareto")]
+    print("  ".join(shown))
+    for r in table.rows:
+        print("  ".join(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in shown))
+    print(f"pfemx study: {table.csv}" + (f", {table.png}" if table.png else " (no [[study.quantity]]: no PNG)"))
+    return 0 if all(r["status"] == "completed" for r in table.rows) else 3
+
+
 def _cmd_check(a) -> int:
     from . import load_scene
 
@@ -48,6 +67,11 @@ def _cmd_check(a) -> int:
     print(f"{a.scene}: valid; effects: {', '.join(s.effects)}; formulation {s.formulation.type} "
           f"({s.formulation.kinematics}); {len(s.bcs)} mechanical"
           + (f" and {len(s.thermal.bcs)} thermal" if s.thermal else "") + f" conditions on {len(s.regions)} regions")
+    if s.study is not None:  # every run of the sweep is validated too
+        from .study import resolve_runs
+
+        print(f"study: {len(resolve_runs(s, s.study.vary))} runs, quantities: "
+              f"{', '.join(q.name for q in s.study.quantities) or 'none'}")
     return 0
 
 
@@ -70,6 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("check", help="validate a scene without computing")
     p.add_argument("scene")
     p.set_defaults(func=_cmd_check)
+    p = sub.add_parser("study", help="run a parameter sweep: error against wall time, Pareto front")
+    _run_args(p)
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="values of a dotted key (full factorial with the other --vary and [study.vary]), "
+                        "e.g. --vary 'geometry.divisions=[8,8,1],[16,16,1]' --vary formulation.type=u-p,u-phi")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: min(cores, runs))")
+    p.add_argument("--no-cache", action="store_true", help="re-run finished runs too")
+    p.set_defaults(func=_cmd_study)
     p = sub.add_parser("plot", help="plot history columns to PNG")
     p.add_argument("csv", nargs="+", help="history.csv file(s)")
     p.add_argument("--x", required=True)

@@ -26,7 +26,7 @@ __all__ = [
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
 PLANNED_SECTIONS: dict[str, str] = {}
 TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output",
-            "plasticity", "thermal", "dynamics", "contact", "remesh"}
+            "plasticity", "thermal", "dynamics", "contact", "remesh", "study"}
 
 #: hardening law → (required keys, optional keys with defaults); units in docs/scenes.md
 HARDENING = {
@@ -289,6 +289,7 @@ class Scene:
     walls: tuple[Wall, ...] = ()
     remesh: Remesh | None = None
     tools: tuple[Tool, ...] = ()
+    study: object | None = None  # pfemx.study.StudySpec; read by `pfemx study`, ignored by the solver
     raw: dict = field(compare=False, repr=False, default_factory=dict)
     source: str | None = field(compare=False, default=None)
     base_dir: str = field(compare=False, default=".")
@@ -330,6 +331,8 @@ class Scene:
                         node[p] = value
                     else:
                         node = node[p]
+                elif not isinstance(node, dict):
+                    raise SceneError(dotted, f"'{'.'.join(parts[:i])}' holds a value, not a table with key '{p}'")
                 elif last:
                     node[p] = value
                 else:
@@ -843,6 +846,11 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
     walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
     remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
+    study = None
+    if "study" in raw:  # a parameter study of this scene (pfemx/study.py); no physics
+        from ..study import parse_study_table
+
+        study = parse_study_table(raw["study"], fail=r.fail)
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
-                 plasticity, thermal, dynamics, walls, remesh, tools=tools, raw=copy.deepcopy(raw), source=source,
-                 base_dir=base_dir)
+                 plasticity, thermal, dynamics, walls, remesh, tools=tools, study=study, raw=copy.deepcopy(raw),
+                 source=source, base_dir=base_dir)
