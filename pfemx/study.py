@@ -390,7 +390,7 @@ def to_toml(d: dict, prefix: tuple[str, ...] = ()) -> str:
         for entry, brackets in ([(v, "[]")] if isinstance(v, dict) else [(e, "[[]]") for e in v]):
             half = len(brackets) // 2
             lines += ["", f"{brackets[:half]}{header}{brackets[half:]}", to_toml(entry, path)]
-    return "\n".join(x for x in lines if x is not None).strip("\n") + ("\n" if not prefix else "")
+    return "\n".join(lines).strip("\n") + ("\n" if not prefix else "")
 
 
 @dataclass(frozen=True)
