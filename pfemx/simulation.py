@@ -346,7 +346,7 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         remove_fraction=r.remove_fraction, smooth_field="ep" if plastic else None,
         smooth_threshold=r.smooth_threshold, min_quality=r.min_quality, reconnect=r.reconnect,
         refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes,
-        alpha=r.alpha)
+        alpha=r.alpha, transfer=r.transfer)
 
 
 def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None):

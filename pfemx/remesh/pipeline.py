@@ -14,7 +14,7 @@ from .particles import (boundary_particles, edge_lengths, insertion_points, loca
                         too_close)
 from .quality import boundary_faces, peel_boundary_slivers, radius_ratio, volumes
 from .smoothing import laplacian_smoothing
-from .transfer import closest_cells, interpolate_nodal
+from .transfer import interpolate_nodal, transfer_cells
 
 __all__ = ["RemeshCriteria", "RemeshReport", "remesh"]
 
@@ -42,6 +42,9 @@ class RemeshCriteria:
     spacing) instead of the constrained one, so the boundary follows separation, folding and
     contact (seed §2.1); h is the mean distance to the six nearest particles; None keeps the
     boundary surface.
+    ``transfer``: how the new elements get the Gauss-point history — "closest" (the old element
+    containing the centroid), "sampled" (volume-weighted over sample points), "nodal" (recovered
+    at the particles, then sampled); see :mod:`pfemx.remesh.transfer`.
     """
 
     h_max: float | None = None
@@ -57,6 +60,7 @@ class RemeshCriteria:
     symmetry_planes: tuple = ()
     reconnect: bool = True
     alpha: float | None = None
+    transfer: str = "closest"
 
 
 @dataclass
@@ -207,9 +211,8 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         new_cells = tessellate()
         sliver_drops += len(cand)
     new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality)
-    # 7. Gauss-point history from the closest old element
-    src = closest_cells(x, cells, y, new_cells)
-    cell_data = {k: v[src] for k, v in cloud.cell_data.items()}
+    # 7. Gauss-point history by the chosen transfer rule
+    cell_data = transfer_cells(x, cells, cloud.cell_data, y, new_cells, criteria.transfer)
     q = radius_ratio(y, new_cells)
     report = RemeshReport(
         inserted=n_new + repairs, removed=int(drop.sum()) + sliver_drops + orphan_drops, smoothed=smoothed, particles_before=n0,

@@ -2,9 +2,34 @@
 
 Nodal values reach new particles through the old elements' shape functions (barycentric
 interpolation in the old tetrahedron containing the particle); particles that existed before
-keep their values exactly. Gauss-point history goes to each new element from the closest old
-element (seed: "the local information of finite element in the new mesh is given by the
-closest finite element of the reference mesh"), so an unchanged mesh carries it exactly.
+keep their values exactly.
+
+Gauss-point history (one point per P1 tetrahedron: bᵉ, J, ēᵖ, the last step's plastic work)
+goes to each new element by one of three rules (:func:`transfer_cells`):
+
+* ``"closest"`` — the old element that contains the new centroid (seed: "the local
+  information of finite element in the new mesh is given by the closest finite element of the
+  reference mesh").
+* ``"sampled"`` — the volume-weighted average over the old elements the new one overlaps,
+  the overlap volumes approximated by the m = 8^L centroids of its L-fold red (Bey)
+  refinement, each located in the old mesh: |eₙ ∩ e_c| / |eₙ| ≈ #{samples in e_c} / m.
+* ``"nodal"`` — the cell fields are first recovered at the particles (mass-weighted mean of
+  the elements around each particle, "SPR-lite"), then the P1 field they define on the old
+  mesh is averaged over the same sample points.
+
+The average is taken in variables in which it stays admissible, weighted by mass (the
+reference volume dV₀ = dv / J, so ρ₀ dV₀ is the mass):
+
+    1/J_new = Σ_s w_s / J_s                              (mass conservation, w_s = 1/m)
+    ŵ_s = (w_s / J_s) J_new                              (mass weights, Σ ŵ_s = 1)
+    b̄ᵉ_new = exp(Σ_s ŵ_s dev log b̄ᵉ_s),  b̄ᵉ_s = J_s^(−2/3) bᵉ_s   (log-Euclidean: SPD, det = 1)
+    bᵉ_new = J_new^(2/3) b̄ᵉ_new                          (det bᵉ_new = J_new² exactly)
+    q_new = Σ_s ŵ_s q_s                                  (ēᵖ, plastic work per V₀)
+
+Neither average can raise the stored isochoric energy μ/2 (tr b̄ᵉ − 3) (tr exp is convex:
+Jensen), so the transfer cannot inject energy. A new element whose samples all lie in one
+old element (an unchanged element, a child of a split one) takes that element's history
+bit for bit under every rule: an unchanged mesh carries its state exactly.
 """
 
 from __future__ import annotations
@@ -12,7 +37,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["barycentric", "closest_cells", "interpolate_nodal", "locate"]
+__all__ = ["TRANSFER_RULES", "barycentric", "closest_cells", "face_neighbours", "interpolate_nodal",
+           "inverse_maps", "locate", "mix_history",
+           "red_refinement", "red_refinement_points", "recover_nodal", "transfer_cells", "walk_locate"]
+
+TRANSFER_RULES = ("closest", "sampled", "nodal")
 
 
 def barycentric(x: np.ndarray, cells: np.ndarray, which: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -23,22 +52,30 @@ def barycentric(x: np.ndarray, cells: np.ndarray, which: np.ndarray, points: np.
     return np.column_stack([1.0 - lam.sum(axis=1), lam])
 
 
-def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """Containing old tetrahedron and barycentric coordinates of each point.
-
-    Candidates are the ``k`` tetrahedra with the nearest centroids; a point outside all of them
-    (a particle just outside a concave boundary) takes the candidate where it is least outside,
-    with its coordinates clipped to the element: the value is then that of the nearest face.
-    """
+def inverse_maps(x: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, cKDTree]:
+    """What point location needs of a mesh, built once: the element vertices (c, 4, 3), the
+    inverse of each element's map from barycentric coordinates (c, 3, 3) and a k-d tree of
+    the centroids."""
     p = x[cells]
-    centroids = p.mean(axis=1)
-    tree = cKDTree(centroids)
-    # the inverse map of every old element once, then cheap vectorized passes over candidates
     T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=2)
     try:
         Tinv = np.linalg.inv(T)
     except np.linalg.LinAlgError:  # a flat old element: its pseudo-inverse still ranks candidates
         Tinv = np.linalg.pinv(T)
+    return p, Tinv, cKDTree(p.mean(axis=1))
+
+
+def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16,
+           maps: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Containing old tetrahedron and barycentric coordinates of each point.
+
+    Candidates are the ``k`` tetrahedra with the nearest centroids; a point outside all of them
+    (a particle just outside a concave boundary) takes the candidate where it is least outside,
+    with its coordinates clipped to the element: the value is then that of the nearest face.
+    ``maps``: :func:`inverse_maps` of the mesh, when several calls share it.
+    """
+    # the inverse map of every old element once, then cheap vectorized passes over candidates
+    p, Tinv, tree = maps if maps is not None else inverse_maps(x, cells)
     best_cell = np.zeros(len(points), dtype=np.int64)
     best_lam = np.zeros((len(points), 4))
     best_score = np.full(len(points), -np.inf)
@@ -49,14 +86,21 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16) ->
         kk = min(kk, len(cells))
         _, cand = tree.query(points[todo], k=kk)
         cand = cand.reshape(len(todo), kk)
+        # a point clearly inside a candidate (score ≫ rounding) is inside no other: it leaves the
+        # pass (the result is the same as testing all candidates, at a fraction of the cost)
+        active, rows = todo, np.arange(len(todo))
         for j in range(kk):
-            c = cand[:, j]
-            lam3 = np.einsum("nij,nj->ni", Tinv[c], points[todo] - p[c, 0])
+            c = cand[rows, j]
+            lam3 = np.einsum("nij,nj->ni", Tinv[c], points[active] - p[c, 0])
             lam = np.column_stack([1.0 - lam3.sum(axis=1), lam3])
             score = lam.min(axis=1)
-            better = score > best_score[todo] + 1e-14
-            idx = todo[better]
+            better = score > best_score[active] + 1e-14
+            idx = active[better]
             best_cell[idx], best_lam[idx], best_score[idx] = c[better], lam[better], score[better]
+            going = best_score[active] <= 1e-9
+            active, rows = active[going], rows[going]
+            if len(active) == 0:
+                break
         todo = todo[best_score[todo] < -1e-10]
         if len(todo) == 0 or kk == len(cells):
             break
@@ -65,6 +109,54 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16) ->
         lam = np.clip(best_lam[outside], 0.0, None)
         best_lam[outside] = lam / lam.sum(axis=1, keepdims=True)
     return best_cell, best_lam
+
+
+def face_neighbours(cells: np.ndarray) -> np.ndarray:
+    """(c, 4) index of the tetrahedron across the face opposite each vertex (−1: boundary)."""
+    opposite = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
+    faces = np.sort(cells[:, opposite], axis=2).reshape(-1, 3)
+    order = np.lexsort(faces.T[::-1])
+    f = faces[order]
+    pair = np.flatnonzero(np.all(f[1:] == f[:-1], axis=1))  # an interior face appears twice
+    nb = np.full(len(faces), -1, dtype=np.int64)
+    a, b = order[pair], order[pair + 1]
+    nb[a], nb[b] = b // 4, a // 4
+    return nb.reshape(-1, 4)
+
+
+def walk_locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, start: np.ndarray,
+                max_steps: int = 64, maps: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`locate` for points near known tetrahedra ``start`` (the samples of a new element
+    near the old element containing its centroid): a visibility walk — step across the face
+    of the most negative barycentric coordinate until inside — vectorized over the points;
+    a point whose walk leaves the mesh or does not end within ``max_steps`` goes to
+    :func:`locate`. A point strictly inside a tetrahedron gets it whichever way it is found."""
+    maps = maps if maps is not None else inverse_maps(x, cells)
+    p, Tinv, _ = maps
+    nb = face_neighbours(cells)
+    cell = np.asarray(start, dtype=np.int64).copy()
+    lam_out = np.zeros((len(points), 4))
+    found = np.zeros(len(points), dtype=bool)
+    active = np.arange(len(points))
+    for _ in range(max_steps):
+        c = cell[active]
+        lam3 = np.einsum("nij,nj->ni", Tinv[c], points[active] - p[c, 0])
+        lam = np.column_stack([1.0 - lam3.sum(axis=1), lam3])
+        worst = lam.argmin(axis=1)
+        # strictly inside (the unique containing element): done; on a face, locate decides
+        inside = lam[np.arange(len(c)), worst] > 1e-9
+        found[active[inside]] = True
+        lam_out[active[inside]] = lam[inside]
+        nxt = nb[c, worst]
+        move = ~inside & (nxt >= 0)
+        cell[active[move]] = nxt[move]
+        active = active[move]
+        if len(active) == 0:
+            break
+    rest = np.flatnonzero(~found)
+    if len(rest):
+        cell[rest], lam_out[rest] = locate(x, cells, points[rest], maps=maps)
+    return cell, lam_out
 
 
 def interpolate_nodal(old_x, old_cells, values: dict[str, np.ndarray], points) -> dict[str, np.ndarray]:
@@ -80,3 +172,155 @@ def closest_cells(old_x, old_cells, new_x, new_cells) -> np.ndarray:
     outside the old mesh (concave boundary), the element it is least outside of."""
     cell, _ = locate(old_x, old_cells, new_x[new_cells].mean(axis=1))
     return cell
+
+
+# ---------------------------------------------------------------------------- averaged history
+def red_refinement(level: int = 1) -> np.ndarray:
+    """Barycentric coordinates (8^level, 4 vertices, 4) of the children of the ``level``-fold
+    red (Bey) refinement of a tetrahedron: every child has 1/8 of its parent's volume."""
+    tets = np.eye(4)[None]  # (t, 4 vertices, 4 barycentric)
+    # children of (x0, x1, x2, x3) by vertex/midpoint indices 0-3, 01 02 03 12 13 23 = 4-9
+    children = np.array([[0, 4, 5, 6], [4, 1, 7, 8], [5, 7, 2, 9], [6, 8, 9, 3],
+                         [4, 5, 6, 8], [4, 5, 7, 8], [5, 6, 8, 9], [5, 7, 8, 9]])
+    pairs = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+    for _ in range(level):
+        mids = 0.5 * (tets[:, pairs[:, 0]] + tets[:, pairs[:, 1]])
+        nodes = np.concatenate([tets, mids], axis=1)  # (t, 10, 4)
+        tets = nodes[:, children].reshape(-1, 4, 4)
+    return tets
+
+
+def red_refinement_points(level: int = 1) -> np.ndarray:
+    """Barycentric coordinates (8^level, 4) of the centroids of the children of
+    :func:`red_refinement`: each stands for the same volume fraction 8^(−level) (level 0: the
+    centroid)."""
+    return red_refinement(level).mean(axis=1)
+
+
+def _sym_fn(a: np.ndarray, fn) -> np.ndarray:
+    """fn applied to the eigenvalues of symmetric matrices a (..., 3, 3)."""
+    w, v = np.linalg.eigh(0.5 * (a + np.swapaxes(a, -1, -2)))
+    return np.einsum("...ij,...j,...kj->...ik", v, fn(w), v)
+
+
+def _to_mean_variables(data: dict[str, np.ndarray], tensor: str, jacobian: str) -> dict[str, np.ndarray]:
+    """Cell history → the variables that are averaged: 1/J, dev log b̄ᵉ (traceless symmetric),
+    the other fields flattened to (n, k)."""
+    out = {}
+    for name, v in data.items():
+        if name == jacobian:
+            out[name] = 1.0 / np.asarray(v, dtype=float).reshape(len(v), -1)
+        elif name == tensor:
+            b = np.asarray(v, dtype=float).reshape(-1, 3, 3)
+            L = _sym_fn(b, np.log)
+            tr = np.trace(L, axis1=1, axis2=2)[:, None, None] / 3.0  # = ln det b / 3 = ln J^(2/3)
+            out[name] = (L - tr * np.eye(3)).reshape(len(b), 9)
+        else:
+            out[name] = np.asarray(v, dtype=float).reshape(len(v), -1)
+    return out
+
+
+def mix_history(samples: dict[str, np.ndarray], weights: np.ndarray, shapes: dict[str, tuple],
+                tensor: str = "b", jacobian: str = "J") -> dict[str, np.ndarray]:
+    """The averaged history of new elements from the mean variables at their sample points.
+
+    ``samples`` name → (n, m, k) values of :func:`_to_mean_variables` at the m sample points of
+    each of n elements; ``weights`` (n, m) volume fractions (rows summing to 1); ``shapes`` the
+    per-cell shape of each output field. Mass weights ŵ = w (1/J) / Σ w (1/J) (plain w without
+    a Jacobian field); 1/J itself is volume-averaged (mass conservation); b̄ᵉ is the exp of the
+    mass-averaged dev log b̄ᵉ (det 1, SPD), bᵉ = J^(2/3) b̄ᵉ (module docstring)."""
+    w = weights / weights.sum(axis=1, keepdims=True)
+    out = {}
+    if jacobian in samples:
+        rho = np.einsum("nm,nm->n", w, samples[jacobian][..., 0])  # 1/J_new = Σ w_s / J_s
+        mass = w * samples[jacobian][..., 0] / rho[:, None]
+        out[jacobian] = (1.0 / rho).reshape((-1,) + shapes[jacobian])
+    else:
+        rho, mass = None, w
+    for name, v in samples.items():
+        if name == jacobian:
+            continue
+        mean = np.einsum("nm,nmk->nk", mass, v)
+        if name == tensor:
+            L = mean.reshape(-1, 3, 3)
+            L = L - np.trace(L, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
+            b_bar = _sym_fn(L, np.exp)
+            scale = (1.0 / rho) ** (2.0 / 3.0) if rho is not None else np.ones(len(L))
+            mean = scale[:, None, None] * b_bar
+        out[name] = mean.reshape((-1,) + shapes[name])
+    return out
+
+
+def recover_nodal(x: np.ndarray, cells: np.ndarray, variables: dict[str, np.ndarray],
+                  jacobian: str = "J") -> dict[str, np.ndarray]:
+    """Cell mean variables → particle values (n_particles, k): the volume-weighted mean of 1/J
+    and the mass-weighted mean (weights |v_c| / J_c) of the others over the elements around each
+    particle. A constant field is reproduced exactly; a linear one exactly at a particle whose
+    patch is point-symmetric (a regular grid)."""
+    p = x[cells]
+    vol = np.abs(np.einsum("ni,ni->n", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))) / 6.0
+    n = len(x)
+    idx = cells.ravel()
+
+    def scatter(weight):
+        return np.bincount(idx, weights=np.repeat(weight, 4), minlength=n)
+
+    wv = scatter(vol)
+    out = {}
+    if jacobian in variables:
+        rho = variables[jacobian][:, 0]
+        out[jacobian] = (scatter(vol * rho) / wv)[:, None]
+        mass_c = vol * rho
+    else:
+        mass_c = vol
+    wm = scatter(mass_c)
+    for name, v in variables.items():
+        if name == jacobian:
+            continue
+        out[name] = np.column_stack([scatter(mass_c * v[:, j]) / wm for j in range(v.shape[1])])
+    return out
+
+
+def transfer_cells(old_x: np.ndarray, old_cells: np.ndarray, cell_data: dict[str, np.ndarray], new_x: np.ndarray,
+                   new_cells: np.ndarray, rule: str = "closest", level: int = 1, tensor: str = "b",
+                   jacobian: str = "J") -> dict[str, np.ndarray]:
+    """Gauss-point history of the new tetrahedra from the old ones by ``rule`` (module docstring).
+
+    ``cell_data`` name → (old cells, …) arrays; ``tensor`` names bᵉ ((…, 9) or (…, 3, 3), SPD,
+    det bᵉ = J²) and ``jacobian`` J, which are averaged jointly; every other field is averaged
+    plainly (mass weights). ``level``: the red-refinement depth of the sample points (8^level
+    per new element) of ``"sampled"`` and ``"nodal"``. Elements whose samples all fall in one
+    old element copy its history exactly."""
+    if rule not in TRANSFER_RULES:
+        raise ValueError(f"transfer rule: expected one of {TRANSFER_RULES}, got {rule!r}")
+    if rule == "closest" or len(new_cells) == 0 or not cell_data:
+        src = closest_cells(old_x, old_cells, new_x, new_cells)
+        return {k: v[src] for k, v in cell_data.items()}
+    if jacobian in cell_data and np.any(np.asarray(cell_data[jacobian]) <= 0.0):
+        raise ValueError("transfer: J must be > 0 in every old element")
+    bary = red_refinement_points(level)  # (m, 4)
+    m = len(bary)
+    pts = np.einsum("sk,nkj->nsj", bary, new_x[new_cells]).reshape(-1, 3)
+    maps = inverse_maps(old_x, old_cells)
+    start, _ = locate(old_x, old_cells, new_x[new_cells].mean(axis=1), maps=maps)  # the "closest" element
+    cell, lam = walk_locate(old_x, old_cells, pts, np.repeat(start, m), maps=maps)
+    cell = cell.reshape(len(new_cells), m)
+    # children of an old element and unchanged elements: the exact state of that element
+    single = np.all(cell == cell[:, :1], axis=1)
+    out = {k: np.asarray(v)[cell[:, 0]] for k, v in cell_data.items()}
+    mixed = np.flatnonzero(~single)
+    if len(mixed) == 0:
+        return out
+    variables = _to_mean_variables(cell_data, tensor, jacobian)
+    if rule == "sampled":
+        at = {k: v[cell[mixed]] for k, v in variables.items()}  # (n_mixed, m, k)
+    else:
+        nodal = recover_nodal(old_x, old_cells, variables, jacobian)
+        lam = lam.reshape(len(new_cells), m, 4)[mixed]
+        nodes = old_cells[cell[mixed]]  # (n_mixed, m, 4)
+        at = {k: np.einsum("nsi,nsik->nsk", lam, v[nodes]) for k, v in nodal.items()}
+    shapes = {k: np.asarray(v).shape[1:] for k, v in cell_data.items()}
+    mixed_vals = mix_history(at, np.ones((len(mixed), m)), shapes, tensor, jacobian)
+    for k, v in mixed_vals.items():
+        out[k][mixed] = v
+    return out

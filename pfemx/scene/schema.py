@@ -201,7 +201,9 @@ class Remesh:
     ``reconnect``: re-tessellate even when no particle was added, removed or moved;
     ``refine_boundary``: also split long boundary edges at Hermite-corrected midpoints (curved
     surfaces stay curved; symmetry planes and sharp edges stay exact); ``alpha``: detect the
-    boundary by the α-shape (R_e < α h) so it follows separation and folding (None: keep it).
+    boundary by the α-shape (R_e < α h) so it follows separation and folding (None: keep it);
+    ``transfer``: the Gauss-point history rule, "closest" | "sampled" | "nodal"
+    (:mod:`pfemx.remesh.transfer`).
     """
 
     every: int = 1
@@ -214,6 +216,7 @@ class Remesh:
     reconnect: bool = True
     refine_boundary: bool = False
     alpha: float | None = None
+    transfer: str = "closest"
 
 
 @dataclass(frozen=True)
@@ -782,7 +785,7 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     key = "remesh"
     r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
-                     "min_quality", "reconnect", "refine_boundary", "alpha"})
+                     "min_quality", "reconnect", "refine_boundary", "alpha", "transfer"})
     if formulation.kinematics != "finite":
         r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
     reconnect = d.get("reconnect", True)
@@ -810,7 +813,7 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
                   r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
                   r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary,
-                  alpha)
+                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "closest"))
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
