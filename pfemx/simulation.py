@@ -146,7 +146,7 @@ class _Model:
         # last: the heat equation builds its form at once, which freezes the shared boundary tags
         thermal = self.thermal = None
         if "thermal" in scene.effects:
-            thermal = self.thermal = Thermal(mech, registry)
+            thermal = self.thermal = Thermal(mech, registry, self.tools.heat_sources() if self.tools else ())
             if thermal.thermal_pressure is not None:
                 mech.tau_vol = volumetric_kirchhoff(mech.kappa, thermal.thermal_pressure)
             if plastic is not None:
@@ -166,7 +166,7 @@ class _Model:
         if self.walls is not None:
             forms += ["contact"]
         if self.tools is not None:
-            forms += ["tool_contact"]
+            forms += ["tool_contact"] + (["tool_friction"] if "tool_traction" in registry else [])
 
         admissible = None
         if mech.kinematics == "finite":
@@ -218,6 +218,8 @@ class _Model:
             nodal.update(self.dynamics.state())
         if self.thermal is not None:
             nodal.update(self.thermal.state())
+        if self.tools is not None:  # tangential traction history of frictional tools
+            nodal.update(self.tools.state())
         return nodal, cells
 
     def load(self, nodal: dict[str, np.ndarray], cells: dict[str, np.ndarray]) -> None:
@@ -228,6 +230,8 @@ class _Model:
             self.dynamics.load(nodal)
         if self.thermal is not None:
             self.thermal.load(nodal)
+        if self.tools is not None:
+            self.tools.load(nodal)
 
     # ---------------------------------------------------------------- measures
     def cell_stress(self) -> np.ndarray:
@@ -391,14 +395,14 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     regions = {name: local.nodal[f"region:{name}"] > 0.5 for name in model.scene.regions}
     body = Body(local.mesh, node_ids=local.ids, node_regions=regions)
     h_min = model.h_min
-    tool_time = model.tools.t if model.tools is not None else None
+    old_tools = model.tools
     force_scale = model.solver.force_scale
     model.destroy()
     dt = float(model.dynamics.dt.value) if model.dynamics is not None else None
     new_model = _Model(model.scene, body, model.timers, state=local, h_min=h_min)
     new_model.solver.force_scale = force_scale
-    if tool_time is not None:  # the tools stay where the step left them
-        new_model.tools.update(tool_time)
+    if old_tools is not None:  # the tools stay where the step left them
+        new_model.tools.take_over(old_tools)
     if dt is not None:
         new_model.dynamics.dt.value = dt
         if new_model.plastic is not None:
@@ -521,6 +525,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                 row.update(model.walls.forces())
             if model.tools is not None:
                 row.update(model.tools.forces())
+                model.tools.commit()  # friction history, before the particles move
             t0 = time.perf_counter()
             mech.commit(dt)
             timers["constitutive"] += time.perf_counter() - t0

@@ -154,9 +154,11 @@ def test_contact_patch_uniform_pressure(formulation, kinematics):
     assert r.completed
     finite = kinematics == "finite"
     area = (1 + h["top_ux"][-1]) * (1 + h["top_uy"][-1]) if finite else 1.0  # loaded section
-    # the tool carries the load: the force on it is −P A along z (its cutting direction)
+    # the tool carries the load: the force on it is −P A along z (its cutting direction); the
+    # cutting force Fc is the one the tool exerts on the workpiece along c (machining convention)
     assert -h["Fz_anvil"][-1] == pytest.approx(P * area, rel=1e-9)
-    assert h["Fc_anvil"][-1] == h["Fz_anvil"][-1] and abs(h["Fx_anvil"][-1]) < 1e-9 and h["Ff_anvil"][-1] == h["Fx_anvil"][-1]
+    assert h["Fc_anvil"][-1] == -h["Fz_anvil"][-1] > 0 and abs(h["Fx_anvil"][-1]) < 1e-9
+    assert h["Ff_anvil"][-1] == h["Fx_anvil"][-1]
     # uniform contact pressure κ⟨−g⟩ (per unit area of the step's configuration): the same
     # penetration at every particle of the face (corners, edge, middle)
     kappa = 1000.0 * 1000.0 / r.summary["h_min"]
@@ -251,11 +253,17 @@ def test_moving_tool_follows_tip_plus_velocity_times_t(indentation):
     C = np.array([0.5, 0.1, -R_TIP - GAP0]) + np.outer(t[~before], [0.0, 0.0, V_TOOL])
     dist = np.hypot(*(x - C)[:, [0, 2]].T)  # in the profile plane (the edge is along y)
     np.testing.assert_allclose(dist, R_TIP - h["penetration_max"][~before], rtol=0, atol=1e-12)
-    # the cutting and feed components are those of (Fx, Fy, Fz) on the tool's own directions
+    # machining convention: Fc is the force of the tool on the workpiece along its cutting
+    # direction (−F·c, F on the tool), Ff the feed force on the tool along f (F·f)
     c, f = _tip_up(GAMMA, ALPHA)
     F = np.c_[h["Fx_tool"], h["Fy_tool"], h["Fz_tool"]]
-    np.testing.assert_allclose(h["Fc_tool"], F @ c, atol=1e-12)
+    np.testing.assert_allclose(h["Fc_tool"], -F @ c, atol=1e-12)
     np.testing.assert_allclose(h["Ff_tool"], F @ f, atol=1e-12)
+    # the tool rises into the block: the block pushes it back down, against +z ...
+    assert np.all(F[~before, 2] < 0)
+    # ... which is against c and along f here (c has a +z part, f a −z part): the tool pushes the
+    # workpiece along its cutting direction (Fc > 0) and the workpiece pushes it along +f (Ff > 0)
+    assert c[2] > 0 > f[2] and np.all(h["Fc_tool"][~before] > 0) and np.all(h["Ff_tool"][~before] > 0)
 
 
 # ------------------------------------------------------------------------------ Newton

@@ -29,7 +29,10 @@ __all__ = ["Thermal"]
 class Thermal:
     """P1 temperature, its DG0 cell value for the constitutive law, and one linear solve per step."""
 
-    def __init__(self, mech, registry: dict):
+    def __init__(self, mech, registry: dict, boundary_sources=()):
+        """``boundary_sources``: (q, facet group) pairs of heat fluxes into the body [N/(mm·s)] held
+        in P1 functions that another effect updates (frictional heating at tools); each adds
+        −∫ q ŵ da, integrated particle by particle (vertex rule)."""
         self.mech = mech
         th = self.params = mech.scene.thermal
         m = mech.mesh
@@ -69,8 +72,12 @@ class Thermal:
                 self._fluxes.append((c, bc.value, mech.boundary.request(facets)))
         for c, _fn, group in self._fluxes:
             R += c * w * mech.boundary.measure(group, {"quadrature_degree": 1})
+        for q, group in boundary_sources:
+            R -= q * w * mech.boundary.measure(group, {"quadrature_degree": 1, "quadrature_rule": "vertex"})
         self.timers: dict[str, float] = {}
-        opts = Solver(rtol=1e-10, atol=1e-12, max_it=5, linesearch="basic")
+        # linear: one Newton step; a tiny source (a boundary heat flux of a few µW) can leave the
+        # residual at the round-off floor of ρc θ/Δt above atol: a round-off update also converges
+        opts = Solver(rtol=1e-10, atol=1e-12, stol=1e-13, max_it=5, linesearch="basic")
         self.solver = StepSolver(R, ufl.derivative(R, self.theta), self.theta, bcs, opts,
                                  prefix=f"pfemx_thermal_{id(self)}_", timers=self.timers)
         self.energy_form = fem.form(self.rho0_c / J * (self.theta - th.initial_temperature) * dx2)

@@ -17,9 +17,27 @@ consistent tangent of eq. (40) with the tip curvature: since every coefficient i
 every iterate, Newton is exact. The penalty per unit area is κ = ``penalty_factor`` · E / h_min
 [N/mm³] by default, as for the walls (:mod:`pfemx.effects.contact`).
 
-The tool is rigid and defined by the scene (its tip moves as tip + velocity·t), so the
-particles carry nothing for it: after a PFEM regeneration the effect is rebuilt with the same
-h_min (κ must not jump) and put back at the time it had.
+**Friction** (``friction`` μ > 0; :mod:`pfemx.tools.friction`). The same hook runs the
+penalty-regularized Coulomb return map at every boundary particle: the slip of the step
+relative to the tool Δg_T = (1 − n⊗n)(Δu − v_tool Δt), the trial t_tr = t̃_T,n − ε_T Δg_T
+(t̃_T,n: the traction history turned onto the current tangent plane), stick if
+‖t_tr‖ ≤ μ κ⟨−g⟩ else slip on the cone. It stores the traction t_k and its exact derivative
+D_k = ∂t_T/∂x (non-symmetric in slip) in P1 functions, and the residual gains
+
+    R_f = −∫_Γ (t_k + D_k δu)·η dA,
+
+so ``ufl.derivative`` gives the exact stick/slip tangent, as for the normal part. The traction
+history t_T,n is per-particle state: committed after each converged step and carried through
+a PFEM regeneration by :meth:`Tools.state` / :meth:`Tools.load` (a new boundary particle gets
+the value interpolated from the old mesh, zero for a formerly interior one). The frictional
+dissipation per unit area d = μ p_N (‖t_tr‖ − μ p_N)/ε_T of each sliding particle, divided by
+Δt, is the frictional power per area [N/(mm·s)]; the fraction ``heat_partition`` of it heats
+the workpiece through :meth:`Tools.heat_sources` (a vertex-rule boundary source of the heat
+equation), the rest goes into the tool and is only reported.
+
+The tool is rigid and defined by the scene (its tip moves as tip + velocity·t): after a PFEM
+regeneration the effect is rebuilt with the same h_min (κ must not jump) and
+:meth:`Tools.take_over` puts it back at the time it had, with its accumulated heat.
 """
 
 from __future__ import annotations
@@ -31,7 +49,7 @@ import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
 from ..regions import node_to_vertex
-from ..tools import CuttingTool
+from ..tools import CuttingTool, coulomb_return_map
 from .contact import _min_edge
 
 __all__ = ["Tools", "cutting_tool"]
@@ -65,6 +83,17 @@ class _Term:
         self.kc = fem.Constant(m, PETSc.ScalarType(kappa))
         self.c = np.asarray(self.shape.cutting_direction)
         self.f = np.asarray(self.shape.feed_direction)
+        self.mu = tool.friction
+        self.friction = tool.friction > 0.0
+        if self.friction:  # frictionless tools build nothing of this
+            self.eps_t = tool.tangential_penalty if tool.tangential_penalty is not None else kappa
+            self.t_n = fem.Function(V3, name=f"traction_history_{tool.name}")  # t_T,n [MPa]
+            self.t_k = fem.Function(V3, name=f"traction_{tool.name}")  # t_T at the iterate [MPa]
+            self.D = fem.Function(V33, name=f"traction_tangent_{tool.name}")  # ∂t_T/∂x [N/mm³]
+            self.power = fem.Function(V1, name=f"friction_power_{tool.name}")  # d/Δt [N/(mm·s)]
+            self.q = fem.Function(V1, name=f"friction_heat_flux_{tool.name}")  # into the workpiece
+            self.share = fem.Constant(m, PETSc.ScalarType(tool.heat_partition))
+            self.heat = 0.0  # frictional heat since the start [N·mm]
 
 
 class Tools:
@@ -94,17 +123,34 @@ class Tools:
             nodes = np.unique(v2n[f2v[facets].ravel()]) if len(facets) else np.empty(0, np.int32)
             kappa = tool.penalty if tool.penalty is not None else tool.penalty_factor * E / self.h_min
             self.terms.append(_Term(tool, mech.boundary.request(facets), nodes, kappa, (V1, mech.Vu, V33), m))
-        self._force_forms = None
+        self._force_forms = self._power_forms = None
+        self.t_start = mech.scene.time.start
         self.update(mech.scene.time.start)
         registry["contact_tools"] = len(self.terms)
         registry["tool_gap"], registry["tool_hessian"] = V1, V33
+        if any(term.friction for term in self.terms):
+            registry["tool_traction"] = mech.Vu
 
     # ---------------------------------------------------------------- time and iterate
-    def update(self, t_new: float):
-        """Put every tool at its position at the end of the step, tip + velocity·t_new [mm]."""
+    def update(self, t_new: float, t_start: float | None = None):
+        """Put every tool at its position at the end of the step, tip + velocity·t_new [mm].
+
+        ``t_start``: the time of the converged state the step starts from (default: that of the
+        last :meth:`commit`); the tool's translation over the step enters the slip.
+        """
         self.t = t_new
+        if t_start is not None:
+            self.t_start = t_start
         for term in self.terms:
             term.now = dataclasses.replace(term.shape, tip=term.tool.tip_at(t_new))
+            term.shift = np.asarray(term.tool.tip_at(t_new)) - np.asarray(term.tool.tip_at(self.t_start))
+
+    def take_over(self, old: Tools):
+        """After a regeneration: the tools stay where ``old`` left them (time, accumulated heat)."""
+        for term, prev in zip(self.terms, old.terms):
+            if term.friction:
+                term.heat = prev.heat
+        self.update(old.t, old.t_start)
 
     def positions(self) -> np.ndarray:
         """Current particle positions xₙ + Δu at the geometry nodes (n, 3) [mm]."""
@@ -123,11 +169,19 @@ class Tools:
         self.du_k.x.array[:] = self.mech.w.x.array[self.mech.u_map]
         x = self.positions()
         m1, m3, m33 = self._maps
+        du = self.mech.nodal(self.du_k.x.array, 3)
+        dt = self.t - self.t_start
         for term in self.terms:
             p = term.now.closest_point(x[term.nodes])
             term.g.x.array[m1[term.nodes]] = p.gap
             term.n.x.array.reshape(-1, 3)[m3[term.nodes]] = p.normal
             term.H.x.array.reshape(-1, 9)[m33[term.nodes]] = p.hessian.reshape(-1, 9)
+            if term.friction:
+                t_old = term.t_n.x.array.reshape(-1, 3)[m3[term.nodes]]
+                fr = coulomb_return_map(t_old, p, du[term.nodes] - term.shift, term.kappa, term.eps_t, term.mu)
+                term.t_k.x.array.reshape(-1, 3)[m3[term.nodes]] = fr.traction
+                term.D.x.array.reshape(-1, 9)[m33[term.nodes]] = fr.tangent.reshape(-1, 9)
+                term.power.x.array[m1[term.nodes]] = fr.dissipation / dt if dt > 0 else 0.0
 
     # ---------------------------------------------------------------- weak form
     def _linearized(self, term):
@@ -146,36 +200,96 @@ class Tools:
         # vertex rule: the penalty acts particle by particle (seed §3), weight A_I (eq. 41)
         return self.mech.boundary.measure(group, {"quadrature_degree": 1, "quadrature_rule": "vertex"})
 
+    def _traction(self, term):
+        """Contact traction on the particles, κ⟨−g⟩n + t_T, to first order about the iterate [MPa]."""
+        g, n = self._linearized(term)
+        t = self._pressure(term, g) * n
+        if term.friction:
+            du, _ = self.mech.split(self.mech.w)
+            t = t + term.t_k + ufl.dot(term.D, du - self.du_k)
+        return t
+
     def residual(self):
-        """Σ −∫ κ⟨−g⟩ n·η dA over the tools (eqs. 37–39)."""
+        """Σ −∫ (κ⟨−g⟩ n + t_T)·η dA over the tools (eqs. 37–39 and the friction traction)."""
         v, _ = self.mech.split(ufl.TestFunction(self.mech.W))
         R = 0
         for term in self.terms:
-            g, n = self._linearized(term)
-            R += -self._pressure(term, g) * ufl.dot(n, v) * self._ds(term.group)
+            R += -ufl.dot(self._traction(term), v) * self._ds(term.group)
         return R
+
+    def heat_sources(self) -> list[tuple]:
+        """(flux into the workpiece [N/(mm·s)] as a P1 function, facet group) of the frictional tools:
+        the heat equation adds −∫ q ŵ dA with the vertex rule."""
+        return [(term.q, term.group) for term in self.terms if term.friction]
+
+    # ---------------------------------------------------------------- step commit and state
+    def _step_powers(self) -> list[float]:
+        """Frictional power Σ A_I d_I/Δt of each tool at the last refresh [N·mm/s] (0 frictionless)."""
+        comm = self.mech.mesh.comm
+        if self._power_forms is None:
+            self._power_forms = [fem.form(term.power * self._ds(term.group)) if term.friction else None
+                                 for term in self.terms]
+        return [comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) if f is not None else 0.0
+                for f in self._power_forms]
+
+    def commit(self):
+        """Accept the step (call at the converged iterate, before the particles move): the traction
+        becomes the history, the frictional power the heat flux of the step, the heat accumulates."""
+        if not any(term.friction for term in self.terms):
+            return
+        self.refresh()
+        dt = self.t - self.t_start
+        for term, power in zip(self.terms, self._step_powers()):
+            if term.friction:
+                term.t_n.x.array[:] = term.t_k.x.array
+                term.q.x.array[:] = float(term.share.value) * term.power.x.array
+                term.heat += power * dt
+        self.t_start = self.t
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Tangential traction history t_T,n at the geometry nodes (n, 3) [MPa], per frictional tool."""
+        return {f"traction_{term.tool.name}": self.mech.nodal(term.t_n.x.array, 3)
+                for term in self.terms if term.friction}
+
+    def load(self, nodal: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state` on a new mesh; particles that are not on the checked boundary carry none."""
+        m3 = self._maps[1]
+        for term in self.terms:
+            if term.friction:
+                on = np.zeros(len(m3), dtype=bool)
+                on[term.nodes] = True
+                values = np.where(on[:, None], nodal[f"traction_{term.tool.name}"], 0.0)
+                term.t_n.x.array.reshape(-1, 3)[m3] = values
+                term.t_n.x.scatter_forward()
 
     # ---------------------------------------------------------------- measures
     def forces(self) -> dict[str, float]:
         """Contact force on each tool at the converged state [N] (call before the commit).
 
-        F = −∫ κ⟨−g⟩ n dA (the workpiece pushes the tool along −n), its components Fx, Fy, Fz
-        and Fc = F·c, Ff = F·f along the tool's cutting and feed directions.
+        F = −∫ (κ⟨−g⟩ n + t_T) dA is the force **on the tool** (the workpiece pushes it along −n
+        and drags it along its slip), with components Fx, Fy, Fz. In the machining convention
+        Fc = −F·c is the cutting force the tool exerts on the workpiece along its cutting
+        direction (> 0 when cutting) and Ff = F·f the feed (thrust) force on the tool along f
+        (> 0 when the workpiece pushes the tool away from the machined surface). A frictional
+        tool also reports the frictional power of the step [N·mm/s], the frictional heat since
+        the start and the part of it that went into the tool [N·mm].
         """
         comm = self.mech.mesh.comm
         if self._force_forms is None:
-            self._force_forms = []
-            for term in self.terms:
-                g, n = self._linearized(term)
-                self._force_forms.append([fem.form(-self._pressure(term, g) * n[i] * self._ds(term.group))
-                                          for i in range(3)])
+            self._force_forms = [[fem.form(-self._traction(term)[i] * self._ds(term.group)) for i in range(3)]
+                                 for term in self.terms]
         self.refresh()
         out = {}
-        for term, forms in zip(self.terms, self._force_forms):
+        dt = self.t - self.t_start
+        for term, forms, power in zip(self.terms, self._force_forms, self._step_powers()):
             F = np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in forms], dtype=float)
             name = term.tool.name
             out.update({f"Fx_{name}": F[0], f"Fy_{name}": F[1], f"Fz_{name}": F[2],
-                        f"Fc_{name}": float(F @ term.c), f"Ff_{name}": float(F @ term.f)})
+                        f"Fc_{name}": -float(F @ term.c), f"Ff_{name}": float(F @ term.f)})
+            if term.friction:
+                heat = term.heat + power * dt
+                out.update({f"friction_power_{name}": power, f"friction_heat_{name}": heat,
+                            f"tool_heat_{name}": (1.0 - term.tool.heat_partition) * heat})
         return {k: float(v) for k, v in out.items()}
 
     def penetration(self) -> float:
@@ -189,5 +303,10 @@ class Tools:
 
     @staticmethod
     def columns(scene) -> list[str]:
-        """History columns of the tools' forces."""
-        return [f"F{c}_{t.name}" for t in scene.tools for c in ("x", "y", "z", "c", "f")]
+        """History columns of the tools' forces (and frictional power and heat for frictional tools)."""
+        cols = []
+        for t in scene.tools:
+            cols += [f"F{c}_{t.name}" for c in ("x", "y", "z", "c", "f")]
+            if t.friction > 0.0:
+                cols += [f"friction_power_{t.name}", f"friction_heat_{t.name}", f"tool_heat_{t.name}"]
+        return cols

@@ -168,7 +168,9 @@ class Tool:
     """Rigid parametric cutting tool (seed §3, Fig. 3): rake and flank planes joined by a tip
     cylinder of radius R [mm]; angles in degrees; the tip centre moves as ``tip`` + ``velocity``·t
     [mm, mm/s]. See :class:`pfemx.tools.CuttingTool` for the frame. Penalty κ [N/mm³] (``None``:
-    ``penalty_factor`` × E / h_min of the initial mesh, as for walls)."""
+    ``penalty_factor`` × E / h_min of the initial mesh, as for walls). Coulomb ``friction`` μ
+    (0: frictionless), ``tangential_penalty`` ε_T [N/mm³] (``None``: the normal κ) and the
+    fraction ``heat_partition`` of the frictional power that heats the workpiece."""
 
     name: str
     radius: float
@@ -183,6 +185,9 @@ class Tool:
     penalty: float | None = None
     penalty_factor: float = 1000.0
     region: str | None = None
+    friction: float = 0.0
+    tangential_penalty: float | None = None
+    heat_partition: float = 1.0
 
     def tip_at(self, t: float) -> tuple[float, float, float]:
         """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
@@ -748,7 +753,8 @@ def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
 def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
     """One ``[[contact.tool]]``: the rules of :class:`pfemx.tools.CuttingTool`, checked key by key."""
     r.table(w, wkey, {"name", "radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction",
-                      "width", "inclination", "velocity", "penalty", "penalty_factor", "region"},
+                      "width", "inclination", "velocity", "penalty", "penalty_factor", "region", "friction",
+                      "tangential_penalty", "heat_partition"},
             {"radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction"})
     name = _contact_name(r, wkey, w, f"tool{i}")
     radius = r.number(w, wkey, "radius", positive=True)
@@ -778,8 +784,17 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
     velocity = r.vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else (0.0, 0.0, 0.0)
     region = _contact_region(r, wkey, w, regions)
     penalty, factor = _contact_penalty(r, wkey, w)
+    mu = r.number(w, wkey, "friction", 0.0, nonneg=True)
+    eps_t = r.number(w, wkey, "tangential_penalty", -1.0)
+    if "tangential_penalty" in w and eps_t <= 0:
+        r.fail(f"{wkey}.tangential_penalty", f"must be > 0 [N/mm^3] (omit it for the normal penalty), got {eps_t}")
+    share = r.number(w, wkey, "heat_partition", 1.0)
+    if not 0.0 <= share <= 1.0:
+        r.fail(f"{wkey}.heat_partition", f"the fraction of the frictional power that heats the workpiece must lie "
+                                         f"in [0, 1], got {share}")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], r.vector(w["tip"], f"{wkey}.tip"), c, f,
-                width if width > 0 else None, inclination, velocity, penalty, factor, region)
+                width if width > 0 else None, inclination, velocity, penalty, factor, region, mu,
+                eps_t if eps_t > 0 else None, share)
 
 
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
