@@ -305,6 +305,8 @@ def test_newton_converges_quadratically_while_sliding():
     floor = 100 * EPS * 1000.0 * 1000.0 / r.summary["h_min"] * 0.25**2  # ε R κ A_I with R ~ 1 mm
     res = last[last > floor]
     assert len(res) >= 4, last
+    # the last three iterates above the floor, once the stick/slip set has settled (measured: ≈ 4.9;
+    # with the pressure coupling μ t̂⊗∂p/∂x dropped from the slip tangent it is ≈ 0.9, linear)
     e0, e1, e2 = res[-3:]
     order = np.log(e2 / e1) / np.log(e1 / e0)
     assert order >= 1.8, (order, last)
