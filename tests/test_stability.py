@@ -389,9 +389,6 @@ def test_slab_of_boundary_particles_loses_its_slivers(divisions, thickness):
     assert rep.inserted > 0
 
 
-@pytest.mark.xfail(strict=True, reason="pfemx.remesh.pipeline.remesh: sliver control leaves 3 elements below "
-                   "min_quality (radius ratio 4.9e-5: four boundary particles, two on each symmetry plane, after "
-                   "the only interior layer was thinned) and peel_boundary_slivers peels none")
 def test_regeneration_of_the_sheared_block_leaves_no_sliver():
     """Regression cloud: the simple-shear block (4 × 4 × 2, u–φ, 'closest' transfer) at γ = 0.8,
     the regeneration after which the next step fails with NaN whatever its size."""

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .quality import EDGES, boundary_faces, unique_rows
+from .quality import EDGES, FACES, boundary_faces, radius_ratio, unique_rows
 
-__all__ = ["boundary_particles", "circumcenters", "edge_lengths", "insertion_points", "local_size",
-           "sliver_repair_points", "too_close"]
+__all__ = ["boundary_particles", "cavity_quality", "circumcenters", "edge_lengths", "insertion_points", "local_size",
+           "sliver_removals", "sliver_repair_points", "too_close"]
 
 
 def boundary_particles(n: int, cells: np.ndarray) -> np.ndarray:
@@ -76,6 +76,27 @@ def too_close(x: np.ndarray, h: np.ndarray, fraction: float, keep: np.ndarray) -
     return out
 
 
+def sliver_removals(cells: np.ndarray, bad: np.ndarray, removable: np.ndarray) -> np.ndarray:
+    """Interior particles whose removal destroys the slivers ``bad`` that have one: greedily the
+    particle in the most of them first, so a sliver loses one particle, not all of its interior
+    ones (each removal thins the cloud and may open a hole between boundary particles)."""
+    which = np.flatnonzero(bad & removable[cells].any(axis=1))
+    if len(which) == 0:
+        return np.empty(0, dtype=np.int64)
+    c = cells[which]
+    count = np.bincount(c[removable[c]], minlength=len(removable))
+    chosen = []
+    done = np.zeros(len(which), dtype=bool)
+    for s in np.argsort(-np.where(removable[c], count[c], 0).max(axis=1), kind="stable"):
+        if done[s]:
+            continue
+        r = c[s][removable[c[s]]]
+        v = int(r[np.argmax(count[r])])
+        chosen.append(v)
+        done |= np.any(c == v, axis=1)
+    return np.asarray(chosen, dtype=np.int64)
+
+
 def circumcenters(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """(c, 3) centres of the circumscribed spheres [mm] (inf-safe for flat elements)."""
     p = x[cells]
@@ -87,48 +108,161 @@ def circumcenters(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
     return p[:, 0] + num / safe[:, None]
 
 
-def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spacing: float = 0.3) -> np.ndarray:
+#: where a repair particle may go: weights of (circumcentre, centroid) — the segment between them
+#: lies inside the circumsphere (it is convex and holds both) — and offsets from the centroid
+#: along the normal of the sliver's plane, in mean edge lengths
+_SEGMENT = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
+_OFFSETS = np.array([0.2, 0.35, 0.5, 0.7])
+
+
+def cavity_quality(x: np.ndarray, cells: np.ndarray, point: np.ndarray, host: int, centres: np.ndarray,
+                   radii2: np.ndarray, neighbours: np.ndarray, max_cells: int = 400) -> tuple[float, np.ndarray]:
+    """What inserting ``point`` into the tessellation would make (Bowyer–Watson, one point).
+
+    The cavity is the face-connected set of tetrahedra, from ``host`` (the one holding the
+    point), whose circumspheres hold the point, |p − c_e|² < R_e², never crossing a boundary
+    face (``neighbours`` −1); the new elements join the point to the faces of the cavity's
+    boundary. Returns the smallest radius ratio among them (−1 if one is inverted or flat: the
+    point does not see that face, or the cavity exceeds ``max_cells``) and the cavity's cells.
+    """
+    cav = {int(host)}
+    stack = [int(host)]
+    while stack:
+        t = stack.pop()
+        for n in neighbours[t]:
+            if n >= 0 and n not in cav and np.dot(point - centres[n], point - centres[n]) < radii2[n]:
+                cav.add(int(n))
+                stack.append(int(n))
+        if len(cav) > max_cells:
+            return -1.0, np.fromiter(cav, dtype=np.int64)
+    c = np.fromiter(cav, dtype=np.int64)
+    outer = ~np.isin(neighbours[c], c)  # (m, 4): the face opposite vertex i leaves the cavity
+    f = cells[c][:, FACES][outer]  # (b, 3), ordered with outward normals
+    a = x[f[:, 0]]
+    n = np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a)
+    # the point must lie strictly inside each face (new tet (a, b, c, p) with p behind the face)
+    if np.any(np.einsum("ij,ij->i", n, point - a) >= 0):
+        return -1.0, c
+    z = np.vstack([x[f].reshape(-1, 3), point])
+    tets = np.column_stack([np.arange(3 * len(f)).reshape(-1, 3), np.full(len(f), 3 * len(f))])
+    return float(radius_ratio(z, tets).min()), c
+
+
+def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spacing: float = 0.1,
+                         q_target: float = 0.0, avoid: np.ndarray | None = None) -> np.ndarray:
     """New particles that break slivers no particle removal can repair (all four on the boundary).
 
-    A Delaunay tessellation keeps a sliver only while its circumsphere is empty; a particle at the
-    circumcentre — or, when that falls outside the body, at the mean centroid of the sliver's
-    neighbours, which lies inside — destroys it (Delaunay refinement). Candidates closer than
-    ``spacing`` × the sliver's mean edge to an existing particle are dropped.
+    A (constrained) Delaunay tessellation keeps a sliver only while its circumsphere is empty of
+    particles it sees; a new particle inside the circumsphere destroys it (Delaunay refinement).
+    The candidates inside the circumsphere and inside the body are taken from: the circumcentre
+    c, the centroid g, the points c + s (g − c) for s = ¼, ½, ¾ (the segment lies in the sphere,
+    which is convex and holds both ends), the midpoints of the six edges and the points
+    g ± d h̄ ν at d = 0.2 … 0.7 mean edges h̄ off the sliver's plane (normal ν: the least
+    principal axis of its four particles). A flat sliver spanning two parallel planes (a thin
+    slab, two particles on each face) has its circumcentre far away, often outside the body,
+    while its centroid and the midpoints of its through-thickness edges lie at mid-thickness; a
+    sliver lying flat on the surface (two boundary faces, left by the recovery of the boundary
+    triangles) is broken only by a particle off its plane, inside the body.
+
+    Each candidate is judged by what its insertion makes (:func:`cavity_quality`, the
+    Bowyer–Watson cavity — the sliver must be in it); a sliver takes its best candidate if that
+    makes no element below ``q_target`` nor below the sliver itself, and is closer to no particle
+    than ``spacing`` × the sliver's shortest edge. (A particle that only improves a sliver leaves
+    a poor element around a particle the next passes may not remove: worse than the sliver,
+    which peeling may still take.) Candidates are taken best first, and one whose
+    cavity overlaps that of a candidate already taken is left to the next pass (the two
+    insertions would make something else), as is one whose cavity meets the cells ``avoid``
+    (those that change anyway: the star of a particle removed in the same pass). A best candidate that makes elements below
+    2 ``q_target`` is first moved by a compass search (steps of h̄/8 … h̄/64 along ±x, ±y, ±z)
+    to where the smallest radius ratio of its cavity is largest.
+
+    Returns the new points (m, 3), m ≤ number of slivers.
     """
     if not np.any(bad):
         return np.empty((0, 3))
-    from .quality import FACES
-    from .transfer import locate
+    from .transfer import barycentric, face_neighbours, inverse_maps, locate
 
     which = np.flatnonzero(bad)
+    p = x[cells[which]]
     cc = circumcenters(x, cells[which])
-    finite = np.all(np.isfinite(cc), axis=1)
-    _, lam = locate(x, cells, np.where(finite[:, None], cc, x[cells[which]].mean(axis=1)))
-    inside = finite & (lam.min(axis=1) > 1e-9) & np.all(np.isfinite(lam), axis=1)
-    # fallback: mean centroid of the elements sharing a face with the sliver
-    f = np.sort(cells[:, FACES].reshape(-1, 3), axis=1)
-    _, inv = unique_rows(f, return_inverse=True)
-    inv = inv.reshape(-1, 4)
-    owner = np.repeat(np.arange(len(cells)), 4)
-    order = np.argsort(inv.ravel(), kind="stable")
-    sorted_faces, sorted_owner = inv.ravel()[order], owner[order]
-    centroids = x[cells].mean(axis=1)
-    neigh_mean = np.empty((len(which), 3))
-    for k, c in enumerate(which):  # only the few slivers left after removal: not a hot loop
-        lo = np.searchsorted(sorted_faces, inv[c], side="left")
-        hi = np.searchsorted(sorted_faces, inv[c], side="right")
-        nb = np.concatenate([sorted_owner[a:b] for a, b in zip(lo, hi)])
-        nb = nb[nb != c]
-        neigh_mean[k] = centroids[np.concatenate([[c], nb])].mean(axis=0)
-    pts = np.where(inside[:, None], cc, neigh_mean)
-    h = edge_lengths(x, cells[which]).mean(axis=1)
-    d, _ = cKDTree(x).query(pts)
-    keep = d > spacing * h
-    pts = pts[keep]
-    if len(pts) > 1:  # two slivers sharing a circumcentre get one particle
-        tree = cKDTree(pts)
-        pairs = tree.query_pairs(r=spacing * float(h[keep].min()), output_type="ndarray")
-        drop = np.zeros(len(pts), dtype=bool)
-        drop[np.maximum(pairs[:, 0], pairs[:, 1])] = True
-        pts = pts[~drop]
-    return pts
+    g = p.mean(axis=1)
+    finite = np.all(np.isfinite(cc), axis=1) & (np.linalg.norm(cc - g, axis=1) < 1e6 * np.abs(p - g[:, None]).max())
+    cc = np.where(finite[:, None], cc, g)
+    seg = _SEGMENT[None, :, None] * cc[:, None] + (1.0 - _SEGMENT)[None, :, None] * g[:, None]
+    mids = 0.5 * (p[:, EDGES[:, 0]] + p[:, EDGES[:, 1]])
+    nu = np.linalg.svd(p - g[:, None])[2][:, 2]  # (s, 3) unit normals of the best-fit planes
+    hbar = edge_lengths(x, cells[which]).mean(axis=1)
+    off = (np.concatenate([_OFFSETS, -_OFFSETS])[None, :, None] * (hbar[:, None] * nu)[:, None]) + g[:, None]
+    cand = np.concatenate([seg, mids, off], axis=1)  # (s, k, 3)
+    ns, k = cand.shape[:2]
+    flat = cand.reshape(-1, 3)
+    # inside the body or on an element face/edge (an edge midpoint): in some element, by the
+    # unclipped coordinates (locate clips those of a point outside every element)
+    maps = inverse_maps(x, cells)
+
+    def in_body(pts):
+        """Host cell of each point and whether the point is in it (or on its boundary)."""
+        host, _ = locate(x, cells, pts, maps=maps)
+        with np.errstate(all="ignore"):
+            lam = barycentric(x, cells, host, pts)
+        return host, np.all(np.isfinite(lam), axis=1) & (lam.min(axis=1) > -1e-9)
+
+    host, ok = in_body(flat)
+
+    def near_host(pts, around):
+        """:func:`in_body` for points near the cells ``around`` (a cavity): searched there and
+        in their face neighbours only (a point found in none counts as outside)."""
+        near = np.unique(np.concatenate([around, neighbours[around].ravel()]))
+        near = near[near >= 0]
+        with np.errstate(all="ignore"):
+            lam = barycentric(x, cells, np.repeat(near, len(pts)), np.tile(pts, (len(near), 1)))
+        score = np.where(np.all(np.isfinite(lam), axis=1), lam.min(axis=1), -np.inf).reshape(len(near), len(pts))
+        j = np.argmax(score, axis=0)
+        return near[j], score[j, np.arange(len(pts))] > -1e-9
+    # inside the circumsphere (a flat sliver's sphere may be infinite: then every point is)
+    R = np.linalg.norm(p[:, 0] - cc, axis=1)
+    ok &= (~finite[:, None] | (np.linalg.norm(cand - cc[:, None], axis=2) < R[:, None] * (1 - 1e-9))).ravel()
+    tree = cKDTree(x)
+    d_min = spacing * edge_lengths(x, cells[which]).min(axis=1)
+    ok &= tree.query(flat)[0] > np.repeat(d_min, k)
+    # the Bowyer–Watson estimate of each remaining candidate
+    centres = circumcenters(x, cells)
+    radii2 = np.einsum("ij,ij->i", x[cells[:, 0]] - centres, x[cells[:, 0]] - centres)
+    radii2 = np.where(np.isfinite(radii2), radii2, np.inf)
+    neighbours = face_neighbours(cells)
+    q_sliver = radius_ratio(x, cells[which])
+    score = np.full(ns * k, -np.inf)
+    cavities: dict[int, np.ndarray] = {}
+    for i in np.flatnonzero(ok):
+        qi, cav = cavity_quality(x, cells, flat[i], host[i], centres, radii2, neighbours)
+        if which[i // k] in cav:  # else the sliver survives the insertion
+            score[i], cavities[i] = qi, cav
+    score = score.reshape(ns, k)
+    best = np.argmax(score, axis=1)
+    best_score = score[np.arange(ns), best]
+    steps = np.vstack([np.eye(3), -np.eye(3)])
+    for s in np.flatnonzero(np.isfinite(best_score) & (best_score < 2.0 * q_target)):
+        i = s * k + best[s]
+        pt, sc, cav = flat[i].copy(), best_score[s], cavities[i]
+        for step in hbar[s] / np.array([8.0, 16.0, 32.0, 64.0]):
+            moved = True
+            while moved and sc < 2.0 * q_target:
+                moved = False
+                trial = pt + step * steps
+                th, tin = near_host(trial, cav)
+                tin &= tree.query(trial)[0] > d_min[s]
+                tin &= ~finite[s] | (np.linalg.norm(trial - cc[s], axis=1) < R[s] * (1 - 1e-9))
+                for j in np.flatnonzero(tin):
+                    qj, cj = cavity_quality(x, cells, trial[j], th[j], centres, radii2, neighbours)
+                    if qj > sc and which[s] in cj:
+                        pt, sc, cav, moved = trial[j], qj, cj, True
+        flat[i], best_score[s], cavities[i] = pt, sc, cav
+    chosen = []
+    taken = np.zeros(len(cells), dtype=bool) if avoid is None else avoid.copy()
+    for s in np.argsort(-best_score, kind="stable"):
+        i = s * k + best[s]
+        if not best_score[s] > max(q_sliver[s], q_target) or taken[which[s]] or taken[cavities[i]].any():
+            continue  # no improvement, or destroyed by / interfering with a point already taken
+        chosen.append(flat[i])
+        taken[cavities[i]] = True
+    return np.asarray(chosen, dtype=float).reshape(-1, 3)

@@ -10,8 +10,8 @@ from .boundary import long_edges, refine_surface
 from .cloud import Cloud
 from .alpha_shape import alpha_tessellation, neighbour_spacing
 from .delaunay import RemeshError, tetrahedralize
-from .particles import (boundary_particles, edge_lengths, insertion_points, local_size, sliver_repair_points,
-                        too_close)
+from .particles import (boundary_particles, edge_lengths, insertion_points, local_size, sliver_removals,
+                        sliver_repair_points, too_close)
 from .quality import boundary_faces, peel_boundary_slivers, radius_ratio, volumes
 from .smoothing import laplacian_smoothing
 from .transfer import interpolate_nodal, transfer_cells
@@ -176,28 +176,49 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
                 nodal[k][moved] = vals[k]
             y, smoothed = z, len(moved)
             new_cells = tessellate()  # reconnect the smoothed cloud (Delaunay)
-    # 6. quality control. A sliver with an interior particle loses it; a sliver of four boundary
-    #    particles gets a new particle at its circumcentre (Delaunay refinement); what is left
-    #    of boundary slivers is peeled off the surface (flat elements rejected, seed §2.5)
+    # 6. quality control. A sliver with a removable interior particle loses one (the one in the
+    #    most slivers); a sliver without one (four boundary particles, or interior particles that
+    #    are repair particles or fixed) gets a new particle inside its circumsphere
+    #    (sliver_repair_points: Delaunay refinement); repeated until none is left, since each
+    #    re-tessellation may make new slivers. A repair particle is never removed again: that
+    #    would reopen the hole it filled and the passes would cycle. What is left of boundary
+    #    slivers is peeled off the surface (flat elements rejected, seed §2.5); anything left
+    #    after that, worse than the old mesh, is an error — the next step would fail on it
+    #    whatever its size.
     sliver_drops = repairs = 0
-    for _ in range(4):
+    SLIVER_PASSES = 12  # re-tessellations before it gives up
+    repair_ids = np.empty(0, dtype=ids.dtype)  # particles inserted by this quality control
+    next_id = int(ids.max(initial=-1)) + 1  # fresh ids: never one of a particle removed here
+    best, stalled = (np.inf, 0.0), 0
+    for _ in range(SLIVER_PASSES):
         q = radius_ratio(y, new_cells)
         bad = q < criteria.min_quality
         if not np.any(bad):
             break
-        on_b_new = boundary_particles(len(y), new_cells)
-        removable = ~on_b_new & ~fixed
-        has_interior = removable[new_cells].any(axis=1)
-        cand = np.unique(new_cells[bad & has_interior].ravel())
-        cand = cand[removable[cand]]
-        pts = sliver_repair_points(y, new_cells, bad & ~has_interior)
+        # what is left where three passes in a row improved neither the number of slivers nor
+        # the worst one is forced (a body thinner than its spacing): stop repairing it
+        now = (int(bad.sum()), float(q.min()))
+        stalled = 0 if (now[0] < best[0] or now[1] > best[1]) else stalled + 1
+        best = (min(best[0], now[0]), max(best[1], now[1]))
+        if stalled >= 3:
+            break
+        # (by id: tessellate() may drop orphaned particles)
+        removable = ~boundary_particles(len(y), new_cells) & ~fixed & ~np.isin(ids, repair_ids)
+        cand = sliver_removals(new_cells, bad, removable)
+        gone = np.zeros(len(y), dtype=bool)
+        gone[cand] = True
+        # the cavity estimate of an insertion holds only where no particle is removed
+        star = gone[new_cells].any(axis=1)
+        pts = sliver_repair_points(y, new_cells, bad & ~star, q_target=criteria.min_quality, avoid=star)
         if len(cand) == 0 and len(pts) == 0:
             break
         if len(pts):
             vals = interpolate_nodal(x, cells, src_nodal, pts)
             y = np.vstack([y, pts])
             nodal = {k: np.concatenate([v, vals[k]]) for k, v in nodal.items()}
-            ids = np.concatenate([ids, ids.max(initial=-1) + 1 + np.arange(len(pts))])
+            new_ids = next_id + np.arange(len(pts), dtype=ids.dtype)
+            next_id += len(pts)
+            ids, repair_ids = np.concatenate([ids, new_ids]), np.concatenate([repair_ids, new_ids])
             fixed = np.concatenate([fixed, np.zeros(len(pts), dtype=bool)])
             hot = np.concatenate([hot, np.zeros(len(pts), dtype=bool)])
             repairs += len(pts)
@@ -211,6 +232,19 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         new_cells = tessellate()
         sliver_drops += len(cand)
     new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality)
+    q = radius_ratio(y, new_cells)
+    # what is left is forced by the kept boundary (a body thinner than its spacing there: a rim
+    # folded onto the wall) or beyond the repair; it is kept, and reported, only where the old
+    # mesh — the caller's alternative, on which the last step converged — was as bad
+    q_old = float(radius_ratio(x, cells).min()) if len(cells) else np.inf
+    if np.any(q < criteria.min_quality) and q.min() < q_old:
+        worst = int(np.argmin(q))
+        n_b = int(boundary_particles(len(y), new_cells)[new_cells[worst]].sum())
+        raise RemeshError(
+            f"sliver control: {int((q < criteria.min_quality).sum())} elements keep a radius ratio below "
+            f"min_quality = {criteria.min_quality:g} after repair (≤ {SLIVER_PASSES} passes) and peeling, the worst "
+            f"{q[worst]:.2e} (old mesh: {q_old:.2e}; {n_b} of its 4 particles on the boundary, centroid "
+            f"{np.array2string(y[new_cells[worst]].mean(axis=0), precision=4)} mm)")
     # 7. Gauss-point history by the chosen transfer rule
     cell_data = transfer_cells(x, cells, cloud.cell_data, y, new_cells, criteria.transfer)
     q = radius_ratio(y, new_cells)

@@ -1,0 +1,120 @@
+"""Sliver control of the regeneration (pfemx.remesh.pipeline.remesh, step 6) on thin bodies.
+
+A one-element-thick slab has every particle on its two faces z = 0 and z = t (t smaller than
+the in-plane spacing s, as in a cutting simulation of a thin plate): no interior particle can
+be removed, and a sliver of two particles on each face (their edges nearly parallel in plan)
+can only be broken by a new particle at mid-thickness — its circumcentre lies far off the
+slab. After the regeneration no element may stay below ``min_quality``, the volume is s² n t
+to round-off (the boundary is kept) and the bookkeeping is exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, remesh, tetrahedralize
+from pfemx.remesh.particles import boundary_particles, cavity_quality, circumcenters, sliver_repair_points
+from pfemx.remesh.quality import boundary_faces, radius_ratio, volumes
+from pfemx.remesh.transfer import face_neighbours
+
+KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+SPACING = 0.1  # mm, in-plane
+NX, NY = 9, 4  # cells: 10 × 5 particles on each face
+
+
+def slab(thickness: float, seed: int, amplitude: float = 0.2):
+    """Kuhn mesh of [0, 0.9] × [0, 0.4] × [0, t], one cell thick, whose particles are moved in
+    their face planes by up to ``amplitude`` × s (independently on the two faces; the lateral
+    faces stay planar): positions, its Kuhn tets (positive), and the slab's volume."""
+    g = [np.linspace(0, n * SPACING, n + 1) for n in (NX, NY)] + [np.array([0.0, thickness])]
+    x = np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
+    idx = np.arange(len(x)).reshape(NX + 1, NY + 1, 2)
+    i, j = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
+    corners = np.stack([idx[i + a, j + b, c] for c in (0, 1) for b in (0, 1) for a in (0, 1)], -1).reshape(-1, 8)
+    tets = corners[:, KUHN].reshape(-1, 4)
+    rng = np.random.default_rng(seed)
+    for ax, n in ((0, NX), (1, NY)):
+        free = (x[:, ax] > 1e-9) & (x[:, ax] < n * SPACING - 1e-9)
+        x[free, ax] += amplitude * SPACING * rng.uniform(-1, 1, free.sum())
+    v = volumes(x, tets)
+    tets[v < 0] = tets[v < 0][:, [0, 2, 1, 3]]
+    return x, tets, NX * NY * SPACING**2 * thickness
+
+
+def delaunay_slab(thickness, seed):
+    x, tets, volume = slab(thickness, seed)
+    return Cloud(x, tetrahedralize(x, boundary_faces(tets))), volume
+
+
+@pytest.mark.parametrize("thickness, seed", [(0.05, 1), (0.05, 5), (0.03, 5), (0.08, 0)])
+def test_one_element_thick_slab_loses_every_sliver(thickness, seed):
+    cloud, volume = delaunay_slab(thickness, seed)
+    assert boundary_particles(cloud.n_particles, cloud.cells).all()  # no particle to remove
+    crit = RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None)
+    q0 = radius_ratio(cloud.x, cloud.cells)
+    assert (q0 < crit.min_quality).sum() >= 2 and q0.min() < 0.02  # the hard case is there
+    new, rep = remesh(cloud, crit)
+    q, v = radius_ratio(new.x, new.cells), volumes(new.x, new.cells)
+    assert q.min() >= crit.min_quality and rep.slivers == 0 and rep.peeled == 0, (q.min(), rep.slivers)
+    assert np.all(v > 0)
+    assert v.sum() == pytest.approx(volume, rel=1e-10)
+    assert rep.volume_after == pytest.approx(rep.volume_before, rel=1e-10)
+    assert rep.particles_after == rep.particles_before + rep.inserted - rep.removed == new.n_particles
+    assert rep.inserted > 0 and rep.removed == 0
+    assert len(np.unique(new.ids)) == new.n_particles
+    # the face particles are all kept where they were; the new ones lie strictly inside
+    pos = dict(zip(new.ids, new.x))
+    for pid, xi in zip(cloud.ids, cloud.x):
+        np.testing.assert_array_equal(pos[pid], xi)
+    added = new.x[~np.isin(new.ids, cloud.ids)]
+    assert np.all((added[:, 2] > 0.1 * thickness) & (added[:, 2] < 0.9 * thickness)), added
+
+
+def test_repair_points_of_a_slab_lie_between_its_faces_and_break_the_sliver():
+    cloud, _ = delaunay_slab(0.05, 1)
+    x, cells = cloud.x, cloud.cells
+    q = radius_ratio(x, cells)
+    bad = q < 0.05
+    pts = sliver_repair_points(x, cells, bad, q_target=0.05)
+    assert 0 < len(pts) <= bad.sum()
+    assert np.all((pts[:, 2] > 0) & (pts[:, 2] < 0.05))
+    # each lies inside the circumsphere of a sliver (else that sliver would survive)
+    cc = circumcenters(x, cells[bad])
+    R = np.linalg.norm(x[cells[bad, 0]] - cc, axis=1)
+    inside = np.linalg.norm(pts[:, None] - cc[None], axis=2) < R[None]
+    assert inside.any(axis=1).all()
+    # the regenerated tessellation with these points has fewer slivers than before
+    z = np.vstack([x, pts])
+    q1 = radius_ratio(z, tetrahedralize(z, boundary_faces(cells)))
+    assert (q1 < 0.05).sum() < bad.sum()
+
+
+def test_cavity_quality_of_the_centre_of_a_regular_tetrahedron():
+    """Bowyer–Watson in one regular tetrahedron: its centroid makes four tets whose radius ratio
+    follows from the geometry, r_in = V/(A_tot/3) with R the circumradius (here 3 r/R = 0.4714…
+    for the tet (centroid, face): computed independently below)."""
+    x = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=float)
+    cells = np.array([[0, 1, 2, 3]])
+    if volumes(x, cells)[0] < 0:
+        cells = cells[:, [0, 2, 1, 3]]
+    cc = circumcenters(x, cells)
+    r2 = np.einsum("ij,ij->i", x[cells[:, 0]] - cc, x[cells[:, 0]] - cc)
+    qc, cav = cavity_quality(x, cells, np.zeros(3), 0, cc, r2, face_neighbours(cells))
+    assert list(cav) == [0]
+    expected = radius_ratio(np.vstack([x, np.zeros(3)]), np.array([[1, 2, 3, 4]]))[0]
+    assert qc == pytest.approx(expected, rel=1e-12)
+    # a point outside the tetrahedron does not see all of its faces
+    q_out, _ = cavity_quality(x, cells, np.array([3.0, 3.0, 3.0]), 0, cc, r2, face_neighbours(cells))
+    assert q_out == -1.0
+
+
+def test_a_sliver_that_cannot_be_repaired_is_an_error():
+    """min_quality above what any tessellation of a slab 0.1 s thick reaches: the regeneration
+    would be worse than the old (Kuhn) mesh, so it is refused with RemeshError (the driver then
+    tries the α-shape and keeps the old mesh)."""
+    x, tets, _ = slab(0.01, 2)
+    cloud = Cloud(x, tets)
+    q_old = radius_ratio(x, tets).min()
+    with pytest.raises(RemeshError, match="sliver control"):
+        remesh(cloud, RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None, min_quality=3 * q_old))
