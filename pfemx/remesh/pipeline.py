@@ -60,7 +60,7 @@ class RemeshCriteria:
     symmetry_planes: tuple = ()
     reconnect: bool = True
     alpha: float | None = None
-    transfer: str = "closest"
+    transfer: str = "sampled"
 
 
 @dataclass

@@ -287,8 +287,8 @@ def transfer_cells(old_x: np.ndarray, old_cells: np.ndarray, cell_data: dict[str
     """Gauss-point history of the new tetrahedra from the old ones by ``rule`` (module docstring).
 
     ``cell_data`` name → (old cells, …) arrays; ``tensor`` names bᵉ ((…, 9) or (…, 3, 3), SPD,
-    det bᵉ = J²) and ``jacobian`` J, which are averaged jointly; every other field is averaged
-    plainly (mass weights). ``level``: the red-refinement depth of the sample points (8^level
+    det bᵉ = J²; a field of that name with another shape counts as plain) and ``jacobian`` J,
+    which are averaged jointly; every other field is averaged plainly (mass weights). ``level``: the red-refinement depth of the sample points (8^level
     per new element) of ``"sampled"`` and ``"nodal"``. Elements whose samples all fall in one
     old element copy its history exactly."""
     if rule not in TRANSFER_RULES:
@@ -296,6 +296,8 @@ def transfer_cells(old_x: np.ndarray, old_cells: np.ndarray, cell_data: dict[str
     if rule == "closest" or len(new_cells) == 0 or not cell_data:
         src = closest_cells(old_x, old_cells, new_x, new_cells)
         return {k: v[src] for k, v in cell_data.items()}
+    if tensor in cell_data and int(np.prod(np.asarray(cell_data[tensor]).shape[1:])) != 9:
+        tensor = None  # a field of that name that is not a 3 × 3 tensor is averaged plainly
     if jacobian in cell_data and np.any(np.asarray(cell_data[jacobian]) <= 0.0):
         raise ValueError("transfer: J must be > 0 in every old element")
     bary = red_refinement_points(level)  # (m, 4)

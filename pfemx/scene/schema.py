@@ -221,7 +221,7 @@ class Remesh:
     reconnect: bool = True
     refine_boundary: bool = False
     alpha: float | None = None
-    transfer: str = "closest"
+    transfer: str = "sampled"
 
 
 @dataclass(frozen=True)
@@ -828,7 +828,7 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
                   r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
                   r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary,
-                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "closest"))
+                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "sampled"))
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
