@@ -259,3 +259,21 @@ def test_scene_key_remesh_transfer():
     raw["remesh"] = {"transfer": "nearest"}
     with pytest.raises(SceneError, match=rf"^scene key '{re.escape('remesh.transfer')}': expected one of"):
         scene_from_dict(raw)
+
+
+def test_without_a_jacobian_b_is_the_log_euclidean_mean():
+    # no J field: b keeps its own determinant (geometric mean), it is not made isochoric
+    rng = np.random.default_rng(11)
+    x, cells = _cube_cloud(rng, 40)
+    y, new_cells = _cube_cloud(rng, 40)
+    h = _history(rng, len(cells))
+    out = transfer_cells(x, cells, {"b": h["b"]}, y, new_cells, "sampled")
+    b = out["b"].reshape(-1, 3, 3)
+    assert np.linalg.eigvalsh(b).min() > 0
+    det = np.linalg.det(b)
+    src = np.linalg.det(h["b"].reshape(-1, 3, 3))
+    assert det.min() >= src.min() * (1 - 1e-12) and det.max() <= src.max() * (1 + 1e-12)
+    assert np.abs(det - 1).max() > 1e-3  # not forced to 1
+    # a scalar field that happens to be called "b" is averaged plainly
+    plain = transfer_cells(x, cells, {"b": np.arange(len(cells), dtype=float)}, y, new_cells, "sampled")
+    assert plain["b"].shape == (len(new_cells),)

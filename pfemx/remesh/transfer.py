@@ -213,8 +213,9 @@ def _to_mean_variables(data: dict[str, np.ndarray], tensor: str, jacobian: str) 
         elif name == tensor:
             b = np.asarray(v, dtype=float).reshape(-1, 3, 3)
             L = _sym_fn(b, np.log)
-            tr = np.trace(L, axis1=1, axis2=2)[:, None, None] / 3.0  # = ln det b / 3 = ln J^(2/3)
-            out[name] = (L - tr * np.eye(3)).reshape(len(b), 9)
+            if jacobian in data:  # the isochoric part; ln det b / 3 = ln J^(2/3) comes from J
+                L = L - np.trace(L, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
+            out[name] = L.reshape(len(b), 9)
         else:
             out[name] = np.asarray(v, dtype=float).reshape(len(v), -1)
     return out
@@ -243,10 +244,11 @@ def mix_history(samples: dict[str, np.ndarray], weights: np.ndarray, shapes: dic
         mean = np.einsum("nm,nmk->nk", mass, v)
         if name == tensor:
             L = mean.reshape(-1, 3, 3)
-            L = L - np.trace(L, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
-            b_bar = _sym_fn(L, np.exp)
-            scale = (1.0 / rho) ** (2.0 / 3.0) if rho is not None else np.ones(len(L))
-            mean = scale[:, None, None] * b_bar
+            if rho is None:  # no Jacobian field: the log-Euclidean mean of b itself (SPD)
+                mean = _sym_fn(L, np.exp)
+            else:
+                L = L - np.trace(L, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
+                mean = ((1.0 / rho) ** (2.0 / 3.0))[:, None, None] * _sym_fn(L, np.exp)
         out[name] = mean.reshape((-1,) + shapes[name])
     return out
 
@@ -288,9 +290,10 @@ def transfer_cells(old_x: np.ndarray, old_cells: np.ndarray, cell_data: dict[str
 
     ``cell_data`` name → (old cells, …) arrays; ``tensor`` names bᵉ ((…, 9) or (…, 3, 3), SPD,
     det bᵉ = J²; a field of that name with another shape counts as plain) and ``jacobian`` J,
-    which are averaged jointly; every other field is averaged plainly (mass weights). ``level``: the red-refinement depth of the sample points (8^level
-    per new element) of ``"sampled"`` and ``"nodal"``. Elements whose samples all fall in one
-    old element copy its history exactly."""
+    which are averaged jointly; every other field is averaged plainly (mass weights).
+    ``level``: the red-refinement depth of the sample points (8^level per new element) of
+    ``"sampled"`` and ``"nodal"``. Elements whose samples all fall in one old element copy its
+    history exactly."""
     if rule not in TRANSFER_RULES:
         raise ValueError(f"transfer rule: expected one of {TRANSFER_RULES}, got {rule!r}")
     if rule == "closest" or len(new_cells) == 0 or not cell_data:
