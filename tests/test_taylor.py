@@ -55,16 +55,19 @@ def test_base_mushrooms_and_bar_shortens(early):
 
 @pytest.fixture(scope="module")
 def remeshed():
-    """The same 20 µs with the PFEM regeneration every 5 steps of 0.1 µs (u–p) and the demo's
-    slightly dissipative Newmark (γ = 0.6). With γ = ½ the remeshed balance drifts upward
-    (+1.9 % at 20 µs and 0.1 µs steps, +3.3 % at 0.2 µs; it still passes at 0.1 µs)."""
-    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5, dt=1e-7, gamma=0.6)
+    """The same 20 µs with the PFEM regeneration every 5 steps of 0.1 µs (u–p), the
+    energy-conserving Newmark (γ = ½) and the default volume-weighted ("sampled") history
+    transfer. With the closest-element transfer the balance drifted upward here (0.998 …
+    1.020, measured): the regenerations injected energy."""
+    return _demo().run_case("u-p", size=1.2, end=2e-5, remesh_every=5, dt=1e-7, gamma=0.5)
 
 
 def test_remeshed_energy_balance_and_positive_elements(remeshed):
-    assert remeshed["status"] == "completed"
+    assert remeshed["status"] == "completed" and remeshed["transfer"] == "sampled"
     bal = remeshed["energy"] / remeshed["initial_kinetic_model"]
-    assert np.all(np.abs(bal - 1) < 0.02), (bal.min(), bal.max())
+    # measured 0.9977 … 1.0002 (the sampled transfer neither injects energy nor, at γ = ½,
+    # damps it); 0.5 % leaves room for platform noise, the closest rule's +2 % fails it
+    assert np.all(np.abs(bal - 1) < 0.005), (bal.min(), bal.max())
     print(f"remeshed energy balance over 20 µs: {bal.min():.4f} … {bal.max():.4f}")
     h = remeshed["history"]
     assert h["J_min"].min() > 0

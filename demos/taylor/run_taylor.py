@@ -23,14 +23,37 @@
 # (seed Box 1): particles inserted at the midpoint of the longest edge of elements longer than
 # 1.5 × the initial mean edge, too-close interior particles removed, Laplacian smoothing where
 # ēᵖ ≥ 0.5, constrained Delaunay reconnection with the boundary particles (symmetry walls
-# included) kept, history from the closest old element. `--remesh-every 0` runs on the initial
+# included) kept, Gauss-point history by the scene's `remesh.transfer` (default "sampled": the
+# volume-weighted, mass-conserving average over the old elements a new one overlaps;
+# `--transfer closest` restores the seed's closest-element rule). `--remesh-every 0` runs on the initial
 # mesh (the elements at the impact corner then distort, which costs step cutbacks). With
-# remeshing the demo uses a slightly dissipative Newmark (γ = 0.6, β = (γ + ½)²/4): with the
-# energy-conserving rule (γ = ½) the high-frequency content each regeneration excites is never
-# damped, the energy balance drifts upward and an element of the folded rim collapses at
-# ≈ 36 µs; with γ = 0.6 the run completes.
+# remeshing the demo uses a slightly dissipative Newmark (γ = 0.6, β = (γ + ½)²/4). With the
+# closest-element transfer and γ = ½ the energy balance drifted upward (+2 % per 10 µs) and a
+# folded-rim element collapsed at ≈ 36 µs. The sampled transfer removes the drift (γ = ½:
+# within 0.5 % up to 37 µs), but the γ = ½ run still stops at 37.7 µs (Newton), so γ = 0.6
+# stays the default: u–p and u–φ complete, also with β perturbed by 5·10⁻¹⁷.
 #
-# Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8] [--remesh-every 5]`.
+# Measured (u–p unless marked; serial, shared 2-core machine, wall ±30 %); energy = K + W + Dᵖ
+# against the analytic 239.6 J (the impact-face layer, at rest at t = 0, holds 3.5 % of it on
+# this mesh). The sliver control changed during the measurements (commit 241df28): (b) before,
+# (a) after, (d) while it was being written in the same tree.
+#
+# | run | final radius [mm] | final length [mm] | energy | steps / cutbacks | wall [s] |
+# |---|---:|---:|---:|---:|---:|
+# | sampled, γ 0.6 (d) | 6.842 | 21.569 | 94.9 % | 1171 / 370 | 904 |
+# | sampled, γ 0.6, β + 5e-17 (d) | 6.862 | 21.555 | 95.0 % | 1201 / 405 | 814 |
+# | sampled, γ 0.6, β + 5e-17 (a) | 7.070 | 21.469 | 96.8 % | 895 / 88 | 420 |
+# | u–φ, sampled, γ 0.6 (a) | 7.006 | 21.506 | 96.1 % | 948 / 141 | 854 |
+# | sampled, γ ½ (d) | stops at 37.7 µs | | 96.0 % at the stop | 833 / 332 | 634 |
+# | closest, γ 0.6 (b) | 6.974 | 21.364 | 102.5 % | 991 / 185 | 530 |
+# | closest, γ 0.6, β + 5e-17 (b) | stops at 40.7 µs | | | | |
+# | closest, γ 0.6, β + 5e-17 (a) | stops at 31.5 µs | | 99.0 % at the stop | | |
+# | u–φ, closest, γ 0.6 (b) | stops at 31.7 µs | | | | |
+# | u–φ, closest, γ 0.6 (a) | 7.295 | 21.304 | 105.8 % | 924 / 107 | 394 |
+# | closest, γ ½ (b) | stops at 35.6 µs | | drifts +2.5 % / 10 µs | | |
+#
+# Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8] [--remesh-every 5]
+# [--formulations u-p] [--transfer sampled|nodal|closest] [--gamma 0.5] [--beta 0.30250000000000005]`.
 
 # +
 import argparse
@@ -50,20 +73,29 @@ PUBLISHED = [("seed PFEM u-p", 6.47, None), ("seed PFEM u-phi", 6.43, None),
 
 def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path | None = None,
              progress: bool = False, remesh_every: int = 0, dt: float | None = None,
-             gamma: float | None = None) -> dict:
+             gamma: float | None = None, transfer: str | None = None, beta: float | None = None,
+             changes: dict | None = None) -> dict:
     """One Taylor run (remeshing every ``remesh_every`` steps, 0: never); returns radius/length
-    histories, energies, particle counts and the final state."""
+    histories, energies, particle counts and the final state. ``transfer``: the Gauss-point
+    history rule of the regeneration (``remesh.transfer``); ``beta``: Newmark β instead of
+    (γ + ½)²/4; ``changes``: further dotted scene keys."""
     from mpi4py import MPI
 
+    extra = dict(changes or {})
     changes = {"formulation.type": formulation, "geometry.size": size, "time.end": end,
                "output.fields": out is not None}
     if remesh_every:
         changes["remesh.every"] = remesh_every
+        if transfer is not None:
+            changes["remesh.transfer"] = transfer
     if dt is not None:  # time step [s] (taylor.toml: 0.2 µs)
         changes["time.dt"] = changes["time.dt_max"] = dt
     if gamma is not None:  # Newmark γ > ½ damps the high frequencies a regeneration excites
         changes["dynamics.gamma"] = gamma
         changes["dynamics.beta"] = round(0.25 * (gamma + 0.5) ** 2, 12)
+    if beta is not None:
+        changes["dynamics.beta"] = beta
+    changes.update(extra)
     scene = pfemx.load_scene(HERE / "taylor.toml").replace(**changes)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
@@ -78,7 +110,8 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         "kinetic": 4 * h["kinetic_energy"], "energy": energy,
         "initial_kinetic_model": 4 * r.summary["initial_kinetic_energy"],
         "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "wall_s": wall, "history": h,
-        "remesh_every": remesh_every, "dt": scene.time.dt, "gamma": scene.dynamics.gamma, "final_particles": r.summary["final_particles"],
+        "remesh_every": remesh_every, "transfer": scene.remesh.transfer if scene.remesh else None,
+        "dt": scene.time.dt, "gamma": scene.dynamics.gamma, "beta": scene.dynamics.beta, "final_particles": r.summary["final_particles"],
         "final_cells": r.summary["final_cells"], "initial_particles": r.summary["particles"],
     }
 # -
@@ -122,9 +155,12 @@ def write_outputs(results: list[dict], out: Path) -> str:
     for r in results:
         bal = r["energy"][-1] / KE0
         mesh = "no remeshing" if not r["remesh_every"] else \
-            f"remesh every {r['remesh_every']} steps → {r['final_cells']} tets / {r['final_particles']} particles"
+            f"remesh every {r['remesh_every']} steps ({r['transfer']} history) → {r['final_cells']} tets / " \
+            f"{r['final_particles']} particles"
+        if r["status"] != "completed":
+            mesh += f", **stopped at {1e6 * r['time'][-1]:.1f} µs**"
         lines.append(f"| pfemx {r['formulation']} | h = {r['size']} mm ({r['cells']} tets), {mesh}, "
-                     f"dt = {r['dt'] * 1e6:g} µs, γ = {r['gamma']:g}, {r['steps']} steps, "
+                     f"dt = {r['dt'] * 1e6:g} µs, γ = {r['gamma']:g}, β = {r['beta']:.17g}, {r['steps']} steps, "
                      f"{r['cutbacks']} cutbacks | {r['radius'][-1]:.3f} | {r['length'][-1]:.3f} | "
                      f"{r['ep_max'][-1]:.2f} | {100 * bal:.1f} % | {r['wall_s']:.0f} |")
     table = "\n".join(lines)
@@ -172,10 +208,13 @@ if __name__ == "__main__":
     p.add_argument("--dt", type=float, default=1e-7, help="time step [s]")
     p.add_argument("--gamma", type=float, default=0.6,
                    help="Newmark gamma (beta = (gamma + 1/2)^2 / 4); 0.5 is the energy-conserving rule")
+    p.add_argument("--beta", type=float, default=None, help="Newmark beta instead of (gamma + 1/2)^2 / 4")
+    p.add_argument("--transfer", choices=("closest", "sampled", "nodal"), default=None,
+                   help="Gauss-point history rule of the regeneration (remesh.transfer; default: the scene's)")
     a = p.parse_args()
     out = Path(a.out)
     results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0, remesh_every=a.remesh_every,
-                        dt=a.dt, gamma=a.gamma)
+                        dt=a.dt, gamma=a.gamma, transfer=a.transfer, beta=a.beta)
                for f in a.formulations.split(",")]
     if MPI.COMM_WORLD.rank == 0:
         print(write_outputs(results, out))
