@@ -360,6 +360,8 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     nodal, cells = model.state()
     cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, nodal, cells, fixed_ids)
     report, error = None, None
+    if criteria is not None and model.tools is not None:  # new particles start outside the tools
+        criteria = dataclasses.replace(criteria, obstacles=tuple(term.now for term in model.tools.terms))
     if comm.rank == 0:
         if criteria is None:
             new = cloud

@@ -42,6 +42,9 @@ class RemeshCriteria:
     spacing) instead of the constrained one, so the boundary follows separation, folding and
     contact (seed §2.1); h is the mean distance to the six nearest particles; None keeps the
     boundary surface.
+    ``obstacles``: rigid bodies the workpiece must stay out of (tools at the regeneration's time),
+    each with ``closest_point(x)`` giving ``gap`` [mm] and outward ``normal``. A new particle
+    that falls inside one is moved onto its surface (see :func:`project_out`).
     """
 
     h_max: float | None = None
@@ -57,6 +60,7 @@ class RemeshCriteria:
     symmetry_planes: tuple = ()
     reconnect: bool = True
     alpha: float | None = None
+    obstacles: tuple = ()
 
 
 @dataclass
@@ -75,6 +79,27 @@ class RemeshReport:
     min_quality: float
     slivers: int
     peeled: int = 0  # boundary slivers removed from the surface (the volume drops by theirs)
+
+
+def project_out(points: np.ndarray, obstacles) -> tuple[np.ndarray, int]:
+    """Move the points that lie inside a rigid obstacle to its surface, x + ⟨−g⟩ n [mm].
+
+    Why: a boundary edge between two particles touching a tool is a chord of the tool's
+    curved surface (the tip cylinder), so its midpoint — a new boundary particle — lies inside
+    the tool by up to R(1 − cos θ/2); the penalty would then start from a penetration of a
+    sizeable fraction of h and throw Newton off. Returns the points and how many moved.
+    """
+    moved = 0
+    points = np.array(points, dtype=float)
+    for obstacle in obstacles:
+        if len(points) == 0:
+            break
+        cp = obstacle.closest_point(points)
+        inside = cp.gap < 0.0
+        if np.any(inside):
+            points[inside] -= cp.gap[inside, None] * cp.normal[inside]
+            moved += int(inside.sum())
+    return points, moved
 
 
 def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
@@ -99,6 +124,9 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     if criteria.refine_field is not None and criteria.refine_field in cloud.cell_data:
         flagged |= cloud.cell_data[criteria.refine_field].reshape(len(cells), -1)[:, 0] > criteria.refine_threshold
     new_pts = insertion_points(x, cells, flagged, on_b)
+    if criteria.obstacles:  # new particles start outside the tools (positions only: values follow)
+        bnd_pts, _ = project_out(bnd_pts, criteria.obstacles)
+        new_pts, _ = project_out(new_pts, criteria.obstacles)
     # 2. remove interior particles too close to others (boundary and fixed particles stay)
     keep_always = on_b | cloud.fixed
     drop = too_close(x, local_size(x, cells), criteria.remove_fraction, keep_always)
