@@ -168,7 +168,9 @@ class Tool:
     """Rigid parametric cutting tool (seed §3, Fig. 3): rake and flank planes joined by a tip
     cylinder of radius R [mm]; angles in degrees; the tip centre moves as ``tip`` + ``velocity``·t
     [mm, mm/s]. See :class:`pfemx.tools.CuttingTool` for the frame. Penalty κ [N/mm³] (``None``:
-    ``penalty_factor`` × E / h_min of the initial mesh, as for walls)."""
+    ``penalty_factor`` × E / h_min of the initial mesh, as for walls). Coulomb ``friction`` μ
+    (0: frictionless), ``tangential_penalty`` ε_T [N/mm³] (``None``: the normal κ) and the
+    fraction ``heat_partition`` of the frictional power that heats the workpiece."""
 
     name: str
     radius: float
@@ -183,6 +185,9 @@ class Tool:
     penalty: float | None = None
     penalty_factor: float = 1000.0
     region: str | None = None
+    friction: float = 0.0
+    tangential_penalty: float | None = None
+    heat_partition: float = 1.0
 
     def tip_at(self, t: float) -> tuple[float, float, float]:
         """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
@@ -201,7 +206,9 @@ class Remesh:
     ``reconnect``: re-tessellate even when no particle was added, removed or moved;
     ``refine_boundary``: also split long boundary edges at Hermite-corrected midpoints (curved
     surfaces stay curved; symmetry planes and sharp edges stay exact); ``alpha``: detect the
-    boundary by the α-shape (R_e < α h) so it follows separation and folding (None: keep it).
+    boundary by the α-shape (R_e < α h) so it follows separation and folding (None: keep it);
+    ``transfer``: the Gauss-point history rule, "closest" | "sampled" | "nodal"
+    (:mod:`pfemx.remesh.transfer`).
     """
 
     every: int = 1
@@ -214,6 +221,7 @@ class Remesh:
     reconnect: bool = True
     refine_boundary: bool = False
     alpha: float | None = None
+    transfer: str = "closest"
 
 
 @dataclass(frozen=True)
@@ -745,7 +753,8 @@ def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
 def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
     """One ``[[contact.tool]]``: the rules of :class:`pfemx.tools.CuttingTool`, checked key by key."""
     r.table(w, wkey, {"name", "radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction",
-                      "width", "inclination", "velocity", "penalty", "penalty_factor", "region"},
+                      "width", "inclination", "velocity", "penalty", "penalty_factor", "region", "friction",
+                      "tangential_penalty", "heat_partition"},
             {"radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction"})
     name = _contact_name(r, wkey, w, f"tool{i}")
     radius = r.number(w, wkey, "radius", positive=True)
@@ -775,14 +784,23 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
     velocity = r.vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else (0.0, 0.0, 0.0)
     region = _contact_region(r, wkey, w, regions)
     penalty, factor = _contact_penalty(r, wkey, w)
+    mu = r.number(w, wkey, "friction", 0.0, nonneg=True)
+    eps_t = r.number(w, wkey, "tangential_penalty", -1.0)
+    if "tangential_penalty" in w and eps_t <= 0:
+        r.fail(f"{wkey}.tangential_penalty", f"must be > 0 [N/mm^3] (omit it for the normal penalty), got {eps_t}")
+    share = r.number(w, wkey, "heat_partition", 1.0)
+    if not 0.0 <= share <= 1.0:
+        r.fail(f"{wkey}.heat_partition", f"the fraction of the frictional power that heats the workpiece must lie "
+                                         f"in [0, 1], got {share}")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], r.vector(w["tip"], f"{wkey}.tip"), c, f,
-                width if width > 0 else None, inclination, velocity, penalty, factor, region)
+                width if width > 0 else None, inclination, velocity, penalty, factor, region, mu,
+                eps_t if eps_t > 0 else None, share)
 
 
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     key = "remesh"
     r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
-                     "min_quality", "reconnect", "refine_boundary", "alpha"})
+                     "min_quality", "reconnect", "refine_boundary", "alpha", "transfer"})
     if formulation.kinematics != "finite":
         r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
     reconnect = d.get("reconnect", True)
@@ -810,7 +828,7 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
                   r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
                   r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary,
-                  alpha)
+                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "closest"))
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
