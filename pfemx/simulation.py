@@ -182,7 +182,7 @@ class _Model:
         hooks = (plastic.update,) if plastic is not None else ()  # run at every iterate, before assembly
         hooks += (self.tools.refresh,) if self.tools is not None else ()
         self.solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
-                                 timers=timers, admissible=admissible, hooks=hooks)
+                                 timers=timers, admissible=admissible, hooks=hooks, step_dofs=mech.u_map)
         self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
         self.energy_form = fem.form(mech.strain_energy())
         self.volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
@@ -324,6 +324,8 @@ class _Model:
             cdata["J"] = self.J_cells()
         if self.plastic is not None:
             cdata["ep"] = self.plastic.ep_cells()
+            rate = getattr(self.plastic, "rate", None)  # none before the first step on this mesh
+            cdata["ep_rate"] = rate if rate is not None else np.zeros(self.ncell)
         series.write(step, t, m.geometry.x, m.geometry.dofmaps[0][: self.ncell], pdata, cdata)
         self.timers["output"] += time.perf_counter() - t0
 
@@ -508,6 +510,10 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             if model.dynamics is not None:
                 model.dynamics.dt.value = dt
             mech.predict(dt, dt_prev)
+            if solver.admissible is not None and not solver.admissible():
+                # the previous increment inverts an element of this mesh (a thin element made by
+                # the last regeneration): start from zero instead
+                mech.predict(dt, None)
             res = solver.solve()
             if not res.converged:
                 mech.w.x.array[:] = backup

@@ -91,6 +91,8 @@ class J2Plasticity:
         Qb = self.mech.b_n.function_space
         dofs = Qb.dofmap.list[: self.ncell, 0]
         self.mech.b_n.x.array.reshape(-1, 9)[dofs] = b.reshape(-1, 9)
+        # equivalent plastic strain rate of the step [1/s] (a cutting simulation's shear zones)
+        self.rate = (rm.ep - self.f["ep_n"].x.array[self.cell_dofs]) / self.dt if self.dt else 0.0 * rm.ep
         self.f["ep_n"].x.array[self.cell_dofs] = rm.ep
         self.work = rm.work
         self.work_fn.x.array[self.cell_dofs] = rm.work

@@ -54,6 +54,11 @@ class Thermal:
         self.rho0_c = fem.Constant(m, PETSc.ScalarType(rho0 * th.capacity))
         w = ufl.TestFunction(V)
         dx1, dx2 = mech.dx1, mech.dx2
+        if th.lumped_capacity:
+            # vertex rule = row-sum lumping on P1: each particle stores the heat of its share of
+            # the volume, so a sharp source (a shear band one element wide) heats its own particles
+            # and no neighbour is driven below its temperature (the consistent matrix undershoots)
+            dx1 = dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1, "quadrature_rule": "vertex"})
         J = mech.J_n  # after the mechanical commit: J of the configuration the heat equation lives on
         R = (self.rho0_c / J * (self.theta - self.theta_n) / self.dt * w * dx2
              + self.k * ufl.dot(ufl.grad(self.theta), ufl.grad(w)) * dx1

@@ -139,6 +139,7 @@ class Thermal:
     initial_temperature: float
     reference_temperature: float
     bcs: tuple[ThermalBC, ...] = ()
+    lumped_capacity: bool = False  # vertex-rule (lumped) ρc θ̇ and source: no over/undershoot
 
 
 @dataclass(frozen=True)
@@ -266,6 +267,7 @@ class Solver:
     linear: str = "mumps"
     predictor: str = "previous"
     petsc: dict = field(default_factory=dict)
+    max_step: float | None = None  # mm: largest particle move per Newton update (None: no limit)
 
 
 @dataclass(frozen=True)
@@ -589,7 +591,7 @@ def _time(r: _Reader, d: dict) -> TimeStepping:
 
 def _solver(r: _Reader, d: dict) -> Solver:
     key = "solver"
-    r.table(d, key, {"rtol", "atol", "stol", "max_it", "linesearch", "linear", "predictor", "petsc"})
+    r.table(d, key, {"rtol", "atol", "stol", "max_it", "linesearch", "linear", "predictor", "petsc", "max_step"})
     petsc = d.get("petsc", {})
     if not isinstance(petsc, dict):
         r.fail(f"{key}.petsc", f"expected a table of PETSc options, got {type(petsc).__name__}")
@@ -603,7 +605,8 @@ def _solver(r: _Reader, d: dict) -> Solver:
         linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), "basic"),
         linear=r.choice(d, key, "linear", ("mumps", "gamg", "custom"), "mumps"),
         predictor=r.choice(d, key, "predictor", ("previous", "zero"), "previous"),
-        petsc={str(k): v for k, v in petsc.items()})
+        petsc={str(k): v for k, v in petsc.items()},
+        max_step=r.number(d, key, "max_step", None, positive=True) if "max_step" in d else None)
 
 
 def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
@@ -653,7 +656,7 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
              formulation: Formulation) -> Thermal:
     key = "thermal"
     r.table(d, key, {"conductivity", "capacity", "expansion", "taylor_quinney", "initial_temperature",
-                     "reference_temperature", "bc"}, {"conductivity", "capacity"})
+                     "reference_temperature", "bc", "lumped_capacity"}, {"conductivity", "capacity"})
     if material.density is None:
         r.fail("material.density", "is required when [thermal] is declared (the heat capacity term ρc θ̇)")
     if formulation.kinematics != "finite":
@@ -679,7 +682,10 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
             r.fail(f"{bkey}.region", f"a thermal condition acts on a surface; region '{b['region']}' is a point")
         kind = r.choice(b, bkey, "type", ("temperature", "flux"))
         bcs.append(ThermalBC(b["region"], kind, r.function(b["value"], f"{bkey}.value", allow_space=False)))
-    return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs))
+    lumped = d.get("lumped_capacity", False)
+    if not isinstance(lumped, bool):
+        r.fail(f"{key}.lumped_capacity", f"expected true or false, got {lumped!r}")
+    return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs), lumped)
 
 
 def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:

@@ -14,10 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._dolfinx import PETSc, fem, petsc
+from .._dolfinx import MPI, PETSc, fem, petsc
 from ..scene.schema import Solver
 
 __all__ = ["NewtonResult", "StepSolver", "petsc_options", "reason_name"]
+
+_MAX = MPI.MAX
 
 
 def reason_name(reason: int) -> str:
@@ -60,7 +62,7 @@ class StepSolver:
 
     def __init__(self, F, J, w: fem.Function, bcs, options: Solver, *, prefix: str,
                  timers: dict[str, float], admissible: Callable[[], bool] | None = None,
-                 hooks: tuple[Callable[[], None], ...] = ()):
+                 hooks: tuple[Callable[[], None], ...] = (), step_dofs: np.ndarray | None = None):
         self.w, self.bcs, self.timers, self.admissible = w, bcs, timers, admissible
         self.hooks = hooks  # run on the new iterate before any assembly (e.g. the return map)
         self.F, self.J = fem.form(F), fem.form(J)
@@ -88,7 +90,29 @@ class StepSolver:
         self.force_scale = 0.0  # largest converged force norm (reactions + loads) so far [N], set by the driver
         self._r0 = 0.0
         snes.setConvergenceTest(self._converged)
+        self.max_step = options.max_step
+        if self.max_step is not None and step_dofs is not None:
+            # displacement dofs (x, y, z) per owned node, as indices into the local PETSc array
+            n_owned = w.function_space.dofmap.index_map.size_local * w.function_space.dofmap.index_map_bs
+            triples = np.asarray(step_dofs).reshape(-1, 3)
+            self._step_dofs = triples[np.all(triples < n_owned, axis=1)]
+            snes.setLineSearchPreCheck(self._limit_step)
         self.snes = snes
+
+    def _limit_step(self, x, y):
+        """Scale the Newton update so that no particle moves more than ``max_step`` [mm].
+
+        Why: with penalty contact and softening plastic zones one Newton update can throw a
+        particle that is not yet in contact (no contact stiffness in the exact tangent) deep into
+        a tool, and the next update throws it back: Newton cycles. A bounded update lets the
+        particle reach the tool within a few iterates, where the tangent knows about it; once
+        the updates are small (near convergence) the limit is inactive and Newton is quadratic.
+        """
+        d = y.getArray(readonly=True)[self._step_dofs]
+        local = float(np.sqrt((d * d).sum(axis=1)).max()) if len(d) else 0.0
+        m = y.getComm().tompi4py().allreduce(local, op=_MAX)
+        if m > self.max_step:
+            y.scale(self.max_step / m)
 
     def _converged(self, snes, it, norms):
         """‖R‖ ≤ atol, or ‖R‖ ≤ rtol · max(‖R₀‖ of this step, force scale of the run).

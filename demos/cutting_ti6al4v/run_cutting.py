@@ -1,0 +1,261 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: light
+# ---
+
+# # Orthogonal cutting of Ti6Al4V by PFEM (seed §4.3)
+#
+# **Objective.** A rigid tool with a rounded tip (rake angle 0°, flank angle 7°) cuts a chip of
+# depth d from a Ti6Al4V block at 200 m/min. The chip forms as pure visco-plastic flow around
+# the tip (no separation criterion): the particles are re-tessellated after every step and the
+# α-shape of the cloud (seed §2.1) follows the chip's free surface. Outputs: cutting and feed
+# force against tool travel (seed Fig. 17), temperature and plastic strain rate on the central
+# section, chip thickness, tool–chip contact length, maximum temperature (seed: 1539.5 K), mesh
+# and particle counts, wall time.
+#
+# **Model** (`cut2d.toml` is the base scene): workpiece x ∈ [0, L], y ∈ [0, H] (free top
+# surface y = H), z ∈ [0, W]; base y = 0 clamped, back wall x = 0 and the lateral walls z = 0,
+# z = W with zero normal displacement (seed §4.3). `--case 2d` is a plane-strain slab one
+# element thick; `--case 3d` has several elements across W. Johnson–Cook Ti6Al4V of seed
+# Table 2; isothermal split with plastic dissipation (χ = 0.9); mixed u–p with PPP;
+# quasi-static (the inertia of a 0.1 mm chip at 3.3 m/s is negligible against the cutting
+# force); frictionless tool (seed; `--friction` switches Coulomb friction on).
+#
+# Run: `python demos/cutting_ti6al4v/run_cutting.py --out results/cutting [--case 2d,3d]`.
+# The README's main demo is `--case 3d --travel 0.3` on the coarse defaults.
+
+# +
+import argparse
+import copy
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+import pfemx
+from pfemx.scene import scene_from_dict
+
+HERE = Path(__file__).resolve().parent
+V_CUT = 200e3 / 60  # mm/s (200 m/min)
+SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "triangles_2d": 3163,
+        "particles_2d": 1696, "travel_mm": 2.2}  # seed §4.3 (3D: workpiece 3.7 x 1.8 x 1 mm, d 0.6 mm)
+
+
+def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: float = 0.05,
+              travel: float = 0.3, step: float = 0.005, length: float = 1.0, height: float = 0.4,
+              width: float | None = None, friction: float = 0.0, formulation: str = "u-p",
+              thermal: bool = True):
+    """The cutting scene: element size ``h``, depth of cut, tip radius, tool travel and travel per
+    step [mm]; ``width`` the workpiece width along the edge (2d: one element, h)."""
+    raw = tomllib.loads((HERE / "cut2d.toml").read_text())
+    raw = copy.deepcopy(raw)
+    W = h if case == "2d" else (width if width is not None else 3 * h)
+    nz = 1 if case == "2d" else max(2, round(W / h))
+    g = raw["geometry"]
+    g["upper"] = [length, height, W]
+    g["divisions"] = [round(length / h), round(height / h), nz]
+    raw["regions"]["rear"] = {"plane": {"axis": "z", "value": W}}
+    tool = raw["contact"]["tool"][0]
+    tool["radius"] = radius
+    # tip centre: the lowest point of the tool at y = H − d, the rake face 1 µm in front of x = L
+    tool["tip"] = [length + radius + 1e-3, height - depth + radius, 0.5 * W]
+    tool["velocity"] = [-V_CUT, 0.0, 0.0]
+    if friction:
+        tool["friction"] = friction
+    raw["formulation"]["type"] = formulation
+    if not thermal:  # isothermal: no thermal softening, so the chip cannot segment
+        del raw["thermal"]
+    raw["solver"]["max_step"] = 0.1 * h  # mm per Newton update
+    dt = step / V_CUT
+    raw["time"].update(end=travel / V_CUT, dt=dt, dt_max=dt)
+    raw["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)"
+    return scene_from_dict(raw, source=str(HERE / "cut2d.toml"), base_dir=str(HERE))
+
+
+def run_case(case: str, out: Path | None = None, progress: bool = False, **kw) -> dict:
+    """One cut; returns the force histories against travel and the measures of the final state."""
+    from mpi4py import MPI
+
+    scene = cut_scene(case, **kw)
+    t0 = time.perf_counter()
+    r = pfemx.run(scene, out, progress=progress)
+    wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+    h = r.history
+    tool = scene.tools[0]
+    W = scene.geometry.upper[2]
+    return {"case": case, "scene": scene, "status": r.summary["status"], "message": r.summary["message"],
+            "travel": V_CUT * h["time"], "Fc": h["Fc_tool"] / W, "Ff": h["Ff_tool"] / W,  # N per mm of width
+            "theta_max": h["theta_max"], "particles": h["particles"], "cells": h["cells"],
+            "inserted": h["inserted"], "removed": h["removed"], "J_min": h["J_min"],
+            "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "steps": r.summary["steps"],
+            "cutbacks": r.summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
+            "radius": tool.radius, "width": W, "out": out}
+# -
+
+
+# ## Measures of the chip (from the last field snapshot)
+
+# +
+def last_snapshot(run_dir: Path):
+    """(points, tets, point data, cell data) of the last snapshot of ``fields.pvd`` (all pieces)."""
+    import xml.etree.ElementTree as ET
+
+    import meshio
+
+    last = list(ET.parse(run_dir / "fields.pvd").getroot().iter("DataSet"))[-1].get("file")
+    pts, tets, pdata, cdata, off = [], [], {}, {}, 0
+    for p in sorted((run_dir / last).parent.glob(Path(last).stem + "_r*.vtu")):
+        m = meshio.read(p)
+        pts.append(m.points)
+        tets.append(m.cells_dict["tetra"] + off)
+        off += len(m.points)
+        for k, v in m.point_data.items():
+            pdata.setdefault(k, []).append(v)
+        for k, v in m.cell_data.items():
+            cdata.setdefault(k, []).append(v[0])
+    cat = lambda d: {k: np.concatenate(v) for k, v in d.items()}  # noqa: E731
+    return np.vstack(pts), np.vstack(tets), cat(pdata), cat(cdata)
+
+
+def chip_measures(res: dict) -> dict:
+    """Chip thickness t_c (normal to the 0° rake face: from the rake face to the chip's back
+    surface, mean over the chip above y = H + d/2), contact length (from the tool's lowest point
+    up the rake face to the highest particle touching it), chip height above the uncut surface."""
+    from pfemx.effects.tools import cutting_tool
+
+    scene, d = res["scene"], res["depth"]
+    x, _, _, _ = last_snapshot(res["out"])
+    H = scene.geometry.upper[1]
+    t_end = res["history"]["time"][-1]
+    tool = cutting_tool(scene.tools[0])
+    import dataclasses
+
+    now = dataclasses.replace(tool, tip=scene.tools[0].tip_at(t_end))
+    gap = now.closest_point(x).gap
+    rake_x = now.tip[0] - now.radius
+    chip = x[:, 1] > H + 0.5 * d
+    thickness = float(np.mean(rake_x - x[chip, 0].min())) if np.any(chip) else 0.0
+    touching = gap < 0.02 * res["h_min"]
+    contact = float(x[touching, 1].max() - (now.tip[1] - now.radius)) if np.any(touching) else 0.0
+    return {"chip_thickness": thickness, "contact_length": contact,
+            "chip_height": float(x[:, 1].max() - H)}
+
+
+def plateau(travel: np.ndarray, force: np.ndarray, window: float) -> tuple[float, float]:
+    """Mean force over the last third of the travel and the spread of its running means over
+    ``window`` mm of travel, (max − min)/mean: a coarse PFEM force oscillates step to step as
+    particles enter and leave contact, so the level is judged on averages over a window."""
+    last = travel >= travel[-1] - (travel[-1] - travel[0]) / 3
+    t, f = travel[last], force[last]
+    means = [f[(t >= a) & (t <= a + window)].mean() for a in t[t <= t[-1] - window]] or [f.mean()]
+    return float(f.mean()), float((max(means) - min(means)) / f.mean())
+# -
+
+
+# ## Figures and table
+
+# +
+def write_outputs(results: list[dict], out: Path) -> str:
+    """Force PNG (seed Fig. 17), section PNGs, comparison table (markdown)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6.5, 4), dpi=120)
+    for r in results:
+        ax.plot(r["travel"], r["Fc"], label=f"cutting force, {r['case']}")
+        ax.plot(r["travel"], r["Ff"], "--", label=f"feed force, {r['case']}")
+    ax.set_xlabel("tool travel [mm]")
+    ax.set_ylabel("force per unit width [N/mm]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Ti6Al4V, 200 m/min, rake 0°")
+    fig.tight_layout()
+    fig.savefig(out / "cutting_forces.png")
+    plt.close(fig)
+    for r in results:
+        section_png(r, out / f"cutting_section_{r['case']}.png")
+    lines = ["| case | mesh (start → end) | d [mm] | R [mm] | travel [mm] | Fc [N/mm] | Ff [N/mm] | "
+             "chip thickness [mm] | contact length [mm] | max θ [K] | steps / cutbacks | wall [s] |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines.append(f"| seed 3D (d 0.6 mm, R 0.4 mm printed, 3.7 × 1.8 × 1 mm) | → {SEED['tets_3d']} tets / "
+                 f"{SEED['particles_3d']} particles at 2.2 mm | 0.6 | 0.4 | 2.2 | — | — | — | — | "
+                 f"{SEED['max_temperature_K']} | — | — |")
+    lines.append(f"| seed 2D | → {SEED['triangles_2d']} triangles / {SEED['particles_2d']} particles | 0.6 | 0.4 "
+                 "| 2.2 | — | — | — | — | 1539.5 | — | — |")
+    for r in results:
+        m = chip_measures(r)
+        fc, _ = plateau(r["travel"], r["Fc"], 0.05)
+        ff, _ = plateau(r["travel"], r["Ff"], 0.05)
+        lines.append(f"| pfemx {r['case']} | {int(r['cells'][0])} → {int(r['cells'][-1])} tets, "
+                     f"{int(r['particles'][0])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
+                     f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc:.1f} | {ff:.1f} | {m['chip_thickness']:.3f} | "
+                     f"{m['contact_length']:.3f} | {r['theta_max'].max():.0f} | {r['steps']} / {r['cutbacks']} | "
+                     f"{r['wall_s']:.0f} |")
+    table = "\n".join(lines)
+    (out / "cutting_table.md").write_text(table + "\n")
+    return table
+
+
+def section_png(res: dict, png: Path) -> None:
+    """Temperature (particles) and plastic strain rate (cells) on the section z = W/2 (2d: the
+    face z = 0): tets cut by the section plane, coloured by their values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x, tets, pdata, cdata = last_snapshot(res["out"])
+    z0 = 0.0 if res["case"] == "2d" else 0.5 * res["width"]
+    zt = x[tets, 2]
+    cut = (zt.min(axis=1) <= z0 + 1e-9) & (zt.max(axis=1) >= z0 - 1e-9)
+    c = x[tets[cut]].mean(axis=1)
+    near = np.abs(x[:, 2] - z0) < 0.5 * res["h_min"]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), dpi=120)
+    s1 = a.scatter(x[near, 0], x[near, 1], c=pdata["theta"][near], s=8, cmap="inferno")
+    fig.colorbar(s1, ax=a, label="θ [K]")
+    rate = cdata.get("ep_rate", np.zeros(len(tets)))[cut]
+    s2 = b.scatter(c[:, 0], c[:, 1], c=np.log10(np.maximum(rate, 1.0)), s=8, cmap="viridis")
+    fig.colorbar(s2, ax=b, label="log10 ε̇ᵖ [1/s]")
+    for ax, title in ((a, "temperature"), (b, "plastic strain rate")):
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        ax.set_title(f"{title}, {res['case']}, travel {res['travel'][-1]:.2f} mm")
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+# -
+
+
+if __name__ == "__main__":
+    from mpi4py import MPI
+
+    p = argparse.ArgumentParser(description="PFEM orthogonal cutting of Ti6Al4V (seed §4.3)")
+    p.add_argument("--out", default="results/cutting")
+    p.add_argument("--case", default="2d", help="comma-separated: 2d, 3d")
+    p.add_argument("--h", type=float, default=0.05, help="initial element size [mm]")
+    p.add_argument("--depth", type=float, default=0.1, help="depth of cut [mm]")
+    p.add_argument("--radius", type=float, default=0.05, help="tool tip radius [mm]")
+    p.add_argument("--travel", type=float, default=0.3, help="tool travel [mm]")
+    p.add_argument("--step", type=float, default=0.005, help="tool travel per step [mm]")
+    p.add_argument("--length", type=float, default=1.0, help="workpiece length [mm]")
+    p.add_argument("--height", type=float, default=0.4, help="workpiece height [mm]")
+    p.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (default 3 h)")
+    p.add_argument("--friction", type=float, default=0.0, help="Coulomb coefficient at the tool")
+    a = p.parse_args()
+    out = Path(a.out)
+    kw = dict(h=a.h, depth=a.depth, radius=a.radius, travel=a.travel, step=a.step, length=a.length,
+              height=a.height, width=a.width, friction=a.friction)
+    results = [run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, **kw) for c in a.case.split(",")]
+    if MPI.COMM_WORLD.rank == 0:
+        print(write_outputs(results, out))
+        for r in results:
+            assert r["status"] == "completed", r["message"]
+        print(f"results in {out}/ (cutting_forces.png, cutting_section_*.png, cutting_table.md, */fields.pvd)")
