@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.pfemx-installed
 
-.PHONY: install demo test test-slow bench clean
+.PHONY: install demo demo-cook test test-slow bench clean
 
 install: $(STAMP)
 
@@ -16,8 +16,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e ".[wheel,dev]"
 	@touch $@
 
-# main demo: Cook's membrane, three formulations, table + PNG in results/cook
+# main demo: a coarse 3D orthogonal cut of Ti6Al4V (seed §4.3), forces/sections/table in results/cutting
 demo: $(STAMP)
+	$(BIN)/python demos/cutting_ti6al4v/run_cutting.py --case 3d --out results/cutting
+
+# Cook's membrane, three formulations, table + PNG in results/cook (the previous main demo)
+demo-cook: $(STAMP)
 	$(BIN)/python demos/cook_membrane/demo_cook.py --out results/cook
 
 # whole default suite, serial, plus the tests that launch `mpiexec -n 2`

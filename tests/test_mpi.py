@@ -106,3 +106,18 @@ def test_remeshing_two_ranks_equal_serial(tmp_path):
     for col in ("kinetic_energy", "strain_energy", "plastic_work"):
         np.testing.assert_allclose(h2[col], h1[col], rtol=0, atol=1e-6 * E0, err_msg=col)
     assert (tmp_path / "np2" / "fields" / "step_000003_r1.vtu").exists()
+
+
+def test_cutting_two_ranks_equal_serial(tmp_path):
+    """The 3D cut (α-shape regeneration after every step, tool contact, thermal): 4 steps on
+    2 ranks give the serial forces, temperatures and particle counts."""
+    script = ROOT / "demos" / "cutting_ti6al4v" / "run_cutting.py"
+    args = [str(script), "--case", "3d", "--travel", "0.02", "--no-figures"]
+    run_mpi(2, [*args, "--out", str(tmp_path / "np2")])
+    run_mpi(1, [*args, "--out", str(tmp_path / "serial")])
+    h1 = read_history(tmp_path / "serial" / "3d" / "history.csv")
+    h2 = read_history(tmp_path / "np2" / "3d" / "history.csv")
+    assert len(h1["time"]) == 4 and h1["inserted"].sum() > 0
+    np.testing.assert_array_equal(h2["particles"], h1["particles"])
+    for col in ("Fc_tool", "Ff_tool", "theta_max", "volume"):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, err_msg=col)

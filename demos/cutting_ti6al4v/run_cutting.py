@@ -59,6 +59,15 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
     g["upper"] = [length, height, W]
     g["divisions"] = [round(length / h), round(height / h), nz]
     raw["regions"]["rear"] = {"plane": {"axis": "z", "value": W}}
+    if case == "3d":
+        # a cubic lattice is co-spherical: its Delaunay (the α-shape after the first step) is
+        # degenerate and full of slivers. Move the particles by up to 0.15 h in a pseudo-random
+        # pattern that vanishes normal to every face, so faces stay planar and regions exact.
+        hx = [f"sin({a}*x/{h} + {b}*y/{h} + {c}*z/{h})" for a, b, c in
+              ((12.9898, 78.233, 37.719), (39.3468, 11.135, 83.155), (73.156, 52.235, 9.151))]
+        g["transform"] = [f"x + {0.15 * h}*sin(pi*x/{length})*{hx[0]}",
+                          f"y + {0.15 * h}*sin(pi*y/{height})*{hx[1]}",
+                          f"z + {0.15 * h}*sin(pi*z/{W})*{hx[2]}"]
     tool = raw["contact"]["tool"][0]
     tool["radius"] = radius
     # tip centre: the lowest point of the tool at y = H − d, the rake face 1 µm in front of x = L
@@ -249,12 +258,13 @@ if __name__ == "__main__":
     p.add_argument("--height", type=float, default=0.4, help="workpiece height [mm]")
     p.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (default 3 h)")
     p.add_argument("--friction", type=float, default=0.0, help="Coulomb coefficient at the tool")
+    p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
     a = p.parse_args()
     out = Path(a.out)
     kw = dict(h=a.h, depth=a.depth, radius=a.radius, travel=a.travel, step=a.step, length=a.length,
               height=a.height, width=a.width, friction=a.friction)
     results = [run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, **kw) for c in a.case.split(",")]
-    if MPI.COMM_WORLD.rank == 0:
+    if MPI.COMM_WORLD.rank == 0 and not a.no_figures:
         print(write_outputs(results, out))
         for r in results:
             assert r["status"] == "completed", r["message"]
