@@ -146,7 +146,9 @@ def test_cutting_force_rises_and_levels_off(coarse_cut):
     assert abs(first_half.mean() - second_half.mean()) < 0.25 * last.mean()
     assert F[0] < 0.8 * last.mean()
     assert 100.0 < last.mean() < 500.0
-    assert np.all(coarse_cut["Ff"][t > T / 3] > 0.0)  # the workpiece pushes the tool up (thrust)
+    Ff = coarse_cut["Ff"]
+    assert np.all(Ff >= -1e-9)  # the workpiece never pulls the tool down
+    assert Ff[t > 2 * T / 3].mean() > 0.1 * last.mean()  # thrust on the tool, along +f
 
 
 def test_chip_rises_above_the_uncut_surface(coarse_cut):
