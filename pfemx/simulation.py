@@ -355,11 +355,13 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         alpha=r.alpha, transfer=r.transfer)
 
 
-def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None):
+def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None,
+               keep_old: bool = False):
     """One PFEM regeneration: gather the cloud on rank 0, remesh it (or, with ``criteria`` None,
     keep its tessellation), distribute the new mesh and build a new model carrying the state.
 
-    Returns ``(new_model, report)``; the old model is destroyed. If the tessellation fails
+    Returns ``(new_model, report)``; the old model is destroyed (unless ``keep_old``: the caller
+    then owns it, e.g. to go back to it when no step converges on the new mesh). If the tessellation fails
     (:class:`RemeshError`) the old model is returned unchanged with ``report`` None.
     """
     comm = model.comm
@@ -401,7 +403,8 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     h_min = model.h_min
     old_tools = model.tools
     force_scale = model.solver.force_scale
-    model.destroy()
+    if not keep_old:
+        model.destroy()
     dt = float(model.dynamics.dt.value) if model.dynamics is not None else None
     new_model = _Model(model.scene, body, model.timers, state=local, h_min=h_min)
     new_model.solver.force_scale = force_scale
@@ -483,7 +486,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     status, message = "completed", ""
     step, dt_prev, total_newton = 0, None, 0
     plastic_work = 0.0
-    remesh_failures = 0
+    remesh_failures = remesh_rollbacks = 0
+    fallback = None  # the model before the last regeneration, until a step converges on the new one
     if series is not None:
         S0 = model.cell_stress()
         model.write_fields(series, 0, control.t, S0, model.stress_measures(S0)[1])
@@ -521,8 +525,24 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                 why = f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
                 if progress and comm.rank == 0:
                     log.info(f"  step at t = {control.t:.6g} with dt = {dt:.3g} failed ({why}): cutting back")
-                control.reject(dt, why)
+                try:
+                    control.reject(dt, why)
+                except StepFailure:
+                    if fallback is None:
+                        raise
+                    # no step size converges on the regenerated mesh (its transferred state is out
+                    # of balance at any Δt): take this step on the mesh before the regeneration
+                    model.destroy()
+                    model, fallback = fallback, None
+                    control.consecutive_cutbacks, control.dt = 0, dt_prev or scene.time.dt
+                    remesh_rollbacks += 1
+                    if comm.rank == 0:
+                        log.warning(f"pfemx: no step converges on the regenerated mesh at t = {control.t:.6g}; "
+                                    "back to the mesh before the regeneration")
                 continue
+            if fallback is not None:  # the regenerated mesh carried a step: the old one is not needed
+                fallback.destroy()
+                fallback = None
             step += 1
             total_newton += res.iterations
             row = {"step": step, "time": t_new, "dt": dt, "newton_iterations": res.iterations,
@@ -564,8 +584,11 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                 row["inserted"] = row["removed"] = 0
                 if step % scene.remesh.every == 0 and not control.finished:
                     t0 = time.perf_counter()
-                    model, rep = regenerate(model, criteria, fixed_ids)
+                    old = model
+                    model, rep = regenerate(model, criteria, fixed_ids, keep_old=True)
                     timers["remesh"] += time.perf_counter() - t0
+                    if model is not old:
+                        fallback = old
                     if rep is None:
                         remesh_failures += 1
                     else:
@@ -590,6 +613,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         if history is not None:
             history.close()
         model.destroy()
+        if fallback is not None:
+            fallback.destroy()
 
     wall = time.perf_counter() - wall0
     summary = {
@@ -605,6 +630,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "initial_volume": initial_volume, "dofs": initial["dofs"], "ranks": comm.size,
         "final_cells": model.n_cells, "final_particles": model.n_particles,
         "remesh_failures": remesh_failures if scene.remesh is not None else None,
+        "remesh_rollbacks": remesh_rollbacks if scene.remesh is not None else None,
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),

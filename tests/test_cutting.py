@@ -75,6 +75,31 @@ def test_max_step_must_be_a_positive_length(value, message):
         scene(d)
 
 
+def test_a_regeneration_no_step_converges_on_is_rolled_back(monkeypatch):
+    """If no step size converges on a regenerated mesh, the step is taken on the mesh before the
+    regeneration: with every regenerated model made to fail, the run equals the fixed-mesh run."""
+    import pfemx.simulation as sim
+    from pfemx.solver.snes import NewtonResult
+
+    d = uniaxial("u-p", 1.3, dt=0.25)
+    fixed = pfemx.run(scene(d), progress=False)
+    d["remesh"] = {"every": 1}
+    d["time"]["max_cutbacks"] = 1
+    real = sim.regenerate
+
+    def regenerate(model, *a, **k):
+        new, rep = real(model, *a, **k)
+        fail = NewtonResult(False, -5, 25, np.array([1.0]), 0)
+        new.solver.solve = lambda: fail
+        return new, rep
+
+    monkeypatch.setattr(sim, "regenerate", regenerate)
+    r = pfemx.run(scene(d), progress=False)
+    assert r.summary["status"] == "completed"
+    assert r.summary["remesh_rollbacks"] == len(r.history["time"]) - 1  # every regeneration
+    np.testing.assert_allclose(r.history["R_x1_x"], fixed.history["R_x1_x"], rtol=1e-10)
+
+
 def _heated_block(lumped: bool) -> dict:
     """Unit cube at 293.15 K whose face x = 0 is held at 1000 K; one step of 1e-4 s, short against
     the diffusion time h²ρc/k ≈ 0.005 s of a 0.25 mm element."""
