@@ -102,6 +102,7 @@ def run_case(case: str, out: Path | None = None, progress: bool = False, **kw) -
             "inserted": h["inserted"], "removed": h["removed"], "J_min": h["J_min"],
             "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "steps": r.summary["steps"],
             "cutbacks": r.summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
+            "cells0": r.summary["cells"], "particles0": r.summary["particles"],
             "radius": tool.radius, "width": W, "out": out}
 # -
 
@@ -202,8 +203,8 @@ def write_outputs(results: list[dict], out: Path) -> str:
         m = chip_measures(r)
         fc, _ = plateau(r["travel"], r["Fc"], 0.05)
         ff, _ = plateau(r["travel"], r["Ff"], 0.05)
-        lines.append(f"| pfemx {r['case']} | {int(r['cells'][0])} → {int(r['cells'][-1])} tets, "
-                     f"{int(r['particles'][0])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
+        lines.append(f"| pfemx {r['case']} | {int(r['cells0'])} → {int(r['cells'][-1])} tets, "
+                     f"{int(r['particles0'])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
                      f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc:.1f} | {ff:.1f} | {m['chip_thickness']:.3f} | "
                      f"{m['contact_length']:.3f} | {r['theta_max'].max():.0f} | {r['steps']} / {r['cutbacks']} | "
                      f"{r['wall_s']:.0f} |")
@@ -225,9 +226,8 @@ def section_png(res: dict, png: Path) -> None:
     zt = x[tets, 2]
     cut = (zt.min(axis=1) <= z0 + 1e-9) & (zt.max(axis=1) >= z0 - 1e-9)
     c = x[tets[cut]].mean(axis=1)
-    near = np.abs(x[:, 2] - z0) < 0.5 * res["h_min"]
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), dpi=120)
-    s1 = a.scatter(x[near, 0], x[near, 1], c=pdata["theta"][near], s=8, cmap="inferno")
+    s1 = a.scatter(c[:, 0], c[:, 1], c=pdata["theta"][tets[cut]].mean(axis=1), s=8, cmap="inferno")
     fig.colorbar(s1, ax=a, label="θ [K]")
     rate = cdata.get("ep_rate", np.zeros(len(tets)))[cut]
     s2 = b.scatter(c[:, 0], c[:, 1], c=np.log10(np.maximum(rate, 1.0)), s=8, cmap="viridis")
