@@ -64,7 +64,7 @@ class RemeshCriteria:
     reconnect: bool = True
     alpha: float | None = None
     obstacles: tuple = ()
-    transfer: str = "closest"
+    transfer: str = "sampled"
 
 
 @dataclass
