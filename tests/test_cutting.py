@@ -199,3 +199,29 @@ def test_cut_scene_in_code_matches_the_file():
     assert s.remesh.alpha == pytest.approx(1.6) and s.solver.max_step == pytest.approx(0.005)
     assert s.thermal.lumped_capacity and s.plasticity.hardening == "johnson_cook"
     assert copy.deepcopy(s.tools[0].tip)[1] == pytest.approx(0.4 - 0.1 + 0.05)
+
+
+# ------------------------------------------------------------------------------ hard cases (issue 6)
+def test_cut_with_a_tip_ten_times_smaller_than_the_element(tmp_path):
+    """Tip radius h/10 (0.005 mm at h 0.05 mm): the tip falls between particles, the contact is
+    carried by the rake and flank faces and a few particles; the cut over 0.1 mm stays sound."""
+    r = run_case("2d", tmp_path, h=0.05, depth=0.1, radius=0.005, travel=0.1, step=0.005)
+    assert r["status"] == "completed", r["message"]
+    assert np.all(r["J_min"] > 0.0) and r["penetration"].max() < 0.01 * r["h_min"]
+    assert np.all(np.isfinite(r["Fc"])) and 100.0 < r["Fc"][-5:].mean() < 500.0
+    assert r["theta_max"].max() < 1873.15
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="κ = 100 × the default (1e5 E/h_min): the contact Newton "
+                   "fails at 0.04 mm of travel even with bounded updates and regeneration rollback "
+                   "(measured 2026-12-15); needs an active-set/semi-smooth contact Newton")
+def test_cut_with_a_penalty_hundred_times_the_default(tmp_path):
+    import dataclasses
+
+    s = cut_scene("2d", travel=0.1)
+    s = dataclasses.replace(s, tools=(dataclasses.replace(s.tools[0], penalty_factor=1e5),))
+    r = pfemx.run(s, None, progress=False)
+    assert r.summary["status"] == "completed"
+    F = r.history["Fc_tool"] / 0.05
+    assert F[-5:].std() < 0.2 * F[-5:].mean()  # no chatter: bounded oscillation
