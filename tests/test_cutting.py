@@ -23,7 +23,7 @@ from pfemx.scene import SceneError
 from pfemx.tools import CuttingTool
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v"))
-from run_cutting import V_CUT, chip_measures, cut_scene, run_case  # noqa: E402
+from run_cutting import V_CUT, chip_measures, cut_scene, run_case
 
 TOOL = CuttingTool(radius=0.05, rake_angle=0.0, flank_angle=7.0, tip=(1.0, 0.3, 0.0),
                    cutting_direction=(-1.0, 0.0, 0.0), feed_direction=(0.0, 1.0, 0.0))

@@ -29,7 +29,7 @@
 
 # +
 import argparse
-import copy
+import dataclasses
 import time
 import tomllib
 from pathlib import Path
@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 import pfemx
+from pfemx.io import read_last_snapshot
 from pfemx.scene import scene_from_dict
 
 HERE = Path(__file__).resolve().parent
@@ -52,7 +53,6 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
     """The cutting scene: element size ``h``, depth of cut, tip radius, tool travel and travel per
     step [mm]; ``width`` the workpiece width along the edge (2d: one element, h)."""
     raw = tomllib.loads((HERE / "cut2d.toml").read_text())
-    raw = copy.deepcopy(raw)
     W = h if case == "2d" else (width if width is not None else 3 * h)
     nz = 1 if case == "2d" else max(2, round(W / h))
     g = raw["geometry"]
@@ -110,27 +110,6 @@ def run_case(case: str, out: Path | None = None, progress: bool = False, **kw) -
 # ## Measures of the chip (from the last field snapshot)
 
 # +
-def last_snapshot(run_dir: Path):
-    """(points, tets, point data, cell data) of the last snapshot of ``fields.pvd`` (all pieces)."""
-    import xml.etree.ElementTree as ET
-
-    import meshio
-
-    last = list(ET.parse(run_dir / "fields.pvd").getroot().iter("DataSet"))[-1].get("file")
-    pts, tets, pdata, cdata, off = [], [], {}, {}, 0
-    for p in sorted((run_dir / last).parent.glob(Path(last).stem + "_r*.vtu")):
-        m = meshio.read(p)
-        pts.append(m.points)
-        tets.append(m.cells_dict["tetra"] + off)
-        off += len(m.points)
-        for k, v in m.point_data.items():
-            pdata.setdefault(k, []).append(v)
-        for k, v in m.cell_data.items():
-            cdata.setdefault(k, []).append(v[0])
-    cat = lambda d: {k: np.concatenate(v) for k, v in d.items()}  # noqa: E731
-    return np.vstack(pts), np.vstack(tets), cat(pdata), cat(cdata)
-
-
 def chip_measures(res: dict) -> dict:
     """Chip thickness t_c (normal to the 0° rake face: from the rake face to the chip's back
     surface, mean over the chip above y = H + d/2), contact length (from the tool's lowest point
@@ -138,13 +117,10 @@ def chip_measures(res: dict) -> dict:
     from pfemx.effects.tools import cutting_tool
 
     scene, d = res["scene"], res["depth"]
-    x, _, _, _ = last_snapshot(res["out"])
+    x, _, _, _ = read_last_snapshot(res["out"])
     H = scene.geometry.upper[1]
     t_end = res["history"]["time"][-1]
-    tool = cutting_tool(scene.tools[0])
-    import dataclasses
-
-    now = dataclasses.replace(tool, tip=scene.tools[0].tip_at(t_end))
+    now = dataclasses.replace(cutting_tool(scene.tools[0]), tip=scene.tools[0].tip_at(t_end))
     gap = now.closest_point(x).gap
     rake_x = now.tip[0] - now.radius
     chip = x[:, 1] > H + 0.5 * d
@@ -191,8 +167,8 @@ def write_outputs(results: list[dict], out: Path) -> str:
     plt.close(fig)
     for r in results:
         section_png(r, out / f"cutting_section_{r['case']}.png")
-    lines = ["| case | mesh (start → end) | d [mm] | R [mm] | travel [mm] | Fc [N/mm] | Ff [N/mm] | "
-             "chip thickness [mm] | contact length [mm] | max θ [K] | steps / cutbacks | wall [s] |",
+    lines = [("| case | mesh (start → end) | d [mm] | R [mm] | travel [mm] | Fc [N/mm] | Ff [N/mm] | "
+              "chip thickness [mm] | contact length [mm] | max θ [K] | steps / cutbacks | wall [s] |"),
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     lines.append(f"| seed 3D (d 0.6 mm, R 0.4 mm printed, 3.7 × 1.8 × 1 mm) | → {SEED['tets_3d']} tets / "
                  f"{SEED['particles_3d']} particles at 2.2 mm | 0.6 | 0.4 | 2.2 | — | — | — | — | "
@@ -221,7 +197,7 @@ def section_png(res: dict, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    x, tets, pdata, cdata = last_snapshot(res["out"])
+    x, tets, pdata, cdata = read_last_snapshot(res["out"])
     z0 = 0.0 if res["case"] == "2d" else 0.5 * res["width"]
     zt = x[tets, 2]
     cut = (zt.min(axis=1) <= z0 + 1e-9) & (zt.max(axis=1) >= z0 - 1e-9)
@@ -261,8 +237,8 @@ if __name__ == "__main__":
     p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
     a = p.parse_args()
     out = Path(a.out)
-    kw = dict(h=a.h, depth=a.depth, radius=a.radius, travel=a.travel, step=a.step, length=a.length,
-              height=a.height, width=a.width, friction=a.friction)
+    kw = {"h": a.h, "depth": a.depth, "radius": a.radius, "travel": a.travel, "step": a.step,
+          "length": a.length, "height": a.height, "width": a.width, "friction": a.friction}
     results = [run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, **kw) for c in a.case.split(",")]
     if MPI.COMM_WORLD.rank == 0 and not a.no_figures:
         print(write_outputs(results, out))

@@ -170,22 +170,17 @@ def write_outputs(results: list[dict], out: Path) -> str:
 
 def plot_profile(run_dir: Path, png: Path) -> None:
     """Deformed outline in the symmetry plane y = 0 from the last field snapshot."""
-    import xml.etree.ElementTree as ET
-
     import matplotlib
-    import meshio
+
+    from pfemx.io import read_last_snapshot
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    last = list(ET.parse(run_dir / "fields.pvd").getroot().iter("DataSet"))[-1].get("file")
-    pieces = sorted((run_dir / last).parent.glob(Path(last).stem + "_r*.vtu"))
+    x = read_last_snapshot(run_dir)[0]
     fig, ax = plt.subplots(figsize=(4, 6), dpi=120)
-    for p in pieces:
-        m = meshio.read(p)
-        x = m.points
-        on = np.abs(x[:, 1]) < 1e-6
-        ax.scatter(x[on, 0], x[on, 2], s=2, c="k")
+    on = np.abs(x[:, 1]) < 1e-6
+    ax.scatter(x[on, 0], x[on, 2], s=2, c="k")
     ax.set_aspect("equal")
     ax.set_xlabel("r [mm]")
     ax.set_ylabel("z [mm]")

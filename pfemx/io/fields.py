@@ -13,7 +13,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 
-__all__ = ["FieldSeries"]
+__all__ = ["FieldSeries", "read_last_snapshot"]
 
 
 class FieldSeries:
@@ -68,3 +68,24 @@ class FieldSeries:
         tmp = self.out / "fields.pvd.tmp"
         tmp.write_text(text)
         os.replace(tmp, self.out / "fields.pvd")
+
+
+def read_last_snapshot(out: Path):
+    """The last snapshot of ``out/fields.pvd``, its per-rank pieces joined: ``(points, tets,
+    point_data, cell_data)`` (particles of the ranks' pieces concatenated, tets renumbered)."""
+    import xml.etree.ElementTree as ET
+
+    out = Path(out)
+    last = list(ET.parse(out / "fields.pvd").getroot().iter("DataSet"))[-1].get("file")
+    pts, tets, pdata, cdata, off = [], [], {}, {}, 0
+    for piece in sorted((out / last).parent.glob(Path(last).stem + "_r*.vtu")):
+        m = meshio.read(piece)
+        pts.append(m.points)
+        tets.append(m.cells_dict["tetra"] + off)
+        off += len(m.points)
+        for k, v in m.point_data.items():
+            pdata.setdefault(k, []).append(v)
+        for k, v in m.cell_data.items():
+            cdata.setdefault(k, []).append(v[0])
+    return (np.vstack(pts), np.vstack(tets), {k: np.concatenate(v) for k, v in pdata.items()},
+            {k: np.concatenate(v) for k, v in cdata.items()})

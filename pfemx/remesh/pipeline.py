@@ -6,12 +6,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .alpha_shape import alpha_tessellation, neighbour_spacing
 from .boundary import long_edges, refine_surface
 from .cloud import Cloud
-from .alpha_shape import alpha_tessellation, neighbour_spacing
 from .delaunay import RemeshError, tetrahedralize
-from .particles import (boundary_particles, edge_lengths, insertion_points, local_size, sliver_removals,
-                        sliver_repair_points, too_close)
+from .particles import (
+    boundary_particles,
+    edge_lengths,
+    insertion_points,
+    local_size,
+    sliver_removals,
+    sliver_repair_points,
+    too_close,
+)
 from .quality import boundary_faces, peel_boundary_slivers, radius_ratio, volumes
 from .smoothing import laplacian_smoothing
 from .transfer import interpolate_nodal, transfer_cells

@@ -37,9 +37,21 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["TRANSFER_RULES", "barycentric", "closest_cells", "face_neighbours", "interpolate_nodal",
-           "inverse_maps", "locate", "mix_history",
-           "red_refinement", "red_refinement_points", "recover_nodal", "transfer_cells", "walk_locate"]
+__all__ = [
+    "TRANSFER_RULES",
+    "barycentric",
+    "closest_cells",
+    "face_neighbours",
+    "interpolate_nodal",
+    "inverse_maps",
+    "locate",
+    "mix_history",
+    "recover_nodal",
+    "red_refinement",
+    "red_refinement_points",
+    "transfer_cells",
+    "walk_locate",
+]
 
 TRANSFER_RULES = ("closest", "sampled", "nodal")
 
