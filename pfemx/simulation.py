@@ -295,6 +295,45 @@ class _Model:
         vec.destroy()
         return res
 
+    def solve(self, soft_first: bool = False):
+        """Newton for the step from the predictor in ``w``: (:class:`~pfemx.solver.NewtonResult`,
+        whether the penalty continuation was used).
+
+        With ``solver.penalty_continuation`` = (f₁ < f₂ < … < 1) and contact, a failed solve is
+        retried from the same predictor as a sequence of solves with every contact penalty scaled
+        by f₁, f₂, …, 1, each started from the last. A stiff penalty makes Newton cycle as particles
+        enter and leave contact; the soft one finds the contact set, and the stiffer ones then only
+        push the particles out of the tool by the small difference of the penetrations.
+        ``soft_first`` goes to the continuation at once (the run does so once a step needed it).
+        The iterations of every attempt are counted.
+        """
+        factors = self.scene.solver.penalty_continuation
+        penalties = [p for c in (self.walls, self.tools) if c is not None for p in c.penalties]
+        if not factors or not penalties:
+            return self.solver.solve(), False
+        w = self.mech.w
+        start = w.x.array.copy()
+        iterations = 0
+        if not soft_first:
+            res = self.solver.solve()
+            if res.converged:
+                return res, False
+            iterations = res.iterations
+            w.x.array[:] = start
+            w.x.scatter_forward()
+        try:
+            for f in factors + (1.0,):
+                for const, kappa in penalties:
+                    const.value = f * kappa
+                res = self.solver.solve()
+                iterations += res.iterations
+                if not res.converged:
+                    break
+        finally:
+            for const, kappa in penalties:
+                const.value = kappa
+        return dataclasses.replace(res, iterations=iterations), True
+
     @property
     def h_min(self) -> float | None:
         """Shortest initial edge that sets the default contact penalty [mm] (None without contact)."""
@@ -487,6 +526,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     step, dt_prev, total_newton = 0, None, 0
     plastic_work = 0.0
     remesh_failures = remesh_rollbacks = 0
+    continued = 0
+    soft_first = False  # once a step needed the penalty continuation, later steps start with it
     fallback = None  # the model before the last regeneration, until a step converges on the new one
     if series is not None:
         S0 = model.cell_stress()
@@ -518,7 +559,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                 # the previous increment inverts an element of this mesh (a thin element made by
                 # the last regeneration): start from zero instead
                 mech.predict(dt, None)
-            res = solver.solve()
+            res, soft_first = model.solve(soft_first)
+            continued += soft_first and res.converged
             if not res.converged:
                 mech.w.x.array[:] = backup
                 mech.w.x.scatter_forward()
@@ -631,6 +673,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "final_cells": model.n_cells, "final_particles": model.n_particles,
         "remesh_failures": remesh_failures if scene.remesh is not None else None,
         "remesh_rollbacks": remesh_rollbacks if scene.remesh is not None else None,
+        "penalty_continuations": continued if scene.solver.penalty_continuation else None,
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),

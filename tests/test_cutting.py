@@ -6,7 +6,8 @@
 * ``thermal.lumped_capacity`` keeps the discrete maximum principle that the consistent capacity
   matrix breaks next to a sharp temperature front;
 * the CI regression of issue 5: a coarse plane-strain slab of Ti6Al4V (Johnson–Cook, thermal)
-  cut over 0.3 mm of travel with a regeneration after every step.
+  cut over 0.3 mm of travel with a regeneration after every step;
+* ``solver.penalty_continuation`` rescues a stiff contact without changing the converged answer.
 """
 
 import copy
@@ -132,9 +133,13 @@ def test_lumped_capacity_must_be_a_boolean():
 # ------------------------------------------------------------------------------ the cut
 @pytest.fixture(scope="module")
 def coarse_cut(tmp_path_factory):
-    """The demo's coarse plane-strain cut: h 0.05 mm, depth 0.1 mm, tip radius 0.05 mm, 0.3 mm."""
+    """A coarse plane-strain cut over 0.3 mm of travel: h 0.025 mm (four elements across the
+    depth of 0.1 mm), tip radius 0.05 mm, 0.6 × 0.25 mm workpiece, 2.5 µm of travel per step.
+    At h 0.05 mm (the demo's) the chip is two elements thick and the force of the last third
+    swings by ±40 % step to step; at h 0.025 mm its standard deviation is 5 % (measured)."""
     out = tmp_path_factory.mktemp("cut")
-    return run_case("2d", out, h=0.05, depth=0.1, radius=0.05, travel=0.3, step=0.005)
+    return run_case("2d", out, h=0.025, depth=0.1, radius=0.05, travel=0.3, step=0.0025, length=0.6,
+                    height=0.25)
 
 
 def test_cut_completes_without_inverted_elements(coarse_cut):
@@ -156,19 +161,19 @@ def test_cut_particle_bookkeeping_is_exact(coarse_cut):
 
 
 def test_cutting_force_rises_and_levels_off(coarse_cut):
-    """Force per unit width: it rises from the first contact and levels off; the order of
-    magnitude is that of Ti6Al4V (specific cutting energy ~2 GPa × 0.1 mm depth ≈ 200 N/mm).
+    """Force per unit width: it rises from the first contact and levels off (issue 5: the force
+    of the last third varies by < 10 %); the order of magnitude is that of Ti6Al4V (specific
+    cutting energy ~2 GPa × 0.1 mm depth ≈ 200 N/mm).
 
-    The level is judged on means: the chip of this coarse cut is two elements thick, and the
-    force oscillates step to step by ±40 % as particle rows pass the tip. The issue asks for
-    < 10 % variation over the last third; at this resolution the means of the two halves of the
-    last third differ by 18 % (measured), so the bound here is 25 % — loosened, and stated in
-    the issue note; a finer mesh is the fix (open: Newton fails on the h/2 mesh)."""
+    "Varies" is judged on the standard deviation over the last third and on the means of its two
+    halves: single steps swing by ~±10 % as particle rows pass the tip (measured: std/mean 5.3 %,
+    halves 0.3 % apart at h 0.025 mm)."""
     t, F = coarse_cut["travel"], coarse_cut["Fc"]
     T = t[-1]
     last = F[t > 2 * T / 3]
     first_half, second_half = F[(t > 2 * T / 3) & (t <= 5 * T / 6)], F[t > 5 * T / 6]
-    assert abs(first_half.mean() - second_half.mean()) < 0.25 * last.mean()
+    assert last.std() < 0.10 * last.mean()
+    assert abs(first_half.mean() - second_half.mean()) < 0.10 * last.mean()
     assert F[0] < 0.8 * last.mean()
     assert 100.0 < last.mean() < 500.0
     Ff = coarse_cut["Ff"]
@@ -212,16 +217,64 @@ def test_cut_with_a_tip_ten_times_smaller_than_the_element(tmp_path):
     assert r["theta_max"].max() < 1873.15
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="κ = 100 × the default (1e5 E/h_min): the contact Newton "
-                   "fails at 0.04 mm of travel even with bounded updates and regeneration rollback "
-                   "(measured 2026-12-15); needs an active-set/semi-smooth contact Newton")
-def test_cut_with_a_penalty_hundred_times_the_default(tmp_path):
+def _stiff(s, factor: float, continuation: tuple = ()):
+    """The scene with the tool's penalty_factor and the solver's penalty continuation replaced."""
     import dataclasses
 
-    s = cut_scene("2d", travel=0.1)
-    s = dataclasses.replace(s, tools=(dataclasses.replace(s.tools[0], penalty_factor=1e5),))
-    r = pfemx.run(s, None, progress=False)
-    assert r.summary["status"] == "completed"
-    F = r.history["Fc_tool"] / 0.05
-    assert F[-5:].std() < 0.2 * F[-5:].mean()  # no chatter: bounded oscillation
+    return dataclasses.replace(s, tools=(dataclasses.replace(s.tools[0], penalty_factor=factor),),
+                               solver=dataclasses.replace(s.solver, penalty_continuation=continuation))
+
+
+def test_cut_with_a_penalty_hundred_times_the_default(tmp_path):
+    """κ = 1e5 E/h_min: 100 × the code's default penalty_factor (1000) and 10⁴ × the cutting
+    scene's (10). Without help the contact Newton cycles and the cut stops at 0.04 mm of travel
+    (measured 2026-12-15, even with bounded updates and regeneration rollback); with the penalty
+    continuation 1e-4 … 1e-1 every step converges. Physics: the penetration falls as 1/κ, and the
+    cutting force, its level and its step-to-step oscillation (no chatter) are those of the soft
+    penalty — the force does not depend on κ once the penetration is small against h."""
+    base = cut_scene("2d", travel=0.1)
+    soft = pfemx.run(base, None, progress=False)
+    stiff = pfemx.run(_stiff(base, 1e5, (1e-4, 1e-3, 1e-2, 1e-1)), None, progress=False)
+    assert soft.summary["status"] == stiff.summary["status"] == "completed", stiff.summary["message"]
+    assert stiff.summary["penalty_continuations"] > 0 and stiff.summary["cutbacks"] == 0
+    ratio = stiff.history["penetration_max"].max() / soft.history["penetration_max"].max()
+    assert 1e-4 / 3 < ratio < 3e-4  # penalty law: penetration = pressure / κ (measured 1.6e-4)
+    F0, F1 = (r.history["Fc_tool"][-5:] / 0.05 for r in (soft, stiff))
+    assert F1.mean() == pytest.approx(F0.mean(), rel=0.10)  # measured 4.7 % apart
+    assert F1.std() < 1.25 * F0.std()  # measured 1.04 ×
+    assert np.all(stiff.history["J_min"] > 0.0)
+
+
+def test_penalty_continuation_keeps_the_converged_answer(monkeypatch):
+    """A failed solve retried by continuation (κ/100, κ/10, κ) ends at the state the direct solve
+    reaches, with the penalty back at κ: a pressed block whose first solve is made to fail."""
+    from test_contact_wall import _pressed_block
+
+    from pfemx.solver import StepSolver
+
+    d = _pressed_block(1e4)
+    direct = pfemx.run(scene(d), progress=False)
+    d["solver"]["penalty_continuation"] = [0.01, 0.1]
+    solve, calls = StepSolver.solve, []
+
+    def first_fails(self):
+        calls.append(1)
+        res = solve(self)
+        return res if len(calls) > 1 else type(res)(False, -5, res.iterations, res.residuals, 0)
+
+    monkeypatch.setattr(StepSolver, "solve", first_fails)
+    cont = pfemx.run(scene(d), progress=False)
+    assert cont.completed and cont.summary["penalty_continuations"] == cont.summary["steps"] == 2
+    assert len(calls) == 1 + 3 + 3  # failed, then κ/100, κ/10, κ in step 1; soft first in step 2
+    for k in ("F_floor", "c00_uz", "top_uz", "penetration_max"):
+        np.testing.assert_allclose(cont.history[k], direct.history[k], rtol=1e-8)
+
+
+@pytest.mark.parametrize("value, message", [(0.5, "expected a list"), ([0.1, 0.01], "increase"),
+                                            ([0.0, 0.5], r"\(0, 1\)"), ([0.5, 1.0], r"\(0, 1\)"),
+                                            (["a"], "expected a list")])
+def test_penalty_continuation_must_be_increasing_factors_below_one(value, message):
+    d = uniaxial("u-p", 1.1)
+    d["solver"] = {"penalty_continuation": value}
+    with pytest.raises(SceneError, match=r"solver\.penalty_continuation.*" + message):
+        scene(d)

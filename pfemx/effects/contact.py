@@ -54,6 +54,7 @@ class Walls:
         x = ufl.SpatialCoordinate(m)
         du, _ = mech.split(mech.w)
         self.terms = []
+        self.penalties = []  # (κ constant, κ [N/mm³]): scaled by a penalty continuation
         for k, w in zip(groups, mech.scene.walls):
             n = np.asarray(w.normal) / np.linalg.norm(w.normal)
             kappa = w.penalty if w.penalty is not None else w.penalty_factor * E / self.h_min
@@ -65,6 +66,7 @@ class Walls:
             gap = ufl.dot(nc, pos - c)
             pressure = kc * ufl.max_value(-gap, 0.0)
             self.terms.append((w, nc, pressure, k, kappa))
+            self.penalties.append((kc, kappa))
         self._force_forms = None
         registry["contact_walls"] = len(self.terms)
 

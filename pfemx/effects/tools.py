@@ -131,6 +131,11 @@ class Tools:
         if any(term.friction for term in self.terms):
             registry["tool_traction"] = mech.Vu
 
+    @property
+    def penalties(self) -> list[tuple]:
+        """(κ constant, κ [N/mm³]) of every tool: scaled by a penalty continuation."""
+        return [(term.kc, term.kappa) for term in self.terms]
+
     # ---------------------------------------------------------------- time and iterate
     def update(self, t_new: float, t_start: float | None = None):
         """Put every tool at its position at the end of the step, tip + velocity·t_new [mm].

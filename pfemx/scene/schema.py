@@ -268,6 +268,7 @@ class Solver:
     predictor: str = "previous"
     petsc: dict = field(default_factory=dict)
     max_step: float | None = None  # mm: largest particle move per Newton update (None: no limit)
+    penalty_continuation: tuple = ()  # factors < 1 on the contact penalties for a failed step's retry
 
 
 @dataclass(frozen=True)
@@ -591,7 +592,8 @@ def _time(r: _Reader, d: dict) -> TimeStepping:
 
 def _solver(r: _Reader, d: dict) -> Solver:
     key = "solver"
-    r.table(d, key, {"rtol", "atol", "stol", "max_it", "linesearch", "linear", "predictor", "petsc", "max_step"})
+    r.table(d, key, {"rtol", "atol", "stol", "max_it", "linesearch", "linear", "predictor", "petsc", "max_step",
+                     "penalty_continuation"})
     petsc = d.get("petsc", {})
     if not isinstance(petsc, dict):
         r.fail(f"{key}.petsc", f"expected a table of PETSc options, got {type(petsc).__name__}")
@@ -606,7 +608,19 @@ def _solver(r: _Reader, d: dict) -> Solver:
         linear=r.choice(d, key, "linear", ("mumps", "gamg", "custom"), "mumps"),
         predictor=r.choice(d, key, "predictor", ("previous", "zero"), "previous"),
         petsc={str(k): v for k, v in petsc.items()},
-        max_step=r.number(d, key, "max_step", None, positive=True) if "max_step" in d else None)
+        max_step=r.number(d, key, "max_step", None, positive=True) if "max_step" in d else None,
+        penalty_continuation=_continuation(r, d, key))
+
+
+def _continuation(r: _Reader, d: dict, key: str) -> tuple:
+    """``penalty_continuation``: increasing factors in (0, 1) on the contact penalties."""
+    v = d.get("penalty_continuation", [])
+    full = f"{key}.penalty_continuation"
+    if not isinstance(v, list) or not all(isinstance(f, (int, float)) and not isinstance(f, bool) for f in v):
+        r.fail(full, f"expected a list of numbers in (0, 1), e.g. [0.01, 0.1], got {v!r}")
+    if any(not 0.0 < f < 1.0 for f in v) or any(b <= a for a, b in zip(v, v[1:])):
+        r.fail(full, f"the factors must lie in (0, 1) and increase, got {v!r}")
+    return tuple(float(f) for f in v)
 
 
 def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
