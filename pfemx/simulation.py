@@ -388,6 +388,7 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         h_max=r.h_max if r.h_max is not None else r.h_factor * h_mean,
         refine_field="work" if (r.plastic_work is not None and plastic) else None,
         refine_threshold=r.plastic_work if r.plastic_work is not None else np.inf,
+        refine_min_edge=r.h_min if r.h_min is not None else 0.5 * h_mean,
         remove_fraction=r.remove_fraction, smooth_field="ep" if plastic else None,
         smooth_threshold=r.smooth_threshold, min_quality=r.min_quality, reconnect=r.reconnect,
         refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes,

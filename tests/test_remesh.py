@@ -185,3 +185,29 @@ def test_locate_finds_the_containing_element_of_every_interior_point():
     cell, lam = locate(c.x, c.cells, pts)
     assert lam.min() > -1e-10
     np.testing.assert_allclose(np.einsum("nk,nkj->nj", lam, c.x[c.cells[cell]]), pts, atol=1e-12)
+
+
+def test_plastic_work_refinement_stops_at_its_edge_floor():
+    """Insertion where the plastic work of the step exceeds the threshold (seed §4.2): elements
+    of the working half x < ½ are split until their longest edge is below ``refine_min_edge``,
+    and then the refinement stops; the cold half gets no particle. Without the floor a split
+    element keeps its work density and the refinement never stops."""
+
+    def rounds(floor, n_rounds):
+        cloud, counts = jittered_cloud(seed=2), []
+        first_new = cloud.ids.max() + 1
+        crit = RemeshCriteria(h_max=None, refine_field="work", refine_threshold=1.0, refine_min_edge=floor,
+                              remove_fraction=0.0, smooth_field=None)
+        for _ in range(n_rounds):
+            centroid = cloud.x[cloud.cells].mean(axis=1)
+            cloud.cell_data = {"work": np.where(centroid[:, :1] < 0.5, 10.0, 0.0)}  # MPa
+            cloud, rep = remesh(cloud, crit)
+            counts.append(rep.inserted)
+            assert np.all(volumes(cloud.x, cloud.cells) > 0)
+        new = cloud.ids >= first_new
+        return counts, int(np.sum(cloud.x[new, 0] > 0.6))  # new particles in the cold half
+
+    counts, cold_added = rounds(0.2, 8)  # measured 157, 222, 35, 17, 8, 2, 1, 0
+    assert counts[0] > 0 and counts[-1] == 0 and cold_added == 0
+    unbounded, _ = rounds(0.0, 4)
+    assert min(unbounded) > 0 and sum(unbounded) > sum(counts[:4])

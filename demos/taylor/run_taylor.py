@@ -206,10 +206,14 @@ if __name__ == "__main__":
     p.add_argument("--beta", type=float, default=None, help="Newmark beta instead of (gamma + 1/2)^2 / 4")
     p.add_argument("--transfer", choices=("closest", "sampled", "nodal"), default=None,
                    help="Gauss-point history rule of the regeneration (remesh.transfer; default: the scene's)")
+    p.add_argument("--plastic-work", type=float, default=None,
+                   help="also insert particles where the plastic work of the last step exceeds this [MPa] "
+                        "(remesh.plastic_work, seed §4.2)")
     a = p.parse_args()
     out = Path(a.out)
+    extra = {"remesh.plastic_work": a.plastic_work} if a.plastic_work is not None and a.remesh_every else None
     results = [run_case(f, a.size, a.end, out / f, progress=MPI.COMM_WORLD.rank == 0, remesh_every=a.remesh_every,
-                        dt=a.dt, gamma=a.gamma, transfer=a.transfer, beta=a.beta)
+                        dt=a.dt, gamma=a.gamma, transfer=a.transfer, beta=a.beta, changes=extra)
                for f in a.formulations.split(",")]
     if MPI.COMM_WORLD.rank == 0:
         print(write_outputs(results, out))

@@ -32,7 +32,9 @@ class RemeshCriteria:
 
     ``h_max``: split the longest edge of elements longer than this; ``refine_field`` /
     ``refine_threshold``: also of elements whose cell value (e.g. plastic work of the last step,
-    seed: "plastic dissipation") exceeds the threshold; ``remove_fraction``: remove interior
+    seed: "plastic dissipation") exceeds the threshold, if their longest edge exceeds
+    ``refine_min_edge`` (a split element keeps its work density, so without a floor the
+    criterion would refine for ever); ``remove_fraction``: remove interior
     particles closer than this fraction of the local size; ``smooth_field`` /
     ``smooth_threshold``: Laplacian smoothing where the nodal mean of that cell field (ēᵖ)
     reaches the threshold (seed: ēᵖ ≥ 0.5); ``min_quality``: radius ratio below which an
@@ -60,6 +62,7 @@ class RemeshCriteria:
     h_max: float | None = None
     refine_field: str | None = None
     refine_threshold: float = np.inf
+    refine_min_edge: float = 0.0
     remove_fraction: float = 0.3
     smooth_field: str | None = "ep"
     smooth_threshold: float = 0.5
@@ -130,10 +133,12 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     nb = len(bnd_pts)
     # 1. refine: midpoints of the longest interior edges of flagged elements
     flagged = np.zeros(len(cells), dtype=bool)
+    longest = edge_lengths(x, cells).max(axis=1)
     if criteria.h_max is not None:
-        flagged |= edge_lengths(x, cells).max(axis=1) > criteria.h_max
+        flagged |= longest > criteria.h_max
     if criteria.refine_field is not None and criteria.refine_field in cloud.cell_data:
-        flagged |= cloud.cell_data[criteria.refine_field].reshape(len(cells), -1)[:, 0] > criteria.refine_threshold
+        working = cloud.cell_data[criteria.refine_field].reshape(len(cells), -1)[:, 0] > criteria.refine_threshold
+        flagged |= working & (longest > criteria.refine_min_edge)
     new_pts = insertion_points(x, cells, flagged, on_b)
     if criteria.obstacles:  # new particles start outside the tools (positions only: values follow)
         bnd_pts, _ = project_out(bnd_pts, criteria.obstacles)

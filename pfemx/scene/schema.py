@@ -201,7 +201,9 @@ class Remesh:
 
     ``h_max``: split the longest edge of elements longer than this (None: ``h_factor`` × the
     initial mean edge length); ``plastic_work``: also split elements whose plastic work of the
-    last step per unit volume exceeds this [MPa] (None: off); ``remove_fraction``: remove interior
+    last step per unit volume exceeds this [MPa] (None: off), unless their longest edge is
+    below ``h_min`` (None: ½ × the initial mean edge; a density criterion alone never stops,
+    since a split element keeps the density); ``remove_fraction``: remove interior
     particles closer than this fraction of the local size; ``smooth_threshold``: Laplacian
     smoothing where ēᵖ ≥ this; ``min_quality``: radius-ratio bound for slivers;
     ``reconnect``: re-tessellate even when no particle was added, removed or moved;
@@ -223,6 +225,7 @@ class Remesh:
     refine_boundary: bool = False
     alpha: float | None = None
     transfer: str = "sampled"
+    h_min: float | None = None
 
 
 @dataclass(frozen=True)
@@ -820,7 +823,7 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     key = "remesh"
     r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
-                     "min_quality", "reconnect", "refine_boundary", "alpha", "transfer"})
+                     "min_quality", "reconnect", "refine_boundary", "alpha", "transfer", "h_min"})
     if formulation.kinematics != "finite":
         r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
     reconnect = d.get("reconnect", True)
@@ -839,6 +842,11 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     work = r.number(d, key, "plastic_work", -1.0)
     if "plastic_work" in d and work <= 0:
         r.fail(f"{key}.plastic_work", f"must be > 0 [MPa], got {work}")
+    h_min = r.number(d, key, "h_min", -1.0)
+    if "h_min" in d and h_min <= 0:
+        r.fail(f"{key}.h_min", f"must be > 0 [mm], got {h_min}")
+    if "h_min" in d and "h_max" in d and h_min >= h_max:
+        r.fail(f"{key}.h_min", f"must be below h_max = {h_max} [mm], got {h_min}")
     frac = r.number(d, key, "remove_fraction", 0.3, nonneg=True)
     if frac >= 1.0:
         r.fail(f"{key}.remove_fraction", f"must be in [0, 1), got {frac}")
@@ -848,7 +856,8 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
                   r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
                   r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary,
-                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "sampled"))
+                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "sampled"),
+                  h_min if h_min > 0 else None)
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
