@@ -42,6 +42,9 @@ from pfemx.scene import scene_from_dict
 
 HERE = Path(__file__).resolve().parent
 V_CUT = 200e3 / 60  # mm/s (200 m/min)
+# the coarse demo (README's `make demo`) and the seed's §4.3 geometry (`--seed`); lengths in mm
+COARSE = {"h": 0.05, "depth": 0.1, "radius": 0.05, "travel": 0.3, "length": 1.0, "height": 0.4, "width": None}
+SEED_GEOMETRY = {"h": 0.1, "depth": 0.6, "radius": 0.4, "travel": 2.2, "length": 3.7, "height": 1.8, "width": 1.0}
 SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "triangles_2d": 3163,
         "particles_2d": 1696, "travel_mm": 2.2}  # seed §4.3 (3D: workpiece 3.7 x 1.8 x 1 mm, d 0.6 mm)
 
@@ -85,24 +88,42 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
     return scene_from_dict(raw, source=str(HERE / "cut2d.toml"), base_dir=str(HERE))
 
 
-def run_case(case: str, out: Path | None = None, progress: bool = False, **kw) -> dict:
-    """One cut; returns the force histories against travel and the measures of the final state."""
+def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: bool = False, **kw) -> dict:
+    """One cut; returns the force histories against travel and the measures of the final state.
+    ``reuse``: a completed run of the same scene already in ``out`` (same title, end time and
+    initial mesh in its summary.json) is read back instead of run again."""
+    import json
+
     from mpi4py import MPI
 
+    from pfemx.io.history import read_history
+
     scene = cut_scene(case, **kw)
+    done = out / "summary.json" if out is not None else None
+    if reuse and done is not None and done.exists():
+        s = json.loads(done.read_text())
+        d = scene.geometry.divisions
+        same = (s["status"] == "completed" and s["title"] == scene.title and s["end_time"] == scene.time.end
+                and s["cells"] == 6 * d[0] * d[1] * d[2])
+        if same:
+            return _measures(case, scene, s, read_history(out / "history.csv"), s["wall_time"], out, kw)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress)
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
-    h = r.history
+    return _measures(case, scene, r.summary, r.history, wall, out, kw)
+
+
+def _measures(case, scene, summary: dict, h: dict, wall: float, out, kw) -> dict:
+    """The run's force histories [N/mm] against travel [mm] and its counts."""
     tool = scene.tools[0]
     W = scene.geometry.upper[2]
-    return {"case": case, "scene": scene, "status": r.summary["status"], "message": r.summary["message"],
+    return {"case": case, "scene": scene, "status": summary["status"], "message": summary["message"],
             "travel": V_CUT * h["time"], "Fc": h["Fc_tool"] / W, "Ff": h["Ff_tool"] / W,  # N per mm of width
             "theta_max": h["theta_max"], "particles": h["particles"], "cells": h["cells"],
             "inserted": h["inserted"], "removed": h["removed"], "J_min": h["J_min"],
-            "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "steps": r.summary["steps"],
-            "cutbacks": r.summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
-            "cells0": r.summary["cells"], "particles0": r.summary["particles"],
+            "penetration": h["penetration_max"], "h_min": summary["h_min"], "steps": summary["steps"],
+            "cutbacks": summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
+            "cells0": summary["cells"], "particles0": summary["particles"],
             "radius": tool.radius, "width": W, "out": out}
 # -
 
@@ -225,21 +246,32 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description="PFEM orthogonal cutting of Ti6Al4V (seed §4.3)")
     p.add_argument("--out", default="results/cutting")
     p.add_argument("--case", default="2d", help="comma-separated: 2d, 3d")
-    p.add_argument("--h", type=float, default=0.05, help="initial element size [mm]")
-    p.add_argument("--depth", type=float, default=0.1, help="depth of cut [mm]")
-    p.add_argument("--radius", type=float, default=0.05, help="tool tip radius [mm]")
-    p.add_argument("--travel", type=float, default=0.3, help="tool travel [mm]")
-    p.add_argument("--step", type=float, default=0.005, help="tool travel per step [mm]")
-    p.add_argument("--length", type=float, default=1.0, help="workpiece length [mm]")
-    p.add_argument("--height", type=float, default=0.4, help="workpiece height [mm]")
-    p.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (default 3 h)")
+    p.add_argument("--seed", action="store_true",
+                   help="the seed's geometry: 3.7 x 1.8 x 1 mm, d 0.6 mm, R 0.4 mm, 2.2 mm of travel (h 0.1 mm)")
+    p.add_argument("--h", default=None, help="initial element size [mm], or one per case (e.g. 0.1,0.12)")
+    p.add_argument("--depth", type=float, default=None, help="depth of cut [mm]")
+    p.add_argument("--radius", type=float, default=None, help="tool tip radius [mm]")
+    p.add_argument("--travel", type=float, default=None, help="tool travel [mm]")
+    p.add_argument("--step", type=float, default=None, help="tool travel per step [mm] (default h/10)")
+    p.add_argument("--length", type=float, default=None, help="workpiece length [mm]")
+    p.add_argument("--height", type=float, default=None, help="workpiece height [mm]")
+    p.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (default 3 h; --seed: 1)")
     p.add_argument("--friction", type=float, default=0.0, help="Coulomb coefficient at the tool")
     p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
+    p.add_argument("--reuse", action="store_true", help="read back completed runs of the same scenes in --out")
     a = p.parse_args()
     out = Path(a.out)
-    kw = {"h": a.h, "depth": a.depth, "radius": a.radius, "travel": a.travel, "step": a.step,
-          "length": a.length, "height": a.height, "width": a.width, "friction": a.friction}
-    results = [run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, **kw) for c in a.case.split(",")]
+    preset = SEED_GEOMETRY if a.seed else COARSE
+    cases = a.case.split(",")
+    hs = [float(v) for v in (a.h or str(preset["h"])).split(",")]
+    if len(hs) not in (1, len(cases)):
+        p.error(f"--h: give one size or one per case ({len(cases)}), got {a.h}")
+    results = []
+    for c, h in zip(cases, hs * len(cases) if len(hs) == 1 else hs):
+        kw = {k: getattr(a, k) if getattr(a, k) is not None else preset.get(k)
+              for k in ("depth", "radius", "travel", "length", "height", "width")}
+        kw.update(h=h, step=a.step if a.step is not None else 0.1 * h, friction=a.friction)
+        results.append(run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, reuse=a.reuse, **kw))
     if MPI.COMM_WORLD.rank == 0 and not a.no_figures:
         print(write_outputs(results, out))
         for r in results:
