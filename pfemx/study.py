@@ -84,15 +84,23 @@ def _increasing(h: dict[str, np.ndarray], over: str) -> np.ndarray:
 
 
 @quantity_kind
-def history_final(h: dict[str, np.ndarray], column: str) -> float:
-    """Value of ``column`` in the last converged step."""
-    return float(_column(h, column)[-1])
+def history_final(h: dict[str, np.ndarray], column: str, add: float = 0.0) -> float:
+    """Value of ``column`` in the last converged step, plus ``add`` (e.g. a probe's initial
+    coordinate, to turn its displacement into a position such as the Taylor bar's base radius)."""
+    return float(_column(h, column)[-1] + add)
 
 
 @quantity_kind
 def history_max(h: dict[str, np.ndarray], column: str) -> float:
     """Largest value of ``column`` over the run (NaN rows ignored)."""
     return float(np.nanmax(_column(h, column)))
+
+
+@quantity_kind
+def history_max_rise(h: dict[str, np.ndarray], column: str, base: float) -> float:
+    """Largest rise of ``column`` above ``base`` over the run, max(q) − base (e.g. the temperature
+    rise ΔT_max above θ₀ [K], whose relative error is not diluted by θ₀)."""
+    return float(np.nanmax(_column(h, column)) - base)
 
 
 @quantity_kind

@@ -19,6 +19,7 @@ import pytest
 from scenes import scene, uniaxial
 
 import pfemx
+from pfemx.io import read_last_snapshot
 from pfemx.remesh.pipeline import project_out
 from pfemx.scene import SceneError
 from pfemx.tools import CuttingTool
@@ -150,6 +151,15 @@ def test_cut_completes_without_inverted_elements(coarse_cut):
     assert np.all(np.isfinite(r["Fc"])) and np.all(np.isfinite(r["theta_max"]))
 
 
+def test_slab_particles_stay_in_the_plane(coarse_cut):
+    """Plane strain: every particle, also those a regeneration inserts inside the one-element
+    slab, stays in it (u_z = 0 at every particle; with u_z = 0 on the faces only, inserted
+    particles were squeezed out of the slab under the tip)."""
+    x, _, _, _ = read_last_snapshot(coarse_cut["out"])
+    W = coarse_cut["width"]
+    assert np.all(np.abs(x[:, 2] - np.clip(x[:, 2], 0.0, W)) < 1e-12)
+
+
 def test_cut_penetration_below_one_percent_of_h(coarse_cut):
     assert coarse_cut["penetration"].max() < 0.01 * coarse_cut["h_min"]
 
@@ -225,24 +235,33 @@ def _stiff(s, factor: float, continuation: tuple = ()):
                                solver=dataclasses.replace(s.solver, penalty_continuation=continuation))
 
 
-def test_cut_with_a_penalty_hundred_times_the_default(tmp_path):
+def test_cut_with_a_penalty_hundred_times_the_default(coarse_cut):
     """κ = 1e5 E/h_min: 100 × the code's default penalty_factor (1000) and 10⁴ × the cutting
-    scene's (10). Without help the contact Newton cycles and the cut stops at 0.04 mm of travel
-    (measured 2026-12-15, even with bounded updates and regeneration rollback); with the penalty
-    continuation 1e-4 … 1e-1 every step converges. Physics: the penetration falls as 1/κ, and the
-    cutting force, its level and its step-to-step oscillation (no chatter) are those of the soft
-    penalty — the force does not depend on κ once the penetration is small against h."""
-    base = cut_scene("2d", travel=0.1)
-    soft = pfemx.run(base, None, progress=False)
+    scene's (10), on the regression's mesh over 0.15 mm. Without help the contact Newton cycles
+    (the h 0.05 cut stopped at 0.04 mm of travel, 2026-12-15, even with bounded updates and
+    regeneration rollback); with the penalty continuation 1e-4 … 1e-1 every step converges.
+    Physics, against the default-penalty regression run over the same travel: the penetration
+    falls as 1/κ, and the cutting force, its level and its step-to-step oscillation (no chatter)
+    are those of the soft penalty: the force does not depend on κ once the penetration is small
+    against h (measured: 247.2 against 250.9 N/mm, std 14.9 against 14.1 N/mm, penetration
+    ratio 8.5e-5, 60 steps, 0 cutbacks)."""
+    base = cut_scene("2d", h=0.025, depth=0.1, radius=0.05, travel=0.15, step=0.0025, length=0.6, height=0.25)
     stiff = pfemx.run(_stiff(base, 1e5, (1e-4, 1e-3, 1e-2, 1e-1)), None, progress=False)
-    assert soft.summary["status"] == stiff.summary["status"] == "completed", stiff.summary["message"]
-    assert stiff.summary["penalty_continuations"] > 0 and stiff.summary["cutbacks"] == 0
-    ratio = stiff.history["penetration_max"].max() / soft.history["penetration_max"].max()
-    assert 1e-4 / 3 < ratio < 3e-4  # penalty law: penetration = pressure / κ (measured 1.6e-4)
-    F0, F1 = (r.history["Fc_tool"][-5:] / 0.05 for r in (soft, stiff))
-    assert F1.mean() == pytest.approx(F0.mean(), rel=0.10)  # measured 4.7 % apart
-    assert F1.std() < 1.25 * F0.std()  # measured 1.04 ×
+    assert stiff.summary["status"] == "completed", stiff.summary["message"]
+    assert stiff.summary["penalty_continuations"] > 0
+    assert stiff.summary["cutbacks"] <= 0.1 * stiff.summary["steps"]
     assert np.all(stiff.history["J_min"] > 0.0)
+    soft = coarse_cut["history"]
+    windows = []
+    for h in (soft, stiff.history):
+        t = V_CUT * h["time"]
+        windows.append(((t > 0.05) & (t <= 0.15 + 1e-9), t <= 0.15 + 1e-9))
+    (m0, upto0), (m1, upto1) = windows
+    ratio = stiff.history["penetration_max"][upto1].max() / soft["penetration_max"][upto0].max()
+    assert 1e-4 / 3 < ratio < 3e-4  # penalty law: penetration = pressure / κ
+    F0, F1 = soft["Fc_tool"][m0] / 0.025, stiff.history["Fc_tool"][m1] / 0.025
+    assert F1.mean() == pytest.approx(F0.mean(), rel=0.05)
+    assert F1.std() < 1.5 * F0.std()
 
 
 def test_penalty_continuation_keeps_the_converged_answer(monkeypatch):

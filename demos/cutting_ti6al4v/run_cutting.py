@@ -62,6 +62,9 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
     g["upper"] = [length, height, W]
     g["divisions"] = [round(length / h), round(height / h), nz]
     raw["regions"]["rear"] = {"plane": {"axis": "z", "value": W}}
+    if case == "3d":  # the slab's plane-strain condition u_z = 0 at every particle goes
+        del raw["regions"]["slab"]
+        raw["bc"] = [bc for bc in raw["bc"] if bc["region"] != "slab"]
     if case == "3d":
         # a cubic lattice is co-spherical: its Delaunay (the α-shape after the first step) is
         # degenerate and full of slivers. Move the particles by up to 0.15 h in a pseudo-random
