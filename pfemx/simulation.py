@@ -304,7 +304,8 @@ class _Model:
         by f₁, f₂, …, 1, each started from the last. A stiff penalty makes Newton cycle as particles
         enter and leave contact; the soft one finds the contact set, and the stiffer ones then only
         push the particles out of the tool by the small difference of the penetrations.
-        ``soft_first`` goes to the continuation at once (the run does so once a step needed it).
+        ``soft_first`` goes to the continuation at once (the run does so for the ``SOFT_STEPS``
+        steps after one needed it, then tries the direct solve again).
         The iterations of every attempt are counted.
         """
         factors = self.scene.solver.penalty_continuation
@@ -373,6 +374,9 @@ class _Model:
         self.solver.destroy()
         if self.thermal is not None:
             self.thermal.destroy()
+
+
+SOFT_STEPS = 10  # steps solved by penalty continuation from the start after one needed it
 
 
 def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
@@ -528,7 +532,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     plastic_work = 0.0
     remesh_failures = remesh_rollbacks = 0
     continued = 0
-    soft_first = False  # once a step needed the penalty continuation, later steps start with it
+    soft_left = 0  # steps that start with the penalty continuation (after one needed it)
     fallback = None  # the model before the last regeneration, until a step converges on the new one
     if series is not None:
         S0 = model.cell_stress()
@@ -560,8 +564,10 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                 # the previous increment inverts an element of this mesh (a thin element made by
                 # the last regeneration): start from zero instead
                 mech.predict(dt, None)
-            res, soft_first = model.solve(soft_first)
-            continued += soft_first and res.converged
+            soft_first = soft_left > 0
+            res, used = model.solve(soft_first)
+            continued += used and res.converged
+            soft_left = max(soft_left - 1, 0) if soft_first else (SOFT_STEPS if used else 0)
             if not res.converged:
                 mech.w.x.array[:] = backup
                 mech.w.x.scatter_forward()

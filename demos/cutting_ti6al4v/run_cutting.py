@@ -52,7 +52,7 @@ SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "tr
 def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: float = 0.05,
               travel: float = 0.3, step: float = 0.005, length: float = 1.0, height: float = 0.4,
               width: float | None = None, friction: float = 0.0, formulation: str = "u-p",
-              thermal: bool = True):
+              thermal: bool = True, continuation: tuple = ()):
     """The cutting scene: element size ``h``, depth of cut, tip radius, tool travel and travel per
     step [mm]; ``width`` the workpiece width along the edge (2d: one element, h)."""
     raw = tomllib.loads((HERE / "cut2d.toml").read_text())
@@ -85,6 +85,8 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
     if not thermal:  # isothermal: no thermal softening, so the chip cannot segment
         del raw["thermal"]
     raw["solver"]["max_step"] = 0.1 * h  # mm per Newton update
+    if continuation:  # retry a failed step with the tool's penalty scaled by these factors first
+        raw["solver"]["penalty_continuation"] = list(continuation)
     dt = step / V_CUT
     raw["time"].update(end=travel / V_CUT, dt=dt, dt_max=dt)
     raw["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)"
@@ -260,6 +262,8 @@ if __name__ == "__main__":
     p.add_argument("--height", type=float, default=None, help="workpiece height [mm]")
     p.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (default 3 h; --seed: 1)")
     p.add_argument("--friction", type=float, default=0.0, help="Coulomb coefficient at the tool")
+    p.add_argument("--penalty-continuation", default="",
+                   help="factors < 1, e.g. 0.01,0.1: a failed step is retried with the penalty scaled by them first")
     p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
     p.add_argument("--reuse", action="store_true", help="read back completed runs of the same scenes in --out")
     a = p.parse_args()
@@ -273,7 +277,8 @@ if __name__ == "__main__":
     for c, h in zip(cases, hs * len(cases) if len(hs) == 1 else hs):
         kw = {k: getattr(a, k) if getattr(a, k) is not None else preset.get(k)
               for k in ("depth", "radius", "travel", "length", "height", "width")}
-        kw.update(h=h, step=a.step if a.step is not None else 0.1 * h, friction=a.friction)
+        kw.update(h=h, step=a.step if a.step is not None else 0.1 * h, friction=a.friction,
+                  continuation=tuple(float(f) for f in a.penalty_continuation.split(",") if f))
         results.append(run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, reuse=a.reuse, **kw))
     if MPI.COMM_WORLD.rank == 0 and not a.no_figures:
         print(write_outputs(results, out))
