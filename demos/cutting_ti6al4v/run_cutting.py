@@ -95,8 +95,9 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
 
 def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: bool = False, **kw) -> dict:
     """One cut; returns the force histories against travel and the measures of the final state.
-    ``reuse``: a completed run of the same scene already in ``out`` (same title, end time and
-    initial mesh in its summary.json) is read back instead of run again."""
+    ``reuse``: a completed run already in ``out`` with the same case, h, depth, tip radius, end
+    time and initial mesh (summary.json) is read back instead of run again; the solver options
+    are not compared (a run made with ``--penalty-continuation`` says so in the table)."""
     import json
 
     from mpi4py import MPI
@@ -129,7 +130,8 @@ def _measures(case, scene, summary: dict, h: dict, wall: float, out, kw) -> dict
             "penetration": h["penetration_max"], "h_min": summary["h_min"], "steps": summary["steps"],
             "cutbacks": summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
             "cells0": summary["cells"], "particles0": summary["particles"],
-            "radius": tool.radius, "width": W, "out": out}
+            "radius": tool.radius, "width": W, "out": out,
+            "continued": summary.get("penalty_continuations")}
 # -
 
 
@@ -205,7 +207,9 @@ def write_outputs(results: list[dict], out: Path) -> str:
         m = chip_measures(r)
         fc, _ = plateau(r["travel"], r["Fc"], 0.05)
         ff, _ = plateau(r["travel"], r["Ff"], 0.05)
-        lines.append(f"| pfemx {r['case']} | {int(r['cells0'])} → {int(r['cells'][-1])} tets, "
+        label = r["case"] + (f" (penalty continuation in {r['continued']} steps)" if r.get("continued") is not None
+                             else "")
+        lines.append(f"| pfemx {label} | {int(r['cells0'])} → {int(r['cells'][-1])} tets, "
                      f"{int(r['particles0'])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
                      f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc:.1f} | {ff:.1f} | {m['chip_thickness']:.3f} | "
                      f"{m['contact_length']:.3f} | {r['theta_max'].max():.0f} | {r['steps']} / {r['cutbacks']} | "
