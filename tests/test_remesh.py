@@ -211,3 +211,14 @@ def test_plastic_work_refinement_stops_at_its_edge_floor():
     assert counts[0] > 0 and counts[-1] == 0 and cold_added == 0
     unbounded, _ = rounds(0.0, 4)
     assert min(unbounded) > 0 and sum(unbounded) > sum(counts[:4])
+
+
+def test_a_non_manifold_boundary_is_refused_not_crashed_on():
+    """Two tetrahedra touching along one edge: that edge is shared by four boundary faces. HXT
+    segfaults on such a surface (a folded Taylor rim made one, 2026-12-15); tetrahedralize
+    raises a RemeshError the regeneration recovers from instead."""
+    x = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, 0.5, 1], [0.5, -1, 0], [0.5, -0.5, -1]], float)
+    tets = np.array([[0, 1, 2, 3], [0, 1, 4, 5]])
+    tets[volumes(x, tets) < 0] = tets[volumes(x, tets) < 0][:, [0, 2, 1, 3]]
+    with pytest.raises(RemeshError, match="not a closed 2-manifold: 1 edges"):
+        tetrahedralize(x, boundary_faces(tets))
