@@ -16,7 +16,7 @@ plastic work), one :func:`pfemx.remesh.remesh` call is timed in total and per st
                  of the moved particles and re-tessellation
     quality      radius-ratio control: drop interior particles of slivers, repair or peel
                  boundary slivers, re-tessellate (a few rounds)
-    transfer     cell history from the old element containing each new centroid (closest_cells)
+    transfer     cell history by the scene's rule (transfer_cells; default "sampled")
     report       volumes and qualities for the RemeshReport
 
 The steps are timed inside the one call (the pipeline's helper functions are wrapped while it
@@ -66,7 +66,7 @@ STEPS = ("topology", "refine", "remove", "interpolate", "delaunay", "smooth", "q
 #: the pipeline's helpers that are timed; the first call of a marker opens a step
 WRAPPED = ("boundary_particles", "boundary_faces", "edge_lengths", "insertion_points", "local_size", "too_close",
            "interpolate_nodal", "tetrahedralize", "laplacian_smoothing", "radius_ratio", "sliver_repair_points",
-           "peel_boundary_slivers", "closest_cells", "volumes")
+           "peel_boundary_slivers", "closest_cells", "transfer_cells", "volumes")
 REGIONS = {"x0": (0, 0.0), "x1": (0, 1.0), "y0": (1, 0.0), "z0": (2, 0.0)}
 WORK_THRESHOLD, EP_HOT = 1.0, 0.6
 
@@ -158,8 +158,13 @@ def step_times(log: list, t_start: float, t_end: float) -> dict:
                 return t0 if edge == "start" else t1
         return None
 
-    tc = first("closest_cells")
-    after_tc = next((t0 for _, t0, _ in ev if tc is not None and t0 > tc), None)
+    # transfer: the pipeline's transfer_cells call (any rule); older pipelines called closest_cells
+    tc = first("transfer_cells")
+    if tc is not None:
+        after_tc = first("transfer_cells", "end")
+    else:
+        tc = first("closest_cells")
+        after_tc = next((t0 for _, t0, _ in ev if tc is not None and t0 > tc), None)
     marks = [t_start, first("boundary_faces", "end"), first("local_size"), first("too_close", "end"),
              first("tetrahedralize"), first("tetrahedralize", "end"), first("radius_ratio"), tc, after_tc, t_end]
     b = [t_start]  # a step whose marker is missing (pipeline changed) gets zero time
