@@ -91,22 +91,16 @@ def history_final(h: dict[str, np.ndarray], column: str, add: float = 0.0) -> fl
 
 
 @quantity_kind
-def history_max(h: dict[str, np.ndarray], column: str) -> float:
-    """Largest value of ``column`` over the run (NaN rows ignored)."""
-    return float(np.nanmax(_column(h, column)))
+def history_max(h: dict[str, np.ndarray], column: str, add: float = 0.0) -> float:
+    """Largest value of ``column`` over the run (NaN rows ignored), plus ``add`` (e.g. −θ₀ for
+    the temperature rise ΔT_max [K], whose relative error is not diluted by θ₀)."""
+    return float(np.nanmax(_column(h, column)) + add)
 
 
 @quantity_kind
-def history_max_rise(h: dict[str, np.ndarray], column: str, base: float) -> float:
-    """Largest rise of ``column`` above ``base`` over the run, max(q) − base (e.g. the temperature
-    rise ΔT_max above θ₀ [K], whose relative error is not diluted by θ₀)."""
-    return float(np.nanmax(_column(h, column)) - base)
-
-
-@quantity_kind
-def history_min(h: dict[str, np.ndarray], column: str) -> float:
-    """Smallest value of ``column`` over the run (NaN rows ignored)."""
-    return float(np.nanmin(_column(h, column)))
+def history_min(h: dict[str, np.ndarray], column: str, add: float = 0.0) -> float:
+    """Smallest value of ``column`` over the run (NaN rows ignored), plus ``add``."""
+    return float(np.nanmin(_column(h, column)) + add)
 
 
 @quantity_kind

@@ -141,7 +141,7 @@ def test_quantity_kinds_on_a_synthetic_history():
     q = lambda kind, **p: KINDS[kind](h, **p)
     assert q("history_final", column="sq") == 1.0 and q("history_final", column="sq", add=3.2) == 4.2
     assert q("history_max", column="dip") == 1.0 and q("history_min", column="dip") == pytest.approx(-1.0)
-    assert q("history_max_rise", column="lin", base=1.0) == pytest.approx(3.0)  # max(3t + 1) − 1
+    assert q("history_max", column="lin", add=-1.0) == pytest.approx(3.0)  # max(3t + 1) − 1
     assert q("history_at", column="sq", t=0.55) == pytest.approx((0.25 + 0.36) / 2)  # linear between rows
     assert q("history_at", column="sq", t=0.45) == pytest.approx(0.2025)
     # the trapezoidal mean is exact for a linear column: mean of 3t + 1 on [0.15, 0.8] is 3 * 0.475 + 1
