@@ -423,15 +423,23 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
             except RemeshError as err:
                 # the boundary surface could not be recovered (it folds, or a particle crossed it):
                 # let the α-shape find the new boundary (seed §2.1); then a plain α reconnection;
-                # if even that fails, the caller keeps the old mesh
+                # if even that fails, the caller keeps the old mesh (summary: remesh_fallbacks,
+                # remesh_failures)
                 error = str(err)
                 alpha = dataclasses.replace(criteria, alpha=criteria.alpha or FALLBACK_ALPHA, refine_boundary=False)
                 plain = dataclasses.replace(alpha, h_max=None, refine_field=None, remove_fraction=0.0,
                                             smooth_field=None)
-                for fallback in (alpha, plain):
+                # a scene that keeps its boundary first tries the Delaunay clipped to the old domain:
+                # an α-shape opens holes where insertion has graded the spacing
+                clipped = () if criteria.alpha is not None else \
+                    (dataclasses.replace(criteria, clip=True, refine_boundary=False),)
+                for fallback in (*clipped, alpha, plain):
                     try:
                         new, report = remesh(cloud, fallback)
-                        log.warning(f"pfemx: regeneration failed ({err}); boundary re-detected by the α-shape")
+                        kind = "clipped" if fallback.alpha is None else "alpha"
+                        report = dataclasses.replace(report, fallback=kind)
+                        how = {"clipped": "clipped to the old domain", "alpha": "re-detected by the α-shape"}[kind]
+                        log.warning(f"pfemx: regeneration failed ({err}); boundary {how}")
                         error = None
                         break
                     except RemeshError as err2:
@@ -530,7 +538,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     status, message = "completed", ""
     step, dt_prev, total_newton = 0, None, 0
     plastic_work = 0.0
-    remesh_failures = remesh_rollbacks = 0
+    remesh_failures = remesh_rollbacks = remesh_fallbacks = 0
     continued = 0
     soft_left = 0  # steps that start with the penalty continuation (after one needed it)
     fallback = None  # the model before the last regeneration, until a step converges on the new one
@@ -642,6 +650,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
                         remesh_failures += 1
                     else:
                         row["inserted"], row["removed"] = rep.inserted, rep.removed
+                        remesh_fallbacks += rep.fallback is not None
                 row["particles"], row["cells"] = model.n_particles, model.n_cells
             for p in phases:
                 row[f"t_{p}"] = timers[p] - before[p]
@@ -679,6 +688,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "initial_volume": initial_volume, "dofs": initial["dofs"], "ranks": comm.size,
         "final_cells": model.n_cells, "final_particles": model.n_particles,
         "remesh_failures": remesh_failures if scene.remesh is not None else None,
+        "remesh_fallbacks": remesh_fallbacks if scene.remesh is not None else None,
         "remesh_rollbacks": remesh_rollbacks if scene.remesh is not None else None,
         "penalty_continuations": continued if scene.solver.penalty_continuation else None,
         "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},

@@ -67,3 +67,61 @@ def test_alpha_tessellation_keeps_a_stray_particle():
     assert used.all()  # rescued by its best incident tetrahedron, not lost
     assert np.sum(np.any(tets == len(x) - 1, axis=1)) >= 1
     assert volumes(x, tets).min() > 0
+
+
+def _graded_cube(rng, n=6, extra=300):
+    """Jittered n-grid cube [0, 1]³ tessellated, plus ``extra`` particles crowded into the corner
+    box [0.55, 0.8]³: the spacing drops by ~4× there, as after plastic-work insertion."""
+    cloud = _bar(rng, n=n, height=1)
+    fine = rng.uniform(0.55, 0.8, (extra, 3))
+    return cloud, np.vstack([cloud.x, fine])
+
+
+def test_alpha_shape_opens_holes_in_a_graded_cloud_and_clipping_does_not():
+    from pfemx.remesh.alpha_shape import clipped_tessellation, neighbour_spacing
+    from pfemx.remesh.delaunay import _non_manifold_edges
+
+    cloud, y = _graded_cube(np.random.default_rng(0))
+    holes = alpha_tessellation(y, 1.6, neighbour_spacing(y))
+    # the contrast: at the edge of the crowded box the grading tets fail R_e < α h_e
+    assert len(_non_manifold_edges(boundary_faces(holes))) > 0
+    assert volumes(y, holes).sum() < 1.0 - 1e-3
+    tets = clipped_tessellation(y, cloud.x, cloud.cells)
+    assert volumes(y, tets).min() > 0
+    assert volumes(y, tets).sum() == pytest.approx(1.0, rel=1e-12)  # a convex old domain is kept whole
+    assert len(_non_manifold_edges(boundary_faces(tets))) == 0
+    used = np.zeros(len(y), dtype=bool)
+    used[tets.ravel()] = True
+    assert used.all()
+
+
+def _two_cubes_on_an_edge():
+    """Two tessellated unit cubes touching along the edge x = y = 1: a boundary surface where
+    two sheets meet (each of that edge's segments is in four boundary faces)."""
+    a = _bar(np.random.default_rng(3), n=4, height=1)
+    x = np.vstack([a.x, a.x + [1.0, 1.0, 0.0]])
+    x, inv = np.unique(np.round(x, 12), axis=0, return_inverse=True)
+    cells = inv.ravel()[np.vstack([a.cells, a.cells + len(a.x)])]
+    return Cloud(x, cells)
+
+
+def test_clipped_regeneration_closes_two_sheets_touching_along_an_edge():
+    from dataclasses import replace
+
+    from pfemx.remesh import RemeshError
+    from pfemx.remesh.delaunay import _non_manifold_edges
+
+    cloud = _two_cubes_on_an_edge()
+    assert len(_non_manifold_edges(boundary_faces(cloud.cells))) == 4  # the 4 segments of the edge
+    crit = RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None)
+    with pytest.raises(RemeshError, match="2-manifold"):  # HXT cannot recover such a surface
+        remesh(cloud, crit)
+    new, rep = remesh(cloud, replace(crit, clip=True))
+    assert len(_non_manifold_edges(boundary_faces(new.cells))) == 0
+    v = volumes(new.x, new.cells)
+    assert v.min() > 0
+    # the Delaunay tets added around the edge fill a wedge of the gap only: one grid cell wide
+    assert 2.0 < v.sum() < 2.0 + 0.25**2
+    # sliver control may drop interior particles of wedge slivers: the books still balance
+    assert rep.particles_after == rep.particles_before + rep.inserted - rep.removed
+    assert np.isin(new.ids, cloud.ids).all()

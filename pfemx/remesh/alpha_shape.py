@@ -21,10 +21,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .delaunay import RemeshError, _gmsh_tetrahedralize
+from .delaunay import RemeshError, _gmsh_tetrahedralize, _non_manifold_edges
 from .quality import FACES, boundary_faces, unique_rows, volumes
 
-__all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "components", "nearest_spacing",
+__all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "clipped_tessellation", "components", "nearest_spacing",
            "neighbour_spacing"]
 
 
@@ -106,6 +106,47 @@ def alpha_shape(x: np.ndarray, alpha: float, h: float | np.ndarray | None = None
     return AlphaShape(tets, boundary_faces(tets), free)
 
 
+def _delaunay(x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positively oriented, non-flat tets of the unconstrained Delaunay of ``x`` and their R_e / h_e."""
+    tets, steiner = _gmsh_tetrahedralize(x, np.empty((0, 3), dtype=np.int64))
+    if len(steiner):  # an unconstrained Delaunay never needs them: the point set is broken
+        raise RemeshError(f"unconstrained Delaunay added {len(steiner)} Steiner points")
+    v = volumes(x, tets)
+    swap = v < 0
+    tets[swap] = tets[swap][:, [0, 2, 1, 3]]
+    h_e = np.asarray(h, dtype=float)[tets].mean(axis=1)
+    proper = np.abs(v) > 1e-10 * h_e**3
+    tets, h_e = tets[proper], h_e[proper]
+    return tets, circumradius(x, tets) / h_e
+
+
+def _take_free_particles(n: int, tets: np.ndarray, ratio: np.ndarray, keep: np.ndarray, rounds: int) -> np.ndarray:
+    """``keep`` with, round by round, each particle in no kept tet given back its incident
+    Delaunay tet of smallest R_e / h_e — the one the criterion was closest to keeping."""
+    keep = keep.copy()
+    for _ in range(rounds):
+        used = np.zeros(n, dtype=bool)
+        used[tets[keep].ravel()] = True
+        if used.all():
+            break
+        cand = np.flatnonzero(~keep & (~used[tets]).any(axis=1))
+        owner = tets[cand]
+        best = np.full(n, -1, dtype=np.int64)
+        best_ratio = np.full(n, np.inf)
+        for j in range(4):  # four vectorized passes over the candidates
+            p = owner[:, j]
+            better = (~used[p]) & (ratio[cand] < best_ratio[p])
+            order = np.argsort(-ratio[cand][better])  # smaller ratios written last win
+            best[p[better][order]] = cand[better][order]
+            best_ratio[p[better][order]] = ratio[cand][better][order]
+        keep[best[best >= 0]] = True
+    used = np.zeros(n, dtype=bool)
+    used[tets[keep].ravel()] = True
+    if not used.all():
+        raise RemeshError(f"{int((~used).sum())} particles are in no tetrahedron of the domain")
+    return keep
+
+
 def alpha_tessellation(x: np.ndarray, alpha: float, h: np.ndarray, rounds: int = 4) -> np.ndarray:
     """Tetrahedra of the α-shape of ``x`` with every particle kept in the domain (PFEM remeshing
     where the boundary may change: separation, folding, contact).
@@ -118,38 +159,46 @@ def alpha_tessellation(x: np.ndarray, alpha: float, h: np.ndarray, rounds: int =
         x: particle positions (n, 3) [mm]; h: (n,) local particle spacing [mm].
     """
     x = np.ascontiguousarray(x, dtype=float)
-    tets, steiner = _gmsh_tetrahedralize(x, np.empty((0, 3), dtype=np.int64))
-    if len(steiner):
-        raise RemeshError(f"unconstrained Delaunay added {len(steiner)} Steiner points")
-    v = volumes(x, tets)
-    swap = v < 0
-    tets[swap] = tets[swap][:, [0, 2, 1, 3]]
-    h_e = np.asarray(h, dtype=float)[tets].mean(axis=1)
-    proper = np.abs(v) > 1e-10 * h_e**3
-    tets, h_e = tets[proper], h_e[proper]
-    ratio = circumradius(x, tets) / h_e
-    keep = ratio < alpha
+    tets, ratio = _delaunay(x, h)
+    return tets[_take_free_particles(len(x), tets, ratio, ratio < alpha, rounds)]
+
+
+def _edge_keys(tets: np.ndarray, n: int) -> np.ndarray:
+    """(c, 6) integer key a·n + b (a < b) of each tet's six edges."""
+    e = np.sort(tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]], axis=2)
+    return e[..., 0] * n + e[..., 1]
+
+
+def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray, rounds: int = 4) -> np.ndarray:
+    """Unconstrained Delaunay tetrahedra of ``x`` whose centroid lies in the old mesh
+    (``old_x``, ``old_cells``): the domain stays the old one wherever the Delaunay can follow it.
+
+    The regeneration's fallback when the boundary surface cannot be recovered (a rim folded
+    onto a wall leaves slivers between two sheets of the surface): unlike the α-shape it opens
+    no hole where the spacing changes fast (a refined zone next to a coarse one, where R_e / h_e
+    of the grading tets exceeds any α), and unlike the constrained tessellation it may move the
+    surface, by at most the old surface's departure from Delaunay. The result is made a closed
+    2-manifold: the Delaunay tets around an edge of more than two boundary faces (two sheets
+    touching) are added, so the next constrained regeneration can recover it.
+    """
+    from .transfer import barycentric, locate
+
+    x = np.ascontiguousarray(x, dtype=float)
+    tets, ratio = _delaunay(x, neighbour_spacing(x))
+    centroid = x[tets].mean(axis=1)
+    cell, _ = locate(old_x, old_cells, centroid)
+    keep = barycentric(old_x, old_cells, cell, centroid).min(axis=1) > -1e-9
+    keep = _take_free_particles(len(x), tets, ratio, keep, rounds)
+    keys = _edge_keys(tets, len(x))
     for _ in range(rounds):
-        used = np.zeros(len(x), dtype=bool)
-        used[tets[keep].ravel()] = True
-        if used.all():
-            break
-        # for each free particle, its incident tet with the smallest ratio
-        cand = np.flatnonzero(~used[tets].all(axis=1) & ~keep & (~used[tets]).any(axis=1))
-        owner = tets[cand]
-        best = np.full(len(x), -1, dtype=np.int64)
-        best_ratio = np.full(len(x), np.inf)
-        for j in range(4):  # four vectorized passes over the candidates
-            p = owner[:, j]
-            better = (~used[p]) & (ratio[cand] < best_ratio[p])
-            order = np.argsort(-ratio[cand][better])  # smaller ratios written last win
-            best[p[better][order]] = cand[better][order]
-            best_ratio[p[better][order]] = ratio[cand][better][order]
-        keep[best[best >= 0]] = True
-    used = np.zeros(len(x), dtype=bool)
-    used[tets[keep].ravel()] = True
-    if not used.all():
-        raise RemeshError(f"{int((~used).sum())} particles are in no tetrahedron of the α-shape")
+        bad = _non_manifold_edges(boundary_faces(tets[keep]))
+        if len(bad) == 0:
+            return tets[keep]
+        keep |= np.isin(keys, bad[:, 0] * len(x) + bad[:, 1]).any(axis=1)
+    bad = _non_manifold_edges(boundary_faces(tets[keep]))
+    if len(bad):
+        raise RemeshError(f"clipped Delaunay: {len(bad)} boundary edges are not shared by exactly two faces "
+                          f"(one at {np.array2string(x[bad[0]].mean(axis=0), precision=4)} mm)")
     return tets[keep]
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .alpha_shape import alpha_tessellation, neighbour_spacing
+from .alpha_shape import alpha_tessellation, clipped_tessellation, neighbour_spacing
 from .boundary import long_edges, refine_surface
 from .cloud import Cloud
 from .delaunay import RemeshError, tetrahedralize
@@ -51,6 +51,10 @@ class RemeshCriteria:
     spacing) instead of the constrained one, so the boundary follows separation, folding and
     contact (seed §2.1); h is the mean distance to the six nearest particles; None keeps the
     boundary surface.
+    ``clip`` (with ``alpha`` None): tessellate by the unconstrained Delaunay clipped to the old
+    mesh's domain (:func:`~pfemx.remesh.alpha_shape.clipped_tessellation`) — the fallback when
+    the boundary surface cannot be recovered; the surface moves by at most its departure from
+    Delaunay, and no hole opens where the spacing is graded (as an α-shape's would).
     ``obstacles``: rigid bodies the workpiece must stay out of (tools at the regeneration's time),
     each with ``closest_point(x)`` giving ``gap`` [mm] and outward ``normal``. A new particle
     that falls inside one is moved onto its surface (see :func:`project_out`).
@@ -73,6 +77,7 @@ class RemeshCriteria:
     symmetry_planes: tuple = ()
     reconnect: bool = True
     alpha: float | None = None
+    clip: bool = False
     obstacles: tuple = ()
     transfer: str = "sampled"
 
@@ -93,6 +98,7 @@ class RemeshReport:
     min_quality: float
     slivers: int
     peeled: int = 0  # boundary slivers removed from the surface (the volume drops by theirs)
+    fallback: str | None = None  # set by the caller when this is a fallback: "clipped" or "alpha"
 
 
 def project_out(points: np.ndarray, obstacles) -> tuple[np.ndarray, int]:
@@ -188,6 +194,8 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
             # the boundary may change; the spacing comes from the particles, not the old
             # elements (which stretch across a separation)
             return alpha_tessellation(y, criteria.alpha, neighbour_spacing(y))
+        if criteria.clip:
+            return clipped_tessellation(y, x, cells)
         cells_, orphan = tetrahedralize(y, new_faces, orphans="return")
         if np.any(orphan):
             if np.any(fixed[orphan]):
