@@ -44,9 +44,6 @@ log = logging.getLogger("pfemx")
 
 PHASES = ("assembly", "solve", "constitutive", "output")
 
-#: α of the α-shape a regeneration falls back to when the boundary surface cannot be recovered
-FALLBACK_ALPHA = 1.6
-
 
 @dataclass
 class Result:
@@ -421,25 +418,24 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
             try:
                 new, report = remesh(cloud, criteria)
             except RemeshError as err:
-                # the boundary surface could not be recovered (it folds, or a particle crossed it):
-                # let the α-shape find the new boundary (seed §2.1); then a plain α reconnection;
-                # if even that fails, the caller keeps the old mesh (summary: remesh_fallbacks,
-                # remesh_failures)
+                # the boundary surface could not be recovered (it folds, or a particle crossed it).
+                # A scene that keeps its boundary retries with the Delaunay clipped to the old
+                # domain (an α-shape would open holes where insertion graded the spacing, and
+                # the holes later pinch the surface); a scene with α, which is already
+                # unconstrained, retries without boundary refinement. Then the same without
+                # insertion, removal or smoothing; if even that fails, the caller keeps the old
+                # mesh (summary: remesh_fallbacks, remesh_failures)
                 error = str(err)
-                alpha = dataclasses.replace(criteria, alpha=criteria.alpha or FALLBACK_ALPHA, refine_boundary=False)
-                plain = dataclasses.replace(alpha, h_max=None, refine_field=None, remove_fraction=0.0,
+                first = dataclasses.replace(criteria, clip=criteria.alpha is None, refine_boundary=False)
+                plain = dataclasses.replace(first, h_max=None, refine_field=None, remove_fraction=0.0,
                                             smooth_field=None)
-                # a scene that keeps its boundary first tries the Delaunay clipped to the old domain:
-                # an α-shape opens holes where insertion has graded the spacing
-                clipped = () if criteria.alpha is not None else \
-                    (dataclasses.replace(criteria, clip=True, refine_boundary=False),)
-                for fallback in (*clipped, alpha, plain):
+                for fallback in (first, plain):
                     try:
                         new, report = remesh(cloud, fallback)
-                        kind = "clipped" if fallback.alpha is None else "alpha"
+                        kind = "clipped" if fallback.clip else "alpha"
                         report = dataclasses.replace(report, fallback=kind)
-                        how = {"clipped": "clipped to the old domain", "alpha": "re-detected by the α-shape"}[kind]
-                        log.warning(f"pfemx: regeneration failed ({err}); boundary {how}")
+                        how = {"clipped": "boundary clipped to the old domain", "alpha": "α-shape without refinement"}[kind]
+                        log.warning(f"pfemx: regeneration failed ({err}); {how}")
                         error = None
                         break
                     except RemeshError as err2:

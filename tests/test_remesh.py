@@ -1,5 +1,7 @@
 """PFEM regeneration steps on synthetic clouds (no mesh library but gmsh's Delaunay)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -222,3 +224,24 @@ def test_a_non_manifold_boundary_is_refused_not_crashed_on():
     tets[volumes(x, tets) < 0] = tets[volumes(x, tets) < 0][:, [0, 2, 1, 3]]
     with pytest.raises(RemeshError, match="not a closed 2-manifold: 1 edges"):
         tetrahedralize(x, boundary_faces(tets))
+
+
+def test_two_sheets_touching_at_a_vertex_are_refused_not_crashed_on():
+    """Two tetrahedra sharing only a vertex: every edge is in two faces, but the faces around
+    that vertex form two fans. HXT segfaults on such a surface too: the input saved from the
+    Taylor run with plastic-work insertion that crashed (2026-12-15, 870 particles, five pinched
+    vertices) is refused with a RemeshError."""
+    from pfemx.remesh.quality import surface_pinches
+
+    x = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
+    tets = np.array([[0, 1, 2, 3], [0, 4, 5, 6]])
+    tets[volumes(x, tets) < 0] = tets[volumes(x, tets) < 0][:, [0, 2, 1, 3]]
+    faces = boundary_faces(tets)
+    np.testing.assert_array_equal(surface_pinches(faces), [0])
+    assert len(surface_pinches(boundary_faces(tets[:1]))) == 0  # one tet: a manifold surface
+    with pytest.raises(RemeshError, match="two sheets touch"):
+        tetrahedralize(x, faces)
+    crash = np.load(Path(__file__).parent / "data" / "hxt_pinched_surface.npz")
+    assert len(surface_pinches(crash["faces"])) == 5
+    with pytest.raises(RemeshError, match="at 5 vertices two sheets touch"):
+        tetrahedralize(crash["x"], crash["faces"])

@@ -125,3 +125,24 @@ def test_clipped_regeneration_closes_two_sheets_touching_along_an_edge():
     # sliver control may drop interior particles of wedge slivers: the books still balance
     assert rep.particles_after == rep.particles_before + rep.inserted - rep.removed
     assert np.isin(new.ids, cloud.ids).all()
+
+
+def test_clipping_fills_a_small_enclosed_cavity():
+    """An old mesh with a bubble of a few tets inside (what an α-shape opens in a graded zone)
+    comes back whole: a solid does not grow voids, and a bubble that later touches the surface
+    pinches it."""
+    from pfemx.remesh.alpha_shape import clipped_tessellation
+    from pfemx.remesh.transfer import face_neighbours
+
+    cloud = _bar(np.random.default_rng(4), n=5, height=1)
+    c = cloud.x[cloud.cells].mean(axis=1)
+    centre = int(np.argmin(np.linalg.norm(c - 0.5, axis=1)))
+    bubble = np.r_[centre, face_neighbours(cloud.cells)[centre]]  # a tet and its four neighbours
+    assert np.all(bubble >= 0)
+    holed = np.delete(cloud.cells, bubble, axis=0)
+    assert volumes(cloud.x, holed).sum() < 1.0 - 1e-4
+    tets = clipped_tessellation(cloud.x, cloud.x, holed)
+    assert volumes(cloud.x, tets).sum() == pytest.approx(1.0, rel=1e-12)
+    # a larger void is a feature of the body, not a bubble: kept
+    kept = clipped_tessellation(cloud.x, cloud.x, holed, cavity_cells=2)
+    assert volumes(cloud.x, kept).sum() < 1.0 - 1e-4

@@ -60,7 +60,14 @@ def gather_cloud(m: mesh.Mesh, ids: np.ndarray, nodal: dict[str, np.ndarray],
     x = np.concatenate([p[1] for p in parts])[order]
     nod = {k: np.concatenate([p[2][k] for p in parts])[order] for k in nodal}
     cells_global = np.searchsorted(pid, np.concatenate([p[3] for p in parts]))
-    cd = {k: np.concatenate([p[4][k] for p in parts]) for k in cell_data}
+    # cells in a canonical order (by their sorted particle ids), whatever the partition: the
+    # regeneration's sums over cells (local sizes, nodal means) then round the same way on any
+    # number of ranks, so its discrete decisions (which particle of a close pair goes) do not
+    # depend on it
+    key = np.sort(cells_global, axis=1)
+    corder = np.lexsort(key.T[::-1])
+    cells_global = cells_global[corder]
+    cd = {k: np.concatenate([p[4][k] for p in parts])[corder] for k in cell_data}
     fixed = np.isin(pid, fixed_ids) if fixed_ids is not None else None
     return Cloud(x, cells_global, nod, cd, pid, fixed)
 

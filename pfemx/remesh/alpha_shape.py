@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .delaunay import RemeshError, _gmsh_tetrahedralize, _non_manifold_edges
-from .quality import FACES, boundary_faces, unique_rows, volumes
+from .quality import FACES, boundary_faces, surface_pinches, unique_rows, volumes
 
 __all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "clipped_tessellation", "components", "nearest_spacing",
            "neighbour_spacing"]
@@ -169,7 +169,8 @@ def _edge_keys(tets: np.ndarray, n: int) -> np.ndarray:
     return e[..., 0] * n + e[..., 1]
 
 
-def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray, rounds: int = 4) -> np.ndarray:
+def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray, rounds: int = 4,
+                         cavity_cells: int = 50) -> np.ndarray:
     """Unconstrained Delaunay tetrahedra of ``x`` whose centroid lies in the old mesh
     (``old_x``, ``old_cells``): the domain stays the old one wherever the Delaunay can follow it.
 
@@ -178,8 +179,10 @@ def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray
     no hole where the spacing changes fast (a refined zone next to a coarse one, where R_e / h_e
     of the grading tets exceeds any α), and unlike the constrained tessellation it may move the
     surface, by at most the old surface's departure from Delaunay. The result is made a closed
-    2-manifold: the Delaunay tets around an edge of more than two boundary faces (two sheets
-    touching) are added, so the next constrained regeneration can recover it.
+    2-manifold, so the next constrained regeneration can recover it (HXT segfaults otherwise):
+    - an enclosed cavity of at most ``cavity_cells`` Delaunay tets (a bubble an earlier α-shape
+      opened: a solid does not grow voids by itself) is filled;
+    - where two sheets touch along an edge or at a vertex, the Delaunay tets around it are added.
     """
     from .transfer import barycentric, locate
 
@@ -189,17 +192,51 @@ def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray
     cell, _ = locate(old_x, old_cells, centroid)
     keep = barycentric(old_x, old_cells, cell, centroid).min(axis=1) > -1e-9
     keep = _take_free_particles(len(x), tets, ratio, keep, rounds)
+    # cavities: face-connected groups of dropped tets that never reach the convex hull
+    gap = np.flatnonzero(~keep)
+    if len(gap):
+        label = _face_components(tets[gap])
+        gap_faces = np.sort(tets[gap][:, FACES].reshape(-1, 3), axis=1)
+        hull_faces = np.sort(boundary_faces(tets), axis=1)
+        _, inv = unique_rows(np.vstack([gap_faces, hull_faces]), return_inverse=True)
+        inv = inv.ravel()
+        hull = np.isin(inv[:len(gap_faces)], inv[len(gap_faces):]).reshape(-1, 4).any(axis=1)
+        open_ = np.zeros(label.max() + 1, dtype=bool)
+        open_[label[hull]] = True
+        size = np.bincount(label)
+        keep[gap[~open_[label] & (size[label] <= cavity_cells)]] = True
     keys = _edge_keys(tets, len(x))
     for _ in range(rounds):
-        bad = _non_manifold_edges(boundary_faces(tets[keep]))
-        if len(bad) == 0:
+        faces = boundary_faces(tets[keep])
+        bad = _non_manifold_edges(faces)
+        pinch = surface_pinches(faces) if len(bad) == 0 else np.empty(0, np.int64)
+        if len(bad) == 0 and len(pinch) == 0:
             return tets[keep]
         keep |= np.isin(keys, bad[:, 0] * len(x) + bad[:, 1]).any(axis=1)
-    bad = _non_manifold_edges(boundary_faces(tets[keep]))
+        keep |= np.isin(tets, pinch).any(axis=1)
+    faces = boundary_faces(tets[keep])
+    bad = _non_manifold_edges(faces)
     if len(bad):
         raise RemeshError(f"clipped Delaunay: {len(bad)} boundary edges are not shared by exactly two faces "
                           f"(one at {np.array2string(x[bad[0]].mean(axis=0), precision=4)} mm)")
+    pinch = surface_pinches(faces)
+    if len(pinch):
+        raise RemeshError(f"clipped Delaunay: two sheets of the surface touch at {len(pinch)} vertices "
+                          f"(one at {np.array2string(x[pinch[0]], precision=4)} mm)")
     return tets[keep]
+
+
+def _face_components(tets: np.ndarray) -> np.ndarray:
+    """(c,) label of each tet's face-connected group."""
+    f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
+    _, inv = unique_rows(f, return_inverse=True)
+    inv = inv.ravel()
+    tet_of = np.repeat(np.arange(len(tets)), 4)
+    order = np.argsort(inv, kind="stable")
+    fi, ti = inv[order], tet_of[order]
+    pair = np.flatnonzero(fi[1:] == fi[:-1])  # a face shared by two tets links them
+    g = coo_matrix((np.ones(len(pair)), (ti[pair], ti[pair + 1])), shape=(len(tets), len(tets)))
+    return connected_components(g, directed=False)[1]
 
 
 def components(n: int, tets: np.ndarray) -> np.ndarray:
@@ -211,14 +248,5 @@ def components(n: int, tets: np.ndarray) -> np.ndarray:
     label = np.full(n, -1, dtype=np.int64)
     if len(tets) == 0:
         return label
-    f = np.sort(tets[:, FACES].reshape(-1, 3), axis=1)
-    _, inv = unique_rows(f, return_inverse=True)
-    inv = inv.ravel()
-    tet_of = np.repeat(np.arange(len(tets)), 4)
-    order = np.argsort(inv, kind="stable")
-    fi, ti = inv[order], tet_of[order]
-    pair = np.flatnonzero(fi[1:] == fi[:-1])  # a face shared by two tets links them
-    g = coo_matrix((np.ones(len(pair)), (ti[pair], ti[pair + 1])), shape=(len(tets), len(tets)))
-    _, body = connected_components(g, directed=False)
-    label[tets.ravel()] = np.repeat(body, 4)
+    label[tets.ravel()] = np.repeat(_face_components(tets), 4)
     return label

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .quality import FACES, unique_rows, volumes
+from .quality import FACES, surface_pinches, unique_rows, volumes
 
 __all__ = ["RemeshError", "tetrahedralize"]
 
@@ -67,6 +67,12 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
             mid = x[bad[0]].mean(axis=0)
             raise RemeshError(f"the boundary surface is not a closed 2-manifold: {len(bad)} edges are not "
                               f"shared by exactly two faces (one at [{mid[0]:.4g} {mid[1]:.4g} {mid[2]:.4g}] mm)")
+        # nor on two sheets touching at a vertex (a folded rim, a closing cavity): segfault too
+        pinch = surface_pinches(faces)
+        if len(pinch):
+            p = x[pinch[0]]
+            raise RemeshError(f"the boundary surface is not a closed 2-manifold: at {len(pinch)} vertices two "
+                              f"sheets touch (one at [{p[0]:.4g} {p[1]:.4g} {p[2]:.4g}] mm)")
 
     started = not gmsh.isInitialized()
     if started:

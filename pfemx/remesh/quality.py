@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 __all__ = ["boundary_faces", "edges", "min_dihedral_deg", "peel_boundary_slivers", "radius_ratio",
-           "unique_rows", "volumes"]
+           "surface_pinches", "unique_rows", "volumes"]
 
 #: the faces of a positively oriented tet (a, b, c, d), each ordered with an outward normal
 FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
@@ -121,11 +123,48 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
             on_bad = np.zeros(len(x), dtype=bool)
             on_bad[bad_edges.ravel()] = True
             cand &= ~(on_bad[cells].sum(axis=1) >= 2)
-        if not np.any(cand) or len(_non_manifold_edges(cells[~cand])):
+        # nor may two sheets come to touch at a vertex
+        for _ in range(4):
+            pinch = surface_pinches(boundary_faces(cells[~cand])) if np.any(cand) else np.empty(0, np.int64)
+            if len(pinch) == 0:
+                break
+            on_pinch = np.zeros(len(x), dtype=bool)
+            on_pinch[pinch] = True
+            cand &= ~on_pinch[cells].any(axis=1)
+        if not np.any(cand) or len(_non_manifold_edges(cells[~cand])) or \
+                len(surface_pinches(boundary_faces(cells[~cand]))):
             break
         cells = cells[~cand]
         removed += int(cand.sum())
     return cells, removed
+
+
+def surface_pinches(faces: np.ndarray) -> np.ndarray:
+    """Vertices of a triangle set whose incident triangles form more than one fan (two sheets
+    of a surface touching at a point), for a set whose edges are manifold (two faces each).
+
+    The corners (face, vertex) are linked across every shared edge; a vertex is manifold when
+    its corners form one component.
+    """
+    m = len(faces)
+    if m == 0:
+        return np.empty(0, dtype=np.int64)
+    k = np.arange(3)
+    a, b = faces[:, k], faces[:, (k + 1) % 3]  # (m, 3) edge k runs from corner k to corner k+1
+    ca, cb = 3 * np.arange(m)[:, None] + k, 3 * np.arange(m)[:, None] + (k + 1) % 3
+    lo, hi = np.minimum(a, b).ravel(), np.maximum(a, b).ravel()
+    c_lo = np.where(a <= b, ca, cb).ravel()  # the corner that carries the edge's smaller vertex
+    c_hi = np.where(a <= b, cb, ca).ravel()
+    order = np.lexsort((hi, lo))
+    same = (lo[order][1:] == lo[order][:-1]) & (hi[order][1:] == hi[order][:-1])
+    r1, r2 = order[:-1][same], order[1:][same]
+    rows = np.concatenate([c_lo[r1], c_hi[r1]])
+    cols = np.concatenate([c_lo[r2], c_hi[r2]])
+    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
+    _, label = connected_components(g, directed=False)
+    pairs = np.unique(np.column_stack([faces.ravel(), label]), axis=0)
+    v, count = np.unique(pairs[:, 0], return_counts=True)
+    return v[count > 1]
 
 
 def _non_manifold_edges(cells: np.ndarray) -> np.ndarray:
