@@ -35,22 +35,30 @@ def local_size(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 
 def insertion_points(x: np.ndarray, cells: np.ndarray, flagged: np.ndarray,
-                     on_boundary: np.ndarray) -> np.ndarray:
-    """Midpoints of the longest edge of each flagged tetrahedron, deduplicated (m, 3).
+                     on_boundary: np.ndarray, return_parents: bool = False):
+    """Midpoints of the longest edge of each flagged tetrahedron, deduplicated (m, 3); with
+    ``return_parents`` also (m,) the index of a flagged tetrahedron holding each one's edge
+    (a point location can start there).
 
     Only interior edges (not both ends on the boundary) are split here, so the boundary
     surface — and its triangulation, the constraint of the next tessellation — is unchanged.
     """
     if not np.any(flagged):
-        return np.empty((0, 3))
-    c = cells[flagged]
+        return (np.empty((0, 3)), np.empty(0, dtype=np.int64)) if return_parents else np.empty((0, 3))
+    which = np.flatnonzero(flagged)
+    c = cells[which]
     L = edge_lengths(x, c)
     longest = EDGES[np.argmax(L, axis=1)]
     a = c[np.arange(len(c)), longest[:, 0]]
     b = c[np.arange(len(c)), longest[:, 1]]
     interior = ~(on_boundary[a] & on_boundary[b])
-    e = unique_rows(np.sort(np.column_stack([a[interior], b[interior]]), axis=1))
-    return 0.5 * (x[e[:, 0]] + x[e[:, 1]])
+    e, inv = unique_rows(np.sort(np.column_stack([a[interior], b[interior]]), axis=1), return_inverse=True)
+    pts = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
+    if not return_parents:
+        return pts
+    parent = np.empty(len(e), dtype=np.int64)
+    parent[inv] = which[interior]  # any flagged element holding the edge
+    return pts, parent
 
 
 def too_close(x: np.ndarray, h: np.ndarray, fraction: float, keep: np.ndarray) -> np.ndarray:

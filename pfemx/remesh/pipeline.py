@@ -145,7 +145,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     if criteria.refine_field is not None and criteria.refine_field in cloud.cell_data:
         working = cloud.cell_data[criteria.refine_field].reshape(len(cells), -1)[:, 0] > criteria.refine_threshold
         flagged |= working & (longest > criteria.refine_min_edge)
-    new_pts = insertion_points(x, cells, flagged, on_b)
+    new_pts, parents = insertion_points(x, cells, flagged, on_b, return_parents=True)
     if criteria.obstacles:  # new particles start outside the tools (positions only: values follow)
         bnd_pts, _ = project_out(bnd_pts, criteria.obstacles)
         new_pts, _ = project_out(new_pts, criteria.obstacles)
@@ -155,8 +155,17 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     kept = np.flatnonzero(~drop)
     # 3. nodal values: kept particles exactly, inserted ones by the old shape functions (on a
     #    boundary edge these are linear along the edge: the mean of its two ends)
-    ins_vals = interpolate_nodal(x, cells, src_nodal, new_pts) if len(new_pts) else \
-        {k: v[:0] for k, v in src_nodal.items()}
+    smooth = criteria.smooth_field is not None and criteria.smooth_field in cloud.cell_data
+    nodal_mean = None
+    if smooth:  # particles whose surrounding old elements have ēᵖ (nodal mean) above the threshold
+        field = cloud.cell_data[criteria.smooth_field].reshape(len(cells), -1)[:, 0]
+        nodal_mean = np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n0) / \
+            np.maximum(np.bincount(cells.ravel(), minlength=n0), 1)
+    # one point location for all values of the inserted particles, walking from their parents
+    carried = {**src_nodal, **({" mean": nodal_mean} if smooth else {})}
+    ins_vals = interpolate_nodal(x, cells, carried, new_pts, start=parents) if len(new_pts) else \
+        {k: v[:0] for k, v in carried.items()}
+    new_mean = ins_vals.pop(" mean", None)
     bnd_vals = {k: 0.5 * (v[bnd_edges[:, 0]] + v[bnd_edges[:, 1]]) for k, v in src_nodal.items()}
     y = np.vstack([x[kept], bnd_pts, new_pts])
     nodal = {k: np.concatenate([v[kept], bnd_vals[k], ins_vals[k]]) for k, v in src_nodal.items()}
@@ -167,14 +176,8 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     n_new = nb + len(new_pts)
     ids = np.concatenate([cloud.ids[kept], cloud.ids.max(initial=-1) + 1 + np.arange(n_new)])
     fixed = np.concatenate([cloud.fixed[kept], np.zeros(n_new, dtype=bool)])
-    smooth = criteria.smooth_field is not None and criteria.smooth_field in cloud.cell_data
     hot = np.zeros(len(y), dtype=bool)
-    if smooth:  # particles whose surrounding old elements have ēᵖ (nodal mean) above the threshold
-        field = cloud.cell_data[criteria.smooth_field].reshape(len(cells), -1)[:, 0]
-        nodal_mean = np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n0) / \
-            np.maximum(np.bincount(cells.ravel(), minlength=n0), 1)
-        # a new particle is hot where the interpolated nodal mean is (boundary ones never move)
-        new_mean = interpolate_nodal(x, cells, {"m": nodal_mean}, new_pts)["m"] if len(new_pts) else np.empty(0)
+    if smooth:  # a new particle is hot where the interpolated nodal mean is (boundary ones never move)
         hot = np.concatenate([nodal_mean[kept] >= criteria.smooth_threshold, np.zeros(nb, dtype=bool),
                               new_mean >= criteria.smooth_threshold])
     if not criteria.reconnect and n_new == 0 and len(kept) == n0 and \

@@ -171,9 +171,19 @@ def walk_locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, start: np.
     return cell, lam_out
 
 
-def interpolate_nodal(old_x, old_cells, values: dict[str, np.ndarray], points) -> dict[str, np.ndarray]:
-    """Every nodal field of the old cloud at ``points`` by the old shape functions."""
-    cell, lam = locate(old_x, old_cells, points)
+def interpolate_nodal(old_x, old_cells, values: dict[str, np.ndarray], points, start=None) -> dict[str, np.ndarray]:
+    """Every nodal field of the old cloud at ``points`` by the old shape functions; ``start``:
+    old elements at or near each point (its parent): a point in or on its start element takes its
+    coordinates there (nodal fields are continuous: any element holding a point on a shared face
+    or edge gives the same value); the others are located."""
+    if start is None:
+        cell, lam = locate(old_x, old_cells, points)
+    else:
+        cell = np.asarray(start, dtype=np.int64).copy()
+        lam = barycentric(old_x, old_cells, cell, points)
+        away = np.flatnonzero(lam.min(axis=1) < -1e-12)
+        if len(away):
+            cell[away], lam[away] = locate(old_x, old_cells, points[away])
     nodes = old_cells[cell]
     return {name: np.einsum("nk,nk...->n...", lam, v[nodes]) for name, v in values.items()}
 
