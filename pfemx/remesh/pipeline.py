@@ -282,13 +282,14 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         new_faces = ren[new_faces]
         new_cells = tessellate()
         sliver_drops += len(cand)
-    new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality)
+    new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality,
+                                              thin=criteria.clip and criteria.alpha is None)
     q = radius_ratio(y, new_cells)
     # what is left is forced by the kept boundary (a body thinner than its spacing there: a rim
     # folded onto the wall) or beyond the repair; it is kept, and reported, only where the old
     # mesh — the caller's alternative, on which the last step converged — was as bad
     q_old = float(radius_ratio(x, cells).min()) if len(cells) else np.inf
-    if np.any(q < criteria.min_quality) and q.min() < q_old:
+    if np.any(q < criteria.min_quality) and q.min() < q_old * (1.0 - 1e-9):  # (the same sliver, renumbered)
         worst = int(np.argmin(q))
         n_b = int(boundary_particles(len(y), new_cells)[new_cells[worst]].sum())
         raise RemeshError(

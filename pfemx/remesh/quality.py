@@ -81,13 +81,19 @@ def boundary_faces(cells: np.ndarray) -> np.ndarray:
     return f[counts[inv.ravel()] == 1]
 
 
-def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds: int = 4) -> tuple[np.ndarray, int]:
+def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds: int = 4,
+                          thin: bool = False) -> tuple[np.ndarray, int]:
     """Remove slivers that lie on the boundary (seed §2.5: flat elements are rejected).
 
     A sliver whose four particles are all boundary particles cannot be repaired by removing an
     interior particle; when it also has a face on the boundary, deleting it moves the surface
     inward by the sliver's (nearly zero) volume — what the α-shape does with flat boundary
-    elements. Only slivers below a tenth of the median element volume are peeled. A sliver is kept if deleting it would leave a particle without an element.
+    elements. Only slivers below a tenth of the median element volume are peeled; with ``thin``
+    (the regeneration's clipped fallback, where the surface may move anyway) also slivers
+    thinner (height over their largest face) than a tenth of their longest edge: after
+    insertion has refined the interior, the flat tets of a coarse curved surface exceed a tenth
+    of the refined median. A sliver is kept if deleting it would leave a particle without an
+    element, or the surface not a 2-manifold.
 
     Returns the remaining cells and the number of elements removed.
     """
@@ -104,8 +110,17 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         faces_b = cells[:, FACES][on_surface]
         on_b[faces_b.ravel()] = True
         vol = np.abs(volumes(x, cells))
-        # only elements much smaller than usual: the surface may move by a sliver, not by a cell
-        cand = bad & on_surface.any(axis=1) & on_b[cells].all(axis=1) & (vol < 0.1 * np.median(vol))
+        # only elements much smaller than usual: the surface may move by a sliver, not by a cell;
+        # with ``thin`` also those thinner (height over the largest face) than a tenth of their
+        # longest edge, whatever their volume
+        flat = vol < 0.1 * np.median(vol)
+        if thin:
+            p = x[cells]
+            area = 0.5 * np.linalg.norm(np.cross(p[:, FACES[:, 1]] - p[:, FACES[:, 0]],
+                                                 p[:, FACES[:, 2]] - p[:, FACES[:, 0]]), axis=2).max(axis=1)
+            longest = np.linalg.norm(p[:, EDGES[:, 1]] - p[:, EDGES[:, 0]], axis=2).max(axis=1)
+            flat |= 3.0 * vol < 0.1 * longest * area
+        cand = bad & on_surface.any(axis=1) & on_b[cells].all(axis=1) & flat
         if not np.any(cand):
             break
         uses = np.bincount(cells.ravel(), minlength=len(x))
