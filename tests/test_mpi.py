@@ -86,7 +86,7 @@ def test_remeshing_two_ranks_equal_serial(tmp_path):
     mesh distributed by DOLFINx; the Taylor impact with remeshing every step gives the serial
     history on 2 ranks (same cloud → same mesh → same solution to solver tolerance)."""
     taylor = ROOT / "demos" / "taylor" / "taylor.toml"
-    args = ["run", str(taylor), "--quiet", "--set", "geometry.size=1.2", "--set", "time.end=1.2e-6",
+    args = ["run", str(taylor), "--quiet", "--set", "geometry.size=1.2", "--set", "time.end=3e-6",
             "--set", "remesh.every=1", "--set", "output.interval=3"]
     from pfemx.cli import main
 
@@ -95,6 +95,10 @@ def test_remeshing_two_ranks_equal_serial(tmp_path):
     run_mpi(2, ["-m", "pfemx.cli", *args, "--out", str(tmp_path / "np2")])
     h2 = read_history(tmp_path / "np2" / "history.csv")
     assert h1["inserted"].sum() > 0  # the regeneration did add particles
+    # and removed some: which particle of a close pair goes must not depend on the partition
+    # (the gathered cells come in a canonical order; before, a near-tie went the other way on
+    # 2 ranks at step 19 of the Taylor demo)
+    assert h1["removed"].sum() > 0
     np.testing.assert_array_equal(h2["particles"], h1["particles"])
     np.testing.assert_array_equal(h2["cells"], h1["cells"])
     for col in ("rim_ux", "top_uz", "volume"):
