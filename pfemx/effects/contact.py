@@ -64,7 +64,9 @@ class Walls:
             # current position: the mesh follows the particles only under finite kinematics
             pos = x + du if mech.kinematics == "finite" else x + mech.U + du
             gap = ufl.dot(nc, pos - c)
-            pressure = kc * ufl.max_value(-gap, 0.0)
+            # active at g = 0 as well (as the tools): a particle resting on the wall keeps its
+            # contact stiffness in the tangent (max_value's derivative is zero there)
+            pressure = kc * ufl.conditional(ufl.le(gap, 0.0), -gap, 0.0)
             self.terms.append((w, nc, pressure, k, kappa))
             self.penalties.append((kc, kappa))
         self._force_forms = None
