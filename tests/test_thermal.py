@@ -72,6 +72,32 @@ def test_thermoelastic_cooling_in_elastic_tension():
     assert h["theta_max"][-1] - THETA0 == pytest.approx(-1e-5 * THETA0 * sigma / (RHO * C), rel=0.02)
 
 
+@pytest.mark.parametrize("formulation", ["u-p", "u-phi"])
+def test_mixed_thermoelastic_volume_matches_the_element_one_in_homogeneous_tension(formulation):
+    """thermal.thermoelastic_volume = "mixed" takes Δln J from p/κ (+ 3αΔθ) or ln φ: in a
+    homogeneous elastic stretch the mixed and element volumes coincide, so must the cooling."""
+    dT = {}
+    for volume in ("element", "mixed"):
+        d = _adiabatic_bar(False, 4, stretch=1.001, alpha=1e-5)
+        d["formulation"] = {"type": formulation}
+        d["thermal"]["thermoelastic_volume"] = volume
+        h = pfemx.run(scene(d), progress=False).history
+        assert h["ep_max"][-1] == 0.0
+        dT[volume] = h["theta_max"][-1] - THETA0
+    assert dT["element"] < -0.01  # cools by ≈ 0.1 K
+    # φ is J (u–φ); p/κ is ln J up to O(ln J) relative (the neo-Hookean U'(J)): measured
+    # 1e-11 and 4e-6 relative
+    assert dT["mixed"] == pytest.approx(dT["element"], rel=1e-4)
+
+
+def test_mixed_thermoelastic_volume_needs_a_mixed_formulation():
+    d = _adiabatic_bar(False, 4, stretch=1.001, alpha=1e-5)
+    d["formulation"] = {"type": "u"}
+    d["thermal"]["thermoelastic_volume"] = "mixed"
+    with pytest.raises(pfemx.SceneError, match="thermal.thermoelastic_volume"):
+        scene(d)
+
+
 def test_heat_flux_balance():
     """An inward flux q̄ on one face of an insulated body: stored heat = q̄ A t exactly."""
     d = uniaxial("u", 1.0, dt=0.25)

@@ -42,6 +42,7 @@ from pfemx.scene import scene_from_dict
 
 HERE = Path(__file__).resolve().parent
 V_CUT = 200e3 / 60  # mm/s (200 m/min)
+ALPHA_TI6AL4V = 1e-5  # 1/K, thermal expansion, seed Table 2
 # the coarse demo (README's `make demo`) and the seed's §4.3 geometry (`--seed`); lengths in mm
 COARSE = {"h": 0.05, "depth": 0.1, "radius": 0.05, "travel": 0.3, "length": 1.0, "height": 0.4, "width": None}
 SEED_GEOMETRY = {"h": 0.1, "depth": 0.6, "radius": 0.4, "travel": 2.2, "length": 3.7, "height": 1.8, "width": 1.0}
@@ -52,7 +53,7 @@ SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "tr
 def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: float = 0.05,
               travel: float = 0.3, step: float = 0.005, length: float = 1.0, height: float = 0.4,
               width: float | None = None, friction: float = 0.0, formulation: str = "u-p",
-              thermal: bool = True, continuation: tuple = ()):
+              thermal: bool = True, continuation: tuple = (), thermoelastic: str | None = None):
     """The cutting scene: element size ``h``, depth of cut, tip radius, tool travel and travel per
     step [mm]; ``width`` the workpiece width along the edge (2d: one element, h)."""
     raw = tomllib.loads((HERE / "cut2d.toml").read_text())
@@ -84,12 +85,15 @@ def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: flo
     raw["formulation"]["type"] = formulation
     if not thermal:  # isothermal: no thermal softening, so the chip cannot segment
         del raw["thermal"]
+    elif thermoelastic:  # the thermoelastic source with seed Table 2's α, on the element or mixed volume
+        raw["thermal"].update(expansion=ALPHA_TI6AL4V, thermoelastic_volume=thermoelastic)
     raw["solver"]["max_step"] = 0.1 * h  # mm per Newton update
     if continuation:  # retry a failed step with the tool's penalty scaled by these factors first
         raw["solver"]["penalty_continuation"] = list(continuation)
     dt = step / V_CUT
     raw["time"].update(end=travel / V_CUT, dt=dt, dt_max=dt)
-    raw["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)"
+    raw["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)" + \
+        (f", thermoelastic source on the {thermoelastic} volume" if thermoelastic else "")
     return scene_from_dict(raw, source=str(HERE / "cut2d.toml"), base_dir=str(HERE))
 
 
@@ -270,6 +274,9 @@ if __name__ == "__main__":
                    help="factors < 1, e.g. 0.01,0.1: a failed step is retried with the penalty scaled by them first")
     p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
     p.add_argument("--reuse", action="store_true", help="read back completed runs of the same scenes in --out")
+    p.add_argument("--thermoelastic", choices=("element", "mixed"), default=None,
+                   help="turn on the thermoelastic source (α = 1e-5 1/K, seed Table 2) with the volume change "
+                        "of each element or of the mixed formulation (thermal.thermoelastic_volume)")
     a = p.parse_args()
     out = Path(a.out)
     preset = SEED_GEOMETRY if a.seed else COARSE
@@ -282,7 +289,8 @@ if __name__ == "__main__":
         kw = {k: getattr(a, k) if getattr(a, k) is not None else preset.get(k)
               for k in ("depth", "radius", "travel", "length", "height", "width")}
         kw.update(h=h, step=a.step if a.step is not None else 0.1 * h, friction=a.friction,
-                  continuation=tuple(float(f) for f in a.penalty_continuation.split(",") if f))
+                  continuation=tuple(float(f) for f in a.penalty_continuation.split(",") if f),
+                  thermoelastic=a.thermoelastic)
         results.append(run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, reuse=a.reuse, **kw))
     if MPI.COMM_WORLD.rank == 0 and not a.no_figures:
         print(write_outputs(results, out))

@@ -8,7 +8,12 @@ isothermal split: mechanics at frozen θₙ, then heat conduction at frozen conf
 with ρ = ρ₀/J and the source per current volume D = (χ ΔWᵖ + ΔWᵉ)/(J Δt): ΔWᵖ the plastic
 work of the step per reference volume (τ : dᵖ = σ_y ē̇ᵖ, Taylor–Quinney factor χ) and
 ΔWᵉ = −3ακ θₙ ln(Jₙ₊₁/Jₙ) the structural thermoelastic heating of the coupling energy
-M(θ, J) = −3ακ(θ − θ_ref) ln J (seed eq. 31). Temperature feeds back through the yield stress
+M(θ, J) = −3ακ(θ − θ_ref) ln J (seed eq. 31). With ``thermoelastic_volume = "mixed"`` the
+volume change is the mixed formulation's own, ln J ≈ p/κ + 3α(θ − θ_ref) (u–p, θ the temperature
+of the mechanical step) or ln φ (u–φ): the one the stress sees. On P1/P1 mixed elements the
+element J is constrained only weakly and drifts cell by cell (chip elements of a cut reach
+J = 0.09 after α-shape regenerations, while p/κ stays ~10⁻³), and −3ακθ ln(Jₙ₊₁/Jₙ) of that
+drift heats cells above melting. Temperature feeds back through the yield stress
 (thermal softening) and the thermal pressure 3ακ(θ − θ_ref) of the next mechanical step.
 
 Units: θ in K, k in N/(s·K), c in mm²/(s²·K), ρ₀ in N·s²/mm⁴, q̄ in N/(mm·s), D in N/(mm²·s).
@@ -86,10 +91,26 @@ class Thermal:
         self.solver = StepSolver(R, ufl.derivative(R, self.theta), self.theta, bcs, opts,
                                  prefix=f"pfemx_thermal_{id(self)}_", timers=self.timers)
         self.energy_form = fem.form(self.rho0_c / J * (self.theta - th.initial_temperature) * dx2)
+        self._mixed = None
+        if th.thermoelastic_volume == "mixed":
+            _du, s = mech.split(mech.w)
+            lnJ = s / mech.kappa if mech.scene.formulation.type == "u-p" else ufl.ln(s)
+            self._mixed = (fem.Expression(lnJ, Q0.element.interpolation_points), fem.Function(Q0))
+            self._lnJ_old = self._mixed_lnJ(self.theta_cell.x.array[self.cell_dofs])
         self.thermal_pressure = None
         if th.expansion != 0.0:
             alpha3k = 3.0 * th.expansion * mech.kappa
             self.thermal_pressure = alpha3k * (self.theta_cell - th.reference_temperature)
+
+    def _mixed_lnJ(self, theta_c: np.ndarray) -> np.ndarray:
+        """Cell value of the mixed ln J at the current state; ``theta_c``: the cells' θ of the
+        mechanical step (the thermal pressure of u–p is part of p)."""
+        expr, f = self._mixed
+        f.interpolate(expr)
+        lnJ = f.x.array[self.cell_dofs].copy()
+        if self.mech.scene.formulation.type == "u-p":
+            lnJ += 3.0 * self.params.expansion * (theta_c - self.params.reference_temperature)
+        return lnJ
 
     def step(self, t_new: float, dt: float, plastic_work: np.ndarray | None, J_old: np.ndarray) -> float:
         """Solve the heat equation of the step just taken by the mechanics; returns its wall time [s]."""
@@ -100,7 +121,11 @@ class Thermal:
         heat = np.zeros(self.ncell)
         if plastic_work is not None:
             heat += th.taylor_quinney * plastic_work
-        if th.expansion != 0.0:
+        if self._mixed is not None:  # the mixed volume change (the stress's own)
+            lnJ = self._mixed_lnJ(theta_c)
+            heat -= 3.0 * th.expansion * float(self.mech.kappa.value) * theta_c * (lnJ - self._lnJ_old)
+            self._lnJ_old = lnJ
+        elif th.expansion != 0.0:
             heat -= 3.0 * th.expansion * float(self.mech.kappa.value) * theta_c * np.log(J_new / J_old)
         self.source.x.array[self.cell_dofs] = heat / (J_new * dt)
         for g, fn in self._dirichlet:
@@ -148,6 +173,8 @@ class Thermal:
         self.theta.x.scatter_forward()
         self.theta_n.x.array[:] = self.theta.x.array
         self.theta_cell.interpolate(self.theta)
+        if self._mixed is not None:  # the loaded mechanical state on this mesh
+            self._lnJ_old = self._mixed_lnJ(self.theta_cell.x.array[self.cell_dofs])
 
     def destroy(self):
         """Free PETSc objects."""

@@ -140,6 +140,9 @@ class Thermal:
     reference_temperature: float
     bcs: tuple[ThermalBC, ...] = ()
     lumped_capacity: bool = False  # vertex-rule (lumped) ρc θ̇ and source: no over/undershoot
+    # volume change of the thermoelastic source −3ακθ Δln J: "element" (det F of each element) or
+    # "mixed" (the formulation's own volumetric field: p/κ + 3α(θ − θ_ref) for u–p, ln φ for u–φ)
+    thermoelastic_volume: str = "element"
 
 
 @dataclass(frozen=True)
@@ -673,7 +676,8 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
              formulation: Formulation) -> Thermal:
     key = "thermal"
     r.table(d, key, {"conductivity", "capacity", "expansion", "taylor_quinney", "initial_temperature",
-                     "reference_temperature", "bc", "lumped_capacity"}, {"conductivity", "capacity"})
+                     "reference_temperature", "bc", "lumped_capacity", "thermoelastic_volume"},
+            {"conductivity", "capacity"})
     if material.density is None:
         r.fail("material.density", "is required when [thermal] is declared (the heat capacity term ρc θ̇)")
     if formulation.kinematics != "finite":
@@ -702,7 +706,11 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
     lumped = d.get("lumped_capacity", False)
     if not isinstance(lumped, bool):
         r.fail(f"{key}.lumped_capacity", f"expected true or false, got {lumped!r}")
-    return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs), lumped)
+    volume = r.choice(d, key, "thermoelastic_volume", ("element", "mixed"), default="element")
+    if volume == "mixed" and formulation.type not in ("u-p", "u-phi"):
+        r.fail(f"{key}.thermoelastic_volume", f"'mixed' needs a mixed formulation (u-p or u-phi), "
+                                              f"not formulation.type = {formulation.type!r}")
+    return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs), lumped, volume)
 
 
 def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
