@@ -83,8 +83,10 @@ def alpha_shape(x: np.ndarray, alpha: float, h: float | np.ndarray | None = None
             distance of the cloud.
         flat_tol: tets with |V| ≤ flat_tol · h_e³ count as flat (zero volume) and are dropped.
 
-    The Delaunay tessellation is gmsh's HXT (exact predicates: a cospherical grid gives no flat
-    tets, unlike Qhull's triangulated output, whose flat tets would leave non-conforming faces).
+    The Delaunay tessellation is gmsh's HXT (exact predicates, unlike Qhull's triangulated
+    output). On cospherical points — the corners of every cell of a rectangular lattice — it
+    still returns flat tets; they are dropped, which can crack the domain inside: jitter a
+    lattice first (as the 3D cut does).
     """
     x = np.ascontiguousarray(x, dtype=float)
     n = len(x)
@@ -183,6 +185,8 @@ def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray
     - an enclosed cavity of at most ``cavity_cells`` Delaunay tets (a bubble an earlier α-shape
       opened: a solid does not grow voids by itself) is filled;
     - where two sheets touch along an edge or at a vertex, the Delaunay tets around it are added.
+    On an exact rectangular lattice (cospherical points: flat Delaunay tets, dropped) the domain
+    cracks and this raises a RemeshError; a regeneration meets deformed clouds, not lattices.
     """
     from .transfer import barycentric, locate
 
