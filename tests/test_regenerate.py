@@ -12,7 +12,6 @@ import pytest
 from scenes import BLOCK, scene, uniaxial
 
 import pfemx
-
 from pfemx._dolfinx import MPI
 from pfemx.geometry import Body, create_body
 from pfemx.remesh import Cloud, RemeshCriteria, tetrahedralize

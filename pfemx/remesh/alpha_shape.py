@@ -22,10 +22,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .delaunay import RemeshError, _gmsh_tetrahedralize, _non_manifold_edges
-from .quality import FACES, boundary_faces, surface_pinches, unique_rows, volumes
+from .quality import EDGES, FACES, boundary_faces, surface_pinches, unique_rows, volumes
 
-__all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "clipped_tessellation", "components", "nearest_spacing",
-           "neighbour_spacing"]
+__all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "clipped_tessellation", "components",
+           "nearest_spacing", "neighbour_spacing"]
 
 
 class AlphaShape(NamedTuple):
@@ -167,7 +167,7 @@ def alpha_tessellation(x: np.ndarray, alpha: float, h: np.ndarray, rounds: int =
 
 def _edge_keys(tets: np.ndarray, n: int) -> np.ndarray:
     """(c, 6) integer key a·n + b (a < b) of each tet's six edges."""
-    e = np.sort(tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]], axis=2)
+    e = np.sort(tets[:, EDGES], axis=2)
     return e[..., 0] * n + e[..., 1]
 
 
