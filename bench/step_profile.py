@@ -33,11 +33,10 @@ iteration** of the same u–p form — ``fem.petsc`` assembly of the Jacobian (i
 matrix) and of the lifted residual, then one ``preonly``/``lu``/MUMPS solve (factorization
 included) — and the ratio step / bare iteration.
 
-``--linear fieldsplit`` swaps MUMPS for FGMRES with a Schur-complement field split: the scene says
-``solver.linear = "custom"`` with the fieldsplit options in ``solver.petsc``; the bench adds what a
-mixed (non-interleaved) space cannot say through options — the index sets of the u and p dofs
-(u with block size 3) — and the sub-solver options: u block GAMG, Schur complement ``selfp``
-with Jacobi/GAMG. Bare iterations stay MUMPS.
+``--linear fieldsplit`` swaps MUMPS for ``solver.linear = "fieldsplit"``: FGMRES with a
+Schur-complement field split (u block GAMG with the rigid-body near-null space, Schur complement
+``selfp`` with GAMG on its Pmat; ``pfemx.solver.snes.FIELDSPLIT``); ``--petsc k=v,...`` adds or
+overrides ``solver.petsc`` options. Bare iterations stay MUMPS.
 
     .venv/bin/python bench/step_profile.py --sizes 1e4,3e4,1e5 --ranks 1,2     # ≈ 15 min
     .venv/bin/python bench/step_profile.py --sizes 4e5 --ranks 1 --steps 2
@@ -68,18 +67,6 @@ PHASES = ("remesh", "transfer", "rebuild", "constitutive", "assembly", "solve", 
 COLORS = ("#1f77b4", "#aec7e8", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#c7c7c7")
 ROOT = Path(__file__).resolve().parents[1]
 
-FIELDSPLIT = {  # top-level options: these go through the scene's solver.petsc
-    "ksp_type": "fgmres", "ksp_rtol": 1e-8, "ksp_max_it": 500, "ksp_gmres_restart": 100,
-    "pc_type": "fieldsplit", "pc_fieldsplit_type": "schur", "pc_fieldsplit_schur_fact_type": "full",
-    "pc_fieldsplit_schur_precondition": "selfp",
-}
-FIELDSPLIT_SUB = {  # sub-solvers (created at PCSetUp, after StepSolver has cleared its options)
-    "fieldsplit_u_ksp_type": "preonly", "fieldsplit_u_pc_type": "gamg",
-    "fieldsplit_u_pc_gamg_threshold": 0.01, "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
-    "fieldsplit_u_mg_levels_pc_type": "jacobi", "fieldsplit_u_mg_levels_ksp_max_it": 3,
-    "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "gamg",
-}
-
 
 # ------------------------------------------------------------------------------------- the scene
 def divisions_for(tets: float) -> int:
@@ -87,7 +74,7 @@ def divisions_for(tets: float) -> int:
     return max(2, round((tets / 6.0) ** (1.0 / 3.0)))
 
 
-def scene_dict(m: int, steps: int, strain: float, linear: str, jitter: float) -> dict:
+def scene_dict(m: int, steps: int, strain: float, linear: str, jitter: float, petsc: dict | None = None) -> dict:
     """The barrelling block of m³ hexahedra (module docstring)."""
     a = jitter / m  # amplitude [mm]; |∇| ≈ a · |k| ≈ 3 jitter keeps every tetrahedron valid
     k = [f"{c * m:.6g}" for c in (1.31, 0.87, 1.13)]
@@ -95,9 +82,7 @@ def scene_dict(m: int, steps: int, strain: float, linear: str, jitter: float) ->
     def jit(c, p):  # sin(πc) vanishes on both faces of axis c: the boundary planes stay planar
         return f"{c} + {a:.6g}*sin(pi*{c})*sin({k[0]}*x + {k[1]}*y + {k[2]}*z + {p})"
 
-    solver = {"rtol": 1e-8, "atol": 1e-8, "max_it": 25}
-    if linear == "fieldsplit":
-        solver.update(linear="custom", petsc=dict(FIELDSPLIT))
+    solver = {"rtol": 1e-8, "atol": 1e-8, "max_it": 25, "linear": linear, "petsc": dict(petsc or {})}
     return {
         "title": f"step_profile_{m}",
         "geometry": {"type": "box", "lower": [0, 0, 0], "upper": [1, 1, 1], "divisions": [m, m, m],
@@ -116,34 +101,12 @@ def scene_dict(m: int, steps: int, strain: float, linear: str, jitter: float) ->
     }
 
 
-# --------------------------------------------------------------------------- fieldsplit plumbing
-def configure_fieldsplit(model) -> None:
-    """Give the model's KSP the u/p index sets of the mixed space and the sub-solver options."""
-    from pfemx._dolfinx import PETSc
-
-    mech, comm = model.mech, model.comm
-    imap = mech.W.dofmap.index_map
-    assert mech.W.dofmap.index_map_bs == 1
-    n_own = imap.size_local
-    nu_own = mech.Vu.dofmap.index_map.size_local * 3
-    u_loc = mech.u_map[:nu_own]
-    p_loc = mech.s_map[: mech.Vs.dofmap.index_map.size_local]
-    if u_loc.max(initial=-1) >= n_own or p_loc.max(initial=-1) >= n_own:
-        raise RuntimeError("fieldsplit: owned sub-space dofs are not owned in the mixed space")
-    is_u = PETSc.IS().createGeneral(imap.local_to_global(u_loc.astype(np.int32)).astype(PETSc.IntType), comm=comm)
-    is_u.setBlockSize(3)
-    is_p = PETSc.IS().createGeneral(imap.local_to_global(p_loc.astype(np.int32)).astype(PETSc.IntType), comm=comm)
-    ksp = model.solver.snes.getKSP()
-    prefix = ksp.getOptionsPrefix()
-    opts = PETSc.Options()
-    for k, v in {**FIELDSPLIT, **FIELDSPLIT_SUB}.items():
-        opts[f"{prefix}{k}"] = v
-    ksp.setFromOptions()
-    ksp.getPC().setFieldSplitIS(("u", is_u), ("p", is_p))
-    model._fieldsplit_is = (is_u, is_p)
-
-
 # ---------------------------------------------------------------------------------- one worker
+def parse_petsc(text: str) -> dict:
+    """``"k=v,k2=v2"`` → extra ``solver.petsc`` options (e.g. overrides of the fieldsplit preset)."""
+    return dict(kv.split("=", 1) for kv in text.split(",") if kv) if text else {}
+
+
 def bare_newton(comm, scene) -> dict:
     """One plain DOLFINx Newton iteration of the scene's u–p form on its initial mesh, MUMPS."""
     from pfemx._dolfinx import MPI, PETSc, petsc
@@ -201,7 +164,7 @@ def worker(args) -> None:
 
     comm = MPI.COMM_WORLD
     m = divisions_for(args.tets)
-    scene = scene_from_dict(scene_dict(m, args.steps, args.strain, args.linear, args.jitter))
+    scene = scene_from_dict(scene_dict(m, args.steps, args.strain, args.linear, args.jitter, parse_petsc(args.petsc)))
     acc = {"remesh_call": 0.0, "transfer": 0.0}
     regens = []
 
@@ -233,11 +196,9 @@ def worker(args) -> None:
     sim.regenerate = regen
     Model, krylov = sim._Model, []
 
-    class TracedModel(Model):  # counts the Krylov iterations; sets up the field split
+    class TracedModel(Model):  # counts the Krylov iterations
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
-            if args.linear == "fieldsplit":
-                configure_fieldsplit(self)
             solve = self.solver.solve
 
             def counted():
@@ -383,6 +344,7 @@ def main() -> None:
     ap.add_argument("--strain", type=float, default=0.002, help="compression per step")
     ap.add_argument("--jitter", type=float, default=0.15, help="node jitter relative to h")
     ap.add_argument("--linear", choices=("mumps", "fieldsplit"), default="mumps")
+    ap.add_argument("--petsc", default="", help="extra solver.petsc options k=v,k2=v2 (e.g. fieldsplit overrides)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "step_profile"), help="CSV, PNG, md and rows/")
     ap.add_argument("--work", default=str(ROOT / "results" / "step_profile"), help="the runs' own output (git-ignored)")
     ap.add_argument("--report-only", action="store_true")
@@ -404,7 +366,7 @@ def main() -> None:
                 tag = f"{args.linear}_{divisions_for(size):03d}_{nr}"
                 cmd = [sys.executable, __file__, "--worker", "--tets", str(size), "--tag", tag, "--out", str(out), "--work", args.work,
                        "--steps", str(args.steps), "--strain", str(args.strain), "--jitter", str(args.jitter),
-                       "--linear", args.linear] + (["--progress"] if args.progress else [])
+                       "--linear", args.linear, "--petsc", args.petsc] + (["--progress"] if args.progress else [])
                 if nr > 1:
                     cmd = [mpiexec, "-n", str(nr)] + cmd
                 print(f"== {tag}: ≈ {size:g} tets on {nr} rank(s), {args.linear}", flush=True)

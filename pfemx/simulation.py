@@ -178,8 +178,14 @@ class _Model:
 
         hooks = (plastic.update,) if plastic is not None else ()  # run at every iterate, before assembly
         hooks += (self.tools.refresh,) if self.tools is not None else ()
+        fields = None
+        if scene.solver.linear == "fieldsplit":  # owned u dofs (Vu node order) and p dofs of W
+            n_u = mech.Vu.dofmap.index_map.size_local
+            fields = (mech.u_map[:3 * n_u], mech.s_map[:mech.Vs.dofmap.index_map.size_local],
+                      mech.Vu.tabulate_dof_coordinates()[:n_u])
         self.solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
-                                 timers=timers, admissible=admissible, hooks=hooks, step_dofs=mech.u_map)
+                                 timers=timers, admissible=admissible, hooks=hooks, step_dofs=mech.u_map,
+                                 fields=fields)
         self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
         self.energy_form = fem.form(mech.strain_energy())
         self.volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)

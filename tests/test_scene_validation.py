@@ -344,7 +344,7 @@ BAD = [
      "output.probes.tip", r"expected a list of 3 numbers, got \[1\.0, 2\.0\]", "probes = { tip ="),
     ("solver-unknown-linear",
      append('[solver]\nlinear = "superlu"\n'),
-     "solver.linear", r"expected one of \['mumps', 'gamg', 'custom'\], got 'superlu'", 'linear = "superlu"'),
+     "solver.linear", r"expected one of \['mumps', 'gamg', 'fieldsplit', 'custom'\], got 'superlu'", 'linear = "superlu"'),
     ("solver-petsc-list-value",
      append('[solver]\npetsc = { ksp_type = ["gmres"] }\n'),
      "solver.petsc.ksp_type", "a PETSc option takes a scalar value", "petsc = { ksp_type"),

@@ -263,7 +263,8 @@ class TimeStepping:
 
 @dataclass(frozen=True)
 class Solver:
-    """SNES Newton with line search; ``linear``: mumps | gamg | custom (then ``petsc`` holds all)."""
+    """SNES Newton with line search; ``linear``: mumps | gamg | fieldsplit (u–p only: FGMRES + Schur
+    field split with GAMG, ``pfemx.solver.snes.FIELDSPLIT``) | custom (then ``petsc`` holds all)."""
 
     rtol: float = 1e-8
     atol: float = 1e-8
@@ -611,7 +612,7 @@ def _solver(r: _Reader, d: dict) -> Solver:
         stol=r.number(d, key, "stol", 0.0, nonneg=True),
         max_it=r.number(d, key, "max_it", 25, positive=True, integer=True),
         linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), "basic"),
-        linear=r.choice(d, key, "linear", ("mumps", "gamg", "custom"), "mumps"),
+        linear=r.choice(d, key, "linear", ("mumps", "gamg", "fieldsplit", "custom"), "mumps"),
         predictor=r.choice(d, key, "predictor", ("previous", "zero"), "previous"),
         petsc={str(k): v for k, v in petsc.items()},
         max_step=r.number(d, key, "max_step", None, positive=True) if "max_step" in d else None,
@@ -895,6 +896,8 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     bcs = tuple(_bc(r, i, b, regions) for i, b in enumerate(bcs_raw))
     time = _time(r, raw["time"])
     solver = _solver(r, raw.get("solver", {}))
+    if solver.linear == "fieldsplit" and formulation.type != "u-p":
+        r.fail("solver.linear", f"'fieldsplit' splits the u-p saddle point; formulation.type is {formulation.type!r}")
     output = _output(r, raw.get("output", {}), regions)
     plasticity = _plasticity(r, raw["plasticity"], formulation) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None

@@ -17,7 +17,7 @@ import numpy as np
 from .._dolfinx import MPI, PETSc, fem, petsc
 from ..scene.schema import Solver
 
-__all__ = ["NewtonResult", "StepSolver", "petsc_options", "reason_name"]
+__all__ = ["FIELDSPLIT", "NewtonResult", "StepSolver", "petsc_options", "reason_name"]
 
 _MAX = MPI.MAX
 
@@ -29,9 +29,31 @@ def reason_name(reason: int) -> str:
             return k
     return str(reason)
 
+#: ``solver.linear = "fieldsplit"`` (mixed u–p only): FGMRES on the saddle point, preconditioned by
+#: the upper factor of its Schur factorization — u block: one GAMG V-cycle with the rigid-body
+#: near-null space; Schur complement S = A_pp − A_pu A_uu⁻¹ A_up: one GAMG V-cycle on the ``selfp``
+#: approximation Sp = A_pp − A_pu diag(A_uu)⁻¹ A_up. ``fieldsplit_p_pc_use_amat = false`` is what
+#: makes it converge: PCMG by default smooths its finest level with the operator (Amat), here the
+#: matrix-free S, but GAMG hands the Chebyshev smoother the eigenvalue bounds it estimated on the
+#: Pmat Sp (λmax(D⁻¹Sp) ≈ 1.9 on the J2 step of bench/step_profile.py at 10⁴ tets, while
+#: λmax(D⁻¹S) ≈ 7.7): the smoother amplifies the upper spectrum of S and FGMRES stagnates
+#: (DIVERGED_ITS after 500 iterations). Smoothing Sp instead is consistent and cheaper (no inner
+#: u solve per smoothing step). The u/p index sets and the near-null space are set by
+#: :class:`StepSolver` (``fields``); the options stay in the options database until
+#: :meth:`StepSolver.destroy` (the sub-solvers read theirs at the first solve).
+FIELDSPLIT = {
+    "ksp_type": "fgmres", "ksp_rtol": 1e-8, "ksp_max_it": 500, "ksp_gmres_restart": 100,
+    "pc_type": "fieldsplit", "pc_fieldsplit_type": "schur", "pc_fieldsplit_schur_fact_type": "upper",
+    "pc_fieldsplit_schur_precondition": "selfp",
+    "fieldsplit_u_ksp_type": "preonly", "fieldsplit_u_pc_type": "gamg",
+    "fieldsplit_u_mg_levels_ksp_type": "chebyshev", "fieldsplit_u_mg_levels_pc_type": "jacobi",
+    "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "gamg", "fieldsplit_p_pc_use_amat": False,
+}
+
 _LINEAR = {
     "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
     "gamg": {"ksp_type": "gmres", "ksp_rtol": 1e-10, "pc_type": "gamg", "ksp_max_it": 1000},
+    "fieldsplit": FIELDSPLIT,
     "custom": {},
 }
 
@@ -58,11 +80,17 @@ class NewtonResult:
 
 
 class StepSolver:
-    """SNES for ``F(w) = 0`` with Jacobian ``J``; ``admissible(w)`` vetoes a state (e.g. inverted cells)."""
+    """SNES for ``F(w) = 0`` with Jacobian ``J``; ``admissible(w)`` vetoes a state (e.g. inverted cells).
+
+    ``fields = (u_dofs, p_dofs, u_coords)`` (required by ``options.linear = "fieldsplit"``): the
+    local indices in ``w``'s PETSc vector of the owned displacement dofs (x, y, z per node, in
+    node order) and of the owned pressure dofs, and the (n, 3) coordinates of those nodes.
+    """
 
     def __init__(self, F, J, w: fem.Function, bcs, options: Solver, *, prefix: str,
                  timers: dict[str, float], admissible: Callable[[], bool] | None = None,
-                 hooks: tuple[Callable[[], None], ...] = (), step_dofs: np.ndarray | None = None):
+                 hooks: tuple[Callable[[], None], ...] = (), step_dofs: np.ndarray | None = None,
+                 fields: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
         self.w, self.bcs, self.timers, self.admissible = w, bcs, timers, admissible
         self.hooks = hooks  # run on the new iterate before any assembly (e.g. the return map)
         self.F, self.J = fem.form(F), fem.form(J)
@@ -81,10 +109,14 @@ class StepSolver:
         opts.prefixPop()
         snes.setFromOptions()
         snes.getKSP().setFromOptions()
-        opts.prefixPush(prefix)
-        for k in self._keys:
-            del opts[k]
-        opts.prefixPop()
+        self._is = ()
+        if options.linear == "fieldsplit":
+            if fields is None:
+                raise ValueError("solver.linear = 'fieldsplit' needs the u/p fields of a mixed u-p space")
+            self._is = _set_fields(snes.getKSP().getPC(), w.function_space, *fields)
+        # kept until destroy(): sub-solvers (field split, multigrid levels, MUMPS) read theirs at the
+        # first PCSetUp. (``del opts[k]`` under prefixPush deletes nothing: delete by full name.)
+        self._prefix, self._kept = prefix, list(self._keys)
         self._max_it = int(self._keys["snes_max_it"])
         self._rtol, self._atol, self._stol = options.rtol, options.atol, options.stol
         self.force_scale = 0.0  # largest converged force norm (reactions + loads) so far [N], set by the driver
@@ -191,6 +223,40 @@ class StepSolver:
                             int(np.sum(lits)))
 
     def destroy(self):
-        """Free the PETSc objects of this mesh (matters over many remeshes)."""
-        for o in (self.snes, self.A, self.b, self.x):
+        """Free the PETSc objects of this mesh (matters over many remeshes) and its kept options."""
+        for o in (self.snes, self.A, self.b, self.x) + self._is:
             o.destroy()
+        opts = PETSc.Options()
+        for k in self._kept:
+            opts.delValue(f"{self._prefix}{k}")
+        self._kept = []
+
+
+def _set_fields(pc, W, u_dofs, p_dofs, u_coords) -> tuple:
+    """Name the u (block size 3, rigid-body near-null space) and p splits of a Schur field split.
+
+    A mixed DOLFINx space is not interleaved in a way ``pc_fieldsplit_block_size`` could describe,
+    so the splits are given as index sets; PCFieldSplit attaches a near-null space composed on an
+    index set to that block's matrix, where GAMG finds it: the six rigid-body modes from the nodes'
+    coordinates (with the translations only, GAMG's default for block size 3, the J2 step at 10⁴
+    tets takes ≈ 15 % more FGMRES iterations).
+    """
+    comm = W.mesh.comm
+    imap = W.dofmap.index_map
+    bs = W.dofmap.index_map_bs
+    u_dofs, p_dofs = np.asarray(u_dofs, dtype=np.int64), np.asarray(p_dofs, dtype=np.int64)
+    n_own = imap.size_local * bs
+    if len(u_dofs) != 3 * len(u_coords) or (len(u_dofs) and u_dofs.max() >= n_own) or \
+            (len(p_dofs) and p_dofs.max() >= n_own) or len(u_dofs) + len(p_dofs) != n_own:
+        raise ValueError("fieldsplit: u and p must partition the owned dofs, 3 u dofs per coordinate")
+    start = imap.local_range[0] * bs  # owned dofs are contiguous in the global PETSc numbering
+    is_u = PETSc.IS().createGeneral((start + u_dofs).astype(PETSc.IntType), comm=comm)
+    is_u.setBlockSize(3)
+    is_p = PETSc.IS().createGeneral((start + p_dofs).astype(PETSc.IntType), comm=comm)
+    coords = PETSc.Vec().createWithArray(np.ascontiguousarray(u_coords, dtype=PETSc.ScalarType).ravel(),
+                                         bsize=3, comm=comm)
+    near = PETSc.NullSpace().createRigidBody(coords)
+    coords.destroy()
+    is_u.compose("nearnullspace", near)
+    pc.setFieldSplitIS(("u", is_u), ("p", is_p))
+    return (is_u, is_p, near)
