@@ -440,7 +440,7 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
                         new, report = remesh(cloud, fallback)
                         kind = "clipped" if fallback.clip else "alpha"
                         report = dataclasses.replace(report, fallback=kind)
-                        how = {"clipped": "boundary clipped to the old domain", "alpha": "α-shape without refinement"}[kind]
+                        how = "boundary clipped to the old domain" if fallback.clip else "α-shape without refinement"
                         log.warning(f"pfemx: regeneration failed ({err}); {how}")
                         error = None
                         break

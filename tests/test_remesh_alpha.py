@@ -79,17 +79,17 @@ def _graded_cube(rng, n=6, extra=300):
 
 def test_alpha_shape_opens_holes_in_a_graded_cloud_and_clipping_does_not():
     from pfemx.remesh.alpha_shape import clipped_tessellation, neighbour_spacing
-    from pfemx.remesh.delaunay import _non_manifold_edges
+    from pfemx.remesh.quality import non_manifold_edges
 
     cloud, y = _graded_cube(np.random.default_rng(0))
     holes = alpha_tessellation(y, 1.6, neighbour_spacing(y))
     # the contrast: at the edge of the crowded box the grading tets fail R_e < α h_e
-    assert len(_non_manifold_edges(boundary_faces(holes))) > 0
+    assert len(non_manifold_edges(boundary_faces(holes))) > 0
     assert volumes(y, holes).sum() < 1.0 - 1e-3
     tets = clipped_tessellation(y, cloud.x, cloud.cells)
     assert volumes(y, tets).min() > 0
     assert volumes(y, tets).sum() == pytest.approx(1.0, rel=1e-12)  # a convex old domain is kept whole
-    assert len(_non_manifold_edges(boundary_faces(tets))) == 0
+    assert len(non_manifold_edges(boundary_faces(tets))) == 0
     used = np.zeros(len(y), dtype=bool)
     used[tets.ravel()] = True
     assert used.all()
@@ -109,15 +109,15 @@ def test_clipped_regeneration_closes_two_sheets_touching_along_an_edge():
     from dataclasses import replace
 
     from pfemx.remesh import RemeshError
-    from pfemx.remesh.delaunay import _non_manifold_edges
+    from pfemx.remesh.quality import non_manifold_edges
 
     cloud = _two_cubes_on_an_edge()
-    assert len(_non_manifold_edges(boundary_faces(cloud.cells))) == 4  # the 4 segments of the edge
+    assert len(non_manifold_edges(boundary_faces(cloud.cells))) == 4  # the 4 segments of the edge
     crit = RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None)
     with pytest.raises(RemeshError, match="2-manifold"):  # HXT cannot recover such a surface
         remesh(cloud, crit)
     new, rep = remesh(cloud, replace(crit, clip=True))
-    assert len(_non_manifold_edges(boundary_faces(new.cells))) == 0
+    assert len(non_manifold_edges(boundary_faces(new.cells))) == 0
     v = volumes(new.x, new.cells)
     assert v.min() > 0
     # the Delaunay tets added around the edge fill a wedge of the gap only: one grid cell wide

@@ -21,8 +21,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .delaunay import RemeshError, _gmsh_tetrahedralize, _non_manifold_edges
-from .quality import EDGES, FACES, boundary_faces, surface_pinches, unique_rows, volumes
+from .delaunay import RemeshError, _gmsh_tetrahedralize
+from .quality import EDGES, FACES, boundary_faces, non_manifold_edges, surface_pinches, unique_rows, volumes
 
 __all__ = ["AlphaShape", "alpha_shape", "alpha_tessellation", "circumradius", "clipped_tessellation", "components",
            "nearest_spacing", "neighbour_spacing"]
@@ -212,14 +212,14 @@ def clipped_tessellation(x: np.ndarray, old_x: np.ndarray, old_cells: np.ndarray
     keys = _edge_keys(tets, len(x))
     for _ in range(rounds):
         faces = boundary_faces(tets[keep])
-        bad = _non_manifold_edges(faces)
+        bad = non_manifold_edges(faces)
         pinch = surface_pinches(faces) if len(bad) == 0 else np.empty(0, np.int64)
         if len(bad) == 0 and len(pinch) == 0:
             return tets[keep]
         keep |= np.isin(keys, bad[:, 0] * len(x) + bad[:, 1]).any(axis=1)
         keep |= np.isin(tets, pinch).any(axis=1)
     faces = boundary_faces(tets[keep])
-    bad = _non_manifold_edges(faces)
+    bad = non_manifold_edges(faces)
     if len(bad):
         raise RemeshError(f"clipped Delaunay: {len(bad)} boundary edges are not shared by exactly two faces "
                           f"(one at {np.array2string(x[bad[0]].mean(axis=0), precision=4)} mm)")

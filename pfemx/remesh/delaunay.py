@@ -17,7 +17,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .quality import FACES, surface_pinches, unique_rows, volumes
+from .quality import FACES, non_manifold_edges, surface_pinches, unique_rows, volumes
 
 __all__ = ["RemeshError", "tetrahedralize"]
 
@@ -48,13 +48,6 @@ def _silenced_c_output():
                 os.close(fd)
 
 
-def _non_manifold_edges(faces: np.ndarray) -> np.ndarray:
-    """Edges (k, 2) of a triangle set not shared by exactly two of its triangles."""
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    edges, count = np.unique(e, axis=0, return_counts=True)
-    return edges[count != 2]
-
-
 def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import gmsh
 
@@ -62,7 +55,7 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
         # HXT segfaults (gmsh 4.15) on a boundary that is not a closed 2-manifold, e.g. a folded
         # rim touching the body along an edge shared by four faces: refuse it with an error the
         # regeneration can recover from (it keeps the mesh) instead of losing the process
-        bad = _non_manifold_edges(faces)
+        bad = non_manifold_edges(faces)
         if len(bad):
             mid = x[bad[0]].mean(axis=0)
             raise RemeshError(f"the boundary surface is not a closed 2-manifold: {len(bad)} edges are not "

@@ -6,8 +6,17 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["boundary_faces", "edges", "min_dihedral_deg", "peel_boundary_slivers", "radius_ratio",
-           "surface_pinches", "unique_rows", "volumes"]
+__all__ = [
+    "boundary_faces",
+    "edges",
+    "min_dihedral_deg",
+    "non_manifold_edges",
+    "peel_boundary_slivers",
+    "radius_ratio",
+    "surface_pinches",
+    "unique_rows",
+    "volumes",
+]
 
 #: the faces of a positively oriented tet (a, b, c, d), each ordered with an outward normal
 FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
@@ -132,7 +141,7 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         # the new surface must stay a 2-manifold (every edge in exactly two boundary faces):
         # HXT's face recovery is not robust to anything else
         for _ in range(4):
-            bad_edges = _non_manifold_edges(cells[~cand])
+            bad_edges = non_manifold_edges(boundary_faces(cells[~cand]))
             if len(bad_edges) == 0:
                 break
             on_bad = np.zeros(len(x), dtype=bool)
@@ -146,7 +155,7 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
             on_pinch = np.zeros(len(x), dtype=bool)
             on_pinch[pinch] = True
             cand &= ~on_pinch[cells].any(axis=1)
-        if not np.any(cand) or len(_non_manifold_edges(cells[~cand])) or \
+        if not np.any(cand) or len(non_manifold_edges(boundary_faces(cells[~cand]))) or \
                 len(surface_pinches(boundary_faces(cells[~cand]))):
             break
         cells = cells[~cand]
@@ -182,9 +191,8 @@ def surface_pinches(faces: np.ndarray) -> np.ndarray:
     return v[count > 1]
 
 
-def _non_manifold_edges(cells: np.ndarray) -> np.ndarray:
-    """Edges of the boundary surface that do not belong to exactly two boundary faces."""
-    f = boundary_faces(cells)
-    e = np.sort(f[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+def non_manifold_edges(faces: np.ndarray) -> np.ndarray:
+    """Edges (k, 2) of a triangle set not shared by exactly two of its triangles."""
+    e = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
     keys, counts = unique_rows(e, return_counts=True)
     return keys[counts != 2]
