@@ -89,7 +89,9 @@ def radial(p):
 
 def test_sphere_keeps_its_radius_under_repeated_refinement(sphere):
     X, T = sphere
-    cloud = Cloud(X, T, nodal={"u": X.copy()})  # u = x: shows how new boundary values are interpolated
+    # v = x shows how new boundary values are interpolated; u = x/2 is a displacement from the
+    # reference position x − u = v/2, which every particle, old or new, must keep
+    cloud = Cloud(X, T, nodal={"v": X.copy(), "u": 0.5 * X})
     volume = volumes(X, T).sum()
     assert volume < SPHERE_VOLUME
     for h in (0.3, 0.25, 0.2):
@@ -107,16 +109,20 @@ def test_sphere_keeps_its_radius_under_repeated_refinement(sphere):
         assert volume < rep.volume_after < SPHERE_VOLUME
         assert rep.volume_after == pytest.approx(volumes(new.x, new.cells).sum(), rel=1e-14)
         volume = rep.volume_after
-        # new boundary particles carry the mean of their edge's ends (first round, u = x: the chord
-        # midpoint, inside the sphere)
+        # new boundary particles carry the mean of their edge's ends (first round, v = x: the chord
+        # midpoint, inside the sphere) ...
         fresh = on_b & (new.ids > old_max_id)
-        u = new.nodal["u"][fresh]
+        u = new.nodal["v"][fresh]
         assert np.all(np.linalg.norm(u, axis=1) < 1.0 - 0.01 * h**2)
-        old_u = cloud.nodal["u"][boundary_particles(cloud.n_particles, cloud.cells)]
+        old_u = cloud.nodal["v"][boundary_particles(cloud.n_particles, cloud.cells)]
         tree = cKDTree(old_u)
         _, near = tree.query(u, k=8)  # the edge's ends are among the nearest old boundary particles
         gap, _ = tree.query(2.0 * u[:, None, :] - old_u[near])  # u = (u_a + u_b)/2 ⇔ 2u − u_a = u_b
         assert np.all(gap.min(axis=1) < 1e-12)
+        # ... except the displacement, which takes up the Hermite offset: the reference position
+        # x − u of a new particle is the mean of its ends' (a prescribed u(X) acts at the right X)
+        np.testing.assert_allclose(new.x - new.nodal["u"], 0.5 * new.nodal["v"], rtol=0, atol=1e-14)
+        assert np.abs(new.x[fresh] - 2 * (new.x[fresh] - new.nodal["u"][fresh])).max() > 0.01 * h**2
         old = new.ids <= old_max_id  # particles that were there keep position and value exactly
         where = np.searchsorted(cloud.ids, new.ids[old])  # ids stay sorted: old ones, then fresh ones
         np.testing.assert_array_equal(new.ids[old], cloud.ids[where])

@@ -167,6 +167,10 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         {k: v[:0] for k, v in carried.items()}
     new_mean = ins_vals.pop(" mean", None)
     bnd_vals = {k: 0.5 * (v[bnd_edges[:, 0]] + v[bnd_edges[:, 1]]) for k, v in src_nodal.items()}
+    if "u" in bnd_vals:  # the total displacement takes up the Hermite offset, so the reference
+        # position X = x − u of a new boundary particle is the mean of its edge ends' (a displacement
+        # prescribed as a function of X, e.g. simple shear u_x = γ t Y, then acts at the right X)
+        bnd_vals["u"] = bnd_vals["u"] + (bnd_pts - 0.5 * (x[bnd_edges[:, 0]] + x[bnd_edges[:, 1]]))
     y = np.vstack([x[kept], bnd_pts, new_pts])
     nodal = {k: np.concatenate([v[kept], bnd_vals[k], ins_vals[k]]) for k, v in src_nodal.items()}
     renumber = np.full(n0 + nb, -1, dtype=np.int64)
