@@ -50,7 +50,8 @@ def _cmd_study(a) -> int:
     if a.set:
         scene = scene.replace(**_overrides(a.set))
     vary = dict(parse_vary_option(v) for v in a.vary)
-    table = study(scene, vary, a.out, jobs=a.jobs, cache=not a.no_cache, progress=not a.quiet)
+    link = [[k.strip() for k in g.split(",")] for g in a.link] or None
+    table = study(scene, vary, a.out, link=link, jobs=a.jobs, cache=not a.no_cache, progress=not a.quiet)
     shown = [c for c in table.columns if c in table.spec.vary or c.endswith("_error") or c in
              ("dofs", "status", "wall_time", "pareto")]
     print("  ".join(shown))
@@ -70,7 +71,7 @@ def _cmd_check(a) -> int:
     if s.study is not None:  # every run of the sweep is validated too
         from .study import resolve_runs
 
-        print(f"study: {len(resolve_runs(s, s.study.vary))} runs, quantities: "
+        print(f"study: {len(resolve_runs(s, s.study.vary, link=s.study.link))} runs, quantities: "
               f"{', '.join(q.name for q in s.study.quantities) or 'none'}")
     return 0
 
@@ -99,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="values of a dotted key (full factorial with the other --vary and [study.vary]), "
                         "e.g. --vary 'geometry.divisions=[8,8,1],[16,16,1]' --vary formulation.type=u-p,u-phi")
+    p.add_argument("--link", action="append", default=[], metavar="KEY1,KEY2,...",
+                   help="varied keys that take their i-th values together (one factor of the product), "
+                        "e.g. --link geometry.divisions,time.dt")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: min(cores, runs))")
     p.add_argument("--no-cache", action="store_true", help="re-run finished runs too")
     p.set_defaults(func=_cmd_study)

@@ -2,7 +2,9 @@
 
 A study runs a scene over the full factorial of the values given to some of its dotted keys
 (``--vary geometry.divisions=[8,8,1],[16,16,1] --vary formulation.type=u,u-p``, or the
-``[study.vary]`` table), each run serially in its own worker process (``pfemx run``
+``[study.vary]`` table). Keys that must change together (a mesh size and the time step and
+Newton step bound that scale with it) are *linked* (``--link KEY1,KEY2``, ``study.link``):
+their i-th values form one factor of the product instead of a factor each. Each run serially in its own worker process (``pfemx run``
 equivalent, never MPI inside a worker), and tabulates per run the varied values, the sizes
 (dofs, cells, particles), steps, the wall time split by phase, and each declared quantity of
 interest q with its relative error against the reference value stated in the scene,
@@ -46,7 +48,7 @@ import numpy as np
 
 from .scene import Scene, SceneError, load_scene, scene_from_dict
 
-__all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "expand_sweep", "pareto_front", "parse_study_table",
+__all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "check_link", "expand_sweep", "pareto_front", "parse_study_table",
            "parse_vary_option", "quantity_kind", "resolve_runs", "scene_hash", "study", "to_toml"]
 
 #: shorthands accepted for varied keys (the table and CSV use the full key)
@@ -113,10 +115,12 @@ def history_at(h: dict[str, np.ndarray], column: str, t: float, over: str = "tim
 
 
 @quantity_kind
-def history_mean(h: dict[str, np.ndarray], column: str, t0: float, t1: float, over: str = "time") -> float:
-    """Mean of ``column`` over the interval [t0, t1] of ``over`` (e.g. a force over the tool travel):
+def history_mean(h: dict[str, np.ndarray], column: str, t0: float, t1: float, over: str = "time",
+                 scale: float = 1.0) -> float:
+    """Mean of ``column`` over the interval [t0, t1] of ``over`` (e.g. a force over the tool travel),
+    times ``scale`` (e.g. 1/width [1/mm] for a force per unit width of a plane-strain slab):
 
-        q̄ = 1/(t1 − t0) ∫_{t0}^{t1} q dx,
+        q̄ = scale/(t1 − t0) ∫_{t0}^{t1} q dx,
 
     trapezoidal on the rows, q linear between rows (exact for q linear in x)."""
     if not t1 > t0:
@@ -127,7 +131,7 @@ def history_mean(h: dict[str, np.ndarray], column: str, t0: float, t1: float, ov
     inside = (x > t0) & (x < t1)
     xs = np.concatenate([[t0], x[inside], [t1]])
     ys = np.interp(xs, x, y)
-    return float(np.sum(0.5 * (ys[1:] + ys[:-1]) * np.diff(xs)) / (t1 - t0))
+    return float(scale * np.sum(0.5 * (ys[1:] + ys[:-1]) * np.diff(xs)) / (t1 - t0))
 
 
 def _kind_params(kind: str) -> dict[str, tuple[str, object]]:
@@ -176,6 +180,7 @@ class StudySpec:
     vary: dict[str, tuple] = field(default_factory=dict)
     quantities: tuple[Quantity, ...] = ()
     lines: tuple[str, ...] | None = None
+    link: tuple[tuple[str, ...], ...] = ()
 
 
 def _raise(key: str, message: str):
@@ -186,9 +191,10 @@ def _canonical(key: str) -> str:
     return ALIASES.get(key, key)
 
 
-def check_vary(d, key: str = "study.vary", fail=_raise) -> dict[str, tuple]:
+def check_vary(d, key: str = "study.vary", fail=_raise, linked=frozenset()) -> dict[str, tuple]:
     """Validate a vary table (dotted key → non-empty list of distinct values); nested tables
-    (``[study.vary] geometry.divisions = [...]`` in TOML) are flattened to dotted keys."""
+    (``[study.vary] geometry.divisions = [...]`` in TOML) are flattened to dotted keys. A key in
+    ``linked`` may repeat a value (its group's tuples must be distinct: :func:`check_link`)."""
     if not isinstance(d, dict):
         fail(key, f"expected a table of dotted scene keys → lists of values, got {d!r}")
     out: dict[str, tuple] = {}
@@ -212,13 +218,44 @@ def check_vary(d, key: str = "study.vary", fail=_raise) -> dict[str, tuple]:
             seen = set()
             for x in v:
                 s = json.dumps(x, sort_keys=True)
-                if s in seen:
+                if s in seen and canon not in linked:
                     fail(full, f"the value {x!r} appears twice")
                 seen.add(s)
             out[canon] = tuple(v)
 
     walk(d, "")
     return out
+
+
+def link_groups(v, key: str = "study.link", fail=_raise) -> tuple[tuple[str, ...], ...]:
+    """The shape of a link entry: a list of keys (one group) or a list of such lists → canonical groups."""
+    groups = [v] if isinstance(v, list) and all(isinstance(x, str) for x in v) else v
+    if not isinstance(groups, list) or not groups or not all(
+            isinstance(g, list) and len(g) >= 2 and all(isinstance(x, str) and x for x in g) for g in groups):
+        fail(key, "expected a list of two or more varied keys, or a list of such lists, "
+                  f"e.g. [\"geometry.divisions\", \"time.dt\"], got {v!r}")
+    return tuple(tuple(_canonical(x) for x in g) for g in groups)
+
+
+def check_link(groups: tuple[tuple[str, ...], ...], vary: dict[str, tuple], key: str = "study.link",
+               fail=_raise) -> tuple[tuple[str, ...], ...]:
+    """Validate linked groups against the sweep: every key varied, in one group only, the keys of
+    a group given the same number of values, and no two runs of a group alike."""
+    seen: dict[str, int] = {}
+    for i, g in enumerate(groups):
+        for k in g:
+            if k not in vary:
+                fail(key, f"'{k}' is linked but not varied; varied: {sorted(vary)}")
+            if k in seen:
+                fail(key, f"'{k}' is linked twice" + (" in one group" if seen[k] == i else ""))
+            seen[k] = i
+        sizes = {k: len(vary[k]) for k in g}
+        if len(set(sizes.values())) > 1:
+            fail(key, f"linked keys need as many values each; got {sizes}")
+        tuples = [json.dumps([vary[k][j] for k in g], sort_keys=True) for j in range(len(vary[g[0]]))]
+        if len(set(tuples)) < len(tuples):
+            fail(key, f"two runs of the linked keys {list(g)} are alike")
+    return groups
 
 
 def _check_name(name, key: str, fail) -> str:
@@ -279,9 +316,11 @@ def parse_study_table(d, *, fail=_raise) -> StudySpec:
     if not isinstance(d, dict):
         fail(key, f"expected a table, got {type(d).__name__}")
     for k in d:
-        if k not in ("vary", "quantity", "lines"):
-            fail(f"{key}.{k}", "unknown key; expected one of ['lines', 'quantity', 'vary']")
-    vary = check_vary(d.get("vary", {}), f"{key}.vary", fail)
+        if k not in ("vary", "quantity", "lines", "link"):
+            fail(f"{key}.{k}", "unknown key; expected one of ['lines', 'link', 'quantity', 'vary']")
+    groups = link_groups(d["link"], f"{key}.link", fail) if "link" in d else ()
+    vary = check_vary(d.get("vary", {}), f"{key}.vary", fail, linked={k for g in groups for k in g})
+    link = check_link(groups, vary, f"{key}.link", fail)
     qs = d.get("quantity", [])
     if not isinstance(qs, list):
         fail(f"{key}.quantity", "expected an array of tables [[study.quantity]]")
@@ -294,7 +333,7 @@ def parse_study_table(d, *, fail=_raise) -> StudySpec:
     for k in lines or ():
         if vary and k not in vary:
             fail(f"{key}.lines", f"'{k}' is not a key of [study.vary]; varied: {sorted(vary)}")
-    return StudySpec(vary, quantities, lines)
+    return StudySpec(vary, quantities, lines, link)
 
 
 def split_values(text: str) -> list[str]:
@@ -338,11 +377,28 @@ def parse_vary_option(item: str) -> tuple[str, list]:
     return _canonical(key), [_toml_value(p) for p in parts]
 
 
-def expand_sweep(vary: dict[str, tuple | list]) -> list[dict]:
+def _factors(vary: dict[str, tuple | list], link=()) -> list[tuple[str, ...]]:
+    """The factors of the product: a linked group (at its first key's place) or a single key."""
+    group = {k: tuple(g) for g in link for k in g}
+    factors: list[tuple[str, ...]] = []
+    for k in vary:
+        f = group.get(k, (k,))
+        if f not in factors:
+            factors.append(f)
+    return factors
+
+
+def expand_sweep(vary: dict[str, tuple | list], link=()) -> list[dict]:
     """Full factorial of the varied values, in the order the keys are given (the last key
-    varies fastest); no varied key gives one run with no changes."""
-    keys = list(vary)
-    return [dict(zip(keys, combo)) for combo in itertools.product(*(vary[k] for k in keys))]
+    varies fastest); the keys of a ``link`` group take their i-th values together, as one
+    factor. No varied key gives one run with no changes."""
+    factors = _factors(vary, link)
+    levels = [[tuple(vary[k][j] for k in f) for j in range(len(vary[f[0]]))] for f in factors]
+    runs = []
+    for combo in itertools.product(*levels):
+        values = {k: v for f, t in zip(factors, combo) for k, v in zip(f, t)}
+        runs.append({k: values[k] for k in vary})
+    return runs
 
 
 # ----------------------------------------------------------------------------------------
@@ -404,11 +460,13 @@ class Run:
     hash: str
 
 
-def resolve_runs(scene: Scene, vary: dict[str, tuple], origin: dict[str, str] | None = None) -> list[Run]:
+def resolve_runs(scene: Scene, vary: dict[str, tuple], origin: dict[str, str] | None = None,
+                 link=()) -> list[Run]:
     """Apply every combination of the sweep to ``scene`` (validated again); a value that makes an
     invalid scene raises :class:`SceneError` naming the varied key, the value and the scene's message.
 
-    Each value is first tried alone, so a bad one is named even when other keys are varied too."""
+    Each value (each tuple of a linked group) is first tried alone, so a bad one is named even
+    when other keys are varied too."""
     origin = origin or {}
 
     def apply(changes: dict) -> Scene:
@@ -422,11 +480,11 @@ def resolve_runs(scene: Scene, vary: dict[str, tuple], origin: dict[str, str] | 
         raw = {k: v for k, v in s.raw.items() if k != "study"}
         return scene_from_dict(raw, source=s.source, base_dir=s.base_dir)
 
-    for k, values in vary.items():
-        for v in values:
-            apply({k: v})
+    for f in _factors(vary, link):
+        for j in range(len(vary[f[0]])):
+            apply({k: vary[k][j] for k in f})
     runs = []
-    for combo in expand_sweep(vary):
+    for combo in expand_sweep(vary, link):
         s = apply(combo) if combo else apply({})
         runs.append(Run(combo, s, scene_hash(s.raw)))
     return runs
@@ -521,13 +579,19 @@ class StudyTable:
             return np.array(values, dtype=object)
 
 
-def _merge(scene: Scene, vary: dict | None, quantities, lines) -> tuple[StudySpec, dict[str, str]]:
+def _merge(scene: Scene, vary: dict | None, quantities, lines, link=None) -> tuple[StudySpec, dict[str, str]]:
     base = scene.study if scene.study is not None else StudySpec()
+    groups = link_groups(link, "link") if link else ()
     if vary:  # an explicit sweep replaces the scene's [study.vary] as a whole
-        merged = check_vary({k: list(v) if isinstance(v, tuple) else v for k, v in vary.items()}, "vary")
+        merged = check_vary({k: list(v) if isinstance(v, tuple) else v for k, v in vary.items()}, "vary",
+                            linked={k for g in groups for k in g})
         origin = {k: f"--vary {k}" for k in merged}
+        if not link:  # the scene's groups whose keys this sweep still varies
+            groups = tuple(g for g in base.link if all(k in merged for k in g))
     else:
         merged, origin = dict(base.vary), {k: f"study.vary.{k}" for k in base.vary}
+        groups = groups or base.link
+    groups = check_link(groups, merged, "link" if link else "study.link")
     qs = base.quantities
     if quantities is not None:
         qs = tuple(parse_quantity(q, f"quantity[{i}]") if isinstance(q, dict) else q
@@ -541,17 +605,19 @@ def _merge(scene: Scene, vary: dict | None, quantities, lines) -> tuple[StudySpe
         ls = tuple(k for k in base.lines if k in merged)
     else:
         ls = ("formulation.type",) if "formulation.type" in merged else ()
-    return StudySpec(merged, qs, ls), origin
+    return StudySpec(merged, qs, ls, groups), origin
 
 
 def study(scene: Scene | str | Path, vary: dict | None = None, out: str | Path = "results/study", *,
-          quantities: list | None = None, lines=None, jobs: int | None = None, cache: bool = True,
+          quantities: list | None = None, lines=None, link=None, jobs: int | None = None, cache: bool = True,
           progress: bool = True, runner: Callable[[Path, Scene], int] | None = None) -> StudyTable:
     """Run a parameter study and write ``study.csv``, ``study.json`` and ``study.png`` into ``out``.
 
     Args:
         scene: a scene or a scene file; its ``[study]`` table (if any) gives the defaults.
         vary: dotted key → list of values (full factorial); when given, replaces ``[study.vary]``.
+        link: varied keys that take their i-th values together (one group, or a list of groups);
+            default: the scene's ``study.link`` groups whose keys are all varied.
         out: study folder; run i lives in ``out/runs/<hash>/``.
         quantities: ``[[study.quantity]]``-shaped dicts replacing the scene's.
         lines: varied key(s) drawn as one line each in the PNG (default ``formulation.type``).
@@ -564,8 +630,8 @@ def study(scene: Scene | str | Path, vary: dict | None = None, out: str | Path =
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    spec, origin = _merge(scene, vary, quantities, lines)
-    runs = resolve_runs(scene, spec.vary, origin)
+    spec, origin = _merge(scene, vary, quantities, lines, link)
+    runs = resolve_runs(scene, spec.vary, origin, spec.link)
     out = Path(out)
     pending: dict[str, Run] = {}
     for r in runs:
@@ -652,7 +718,8 @@ def _table(runs: list[Run], spec: StudySpec, out: Path, executed: set[str]) -> S
             w.writerow(["" if r.get(c) is None else (repr(r[c]) if isinstance(r[c], float) else r[c])
                         for c in columns])
     (out / "study.json").write_text(json.dumps({
-        "vary": {k: list(v) for k, v in spec.vary.items()}, "lines": list(spec.lines or ()),
+        "vary": {k: list(v) for k, v in spec.vary.items()}, "link": [list(g) for g in spec.link],
+        "lines": list(spec.lines or ()),
         "quantities": [{"name": q.name, "kind": q.kind, **q.params, "reference": q.reference, "source": q.source}
                        for q in spec.quantities],
         "runs": len(rows), "executed": len(executed)}, indent=2))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 import threading
 import tomllib
 from pathlib import Path
@@ -59,6 +60,45 @@ def test_full_factorial_in_key_order():
     assert len(runs) == 6
     assert runs[:3] == [{"a": 1, "b": "x"}, {"a": 1, "b": "y"}, {"a": 2, "b": "x"}]  # last key fastest
     assert expand_sweep({}) == [{}]
+
+
+def test_linked_keys_take_their_values_together():
+    runs = expand_sweep({"a": [1, 2, 3], "b": ["x", "y"], "c": [10, 20, 30]}, link=(("a", "c"),))
+    assert len(runs) == 6  # 3 linked levels × 2, not 3 × 2 × 3
+    assert runs[:3] == [{"a": 1, "b": "x", "c": 10}, {"a": 1, "b": "y", "c": 10}, {"a": 2, "b": "x", "c": 20}]
+    assert list(runs[0]) == ["a", "b", "c"]  # columns keep the order the keys were given
+    # a linked key may repeat a value (its group's tuples must differ): the mesh changes, the step not
+    spec = parse_study_table({"vary": {"geometry.divisions": [[2, 2, 1], [4, 4, 1], [8, 8, 1]],
+                                       "time.dt": [0.5, 0.25, 0.25], "formulation": ["u", "u-p"]},
+                              "link": ["mesh.divisions", "time.dt"]})
+    assert spec.link == (("geometry.divisions", "time.dt"),)
+    assert len(expand_sweep(spec.vary, spec.link)) == 6
+    base = {"geometry.divisions": [[2, 2, 1], [4, 4, 1]], "time.dt": [0.5, 0.25], "time.dt_max": [0.5, 0.25]}
+    for vary, link, what in [
+            (base, ["time.dt", "material.E"], "'material.E' is linked but not varied"),
+            ({**base, "time.dt": [0.5, 0.25, 0.1]}, ["time.dt", "time.dt_max"], "as many values"),
+            (base, [["time.dt", "time.dt_max"], ["time.dt", "geometry.divisions"]], "'time.dt' is linked twice"),
+            ({**base, "time.dt": [0.5, 0.5], "time.dt_max": [0.5, 0.5]}, ["time.dt", "time.dt_max"], "alike"),
+            (base, ["time.dt"], "two or more varied keys"),
+            (base, "time.dt", "two or more varied keys")]:
+        with pytest.raises(SceneError) as e:
+            parse_study_table({"vary": vary, "link": link})
+        assert e.value.key == "study.link" and what in str(e.value), (link, str(e.value))
+    with pytest.raises(SceneError, match="'study.vary.time.dt'.*appears twice"):  # unlinked: still refused
+        parse_study_table({"vary": {"time.dt": [0.5, 0.5], "time.dt_max": [0.5, 0.25]}})
+
+
+def test_linked_values_are_validated_together():
+    """dt ≤ dt_max: dt = 0.8 is valid only with its linked dt_max = 1.0, so each linked tuple is
+    tried as a whole; a bad tuple names the keys and their values."""
+    base = scene({**uniaxial("u-p"), "time": {"end": 1.0, "dt": 0.5, "dt_max": 0.5}})
+    vary = {"time.dt": (0.8, 0.25), "time.dt_max": (1.0, 0.25), "formulation.type": ("u-p", "u-phi")}
+    runs = resolve_runs(base, vary, link=(("time.dt", "time.dt_max"),))
+    assert [(r.scene.time.dt, r.scene.time.dt_max, r.scene.formulation.type) for r in runs] == [
+        (0.8, 1.0, "u-p"), (0.8, 1.0, "u-phi"), (0.25, 0.25, "u-p"), (0.25, 0.25, "u-phi")]
+    with pytest.raises(SceneError) as e:
+        resolve_runs(base, {"time.dt": (0.8,), "time.dt_max": (0.5,)}, link=(("time.dt", "time.dt_max"),))
+    assert e.value.key == "study.vary" and "'time.dt': 0.8" in str(e.value) and "'time.dt_max': 0.5" in str(e.value)
 
 
 def test_vary_table_is_flattened_and_checked():
@@ -148,6 +188,7 @@ def test_quantity_kinds_on_a_synthetic_history():
     assert q("history_mean", column="lin", t0=0.15, t1=0.8) == pytest.approx(2.425, rel=1e-14)
     # over another column: travel = 2t in [0.3, 1.6] is t in [0.15, 0.8]
     assert q("history_mean", column="lin", t0=0.3, t1=1.6, over="travel") == pytest.approx(2.425, rel=1e-14)
+    assert q("history_mean", column="lin", t0=0.15, t1=0.8, scale=20.0) == pytest.approx(48.5, rel=1e-14)
     # piecewise-linear t² between rows: ∫ over [0.2, 0.5] by hand
     hand = (0.25 * (0.04 + 0.2025) + 0.05 * (0.2025 + 0.25)) / 2 / 0.3
     assert q("history_mean", column="sq", t0=0.2, t1=0.5) == pytest.approx(hand, rel=1e-14)
@@ -257,6 +298,21 @@ def test_cli_bad_vary_exits_2_naming_the_key(tmp_path, capsys):
     with pytest.raises(SceneError, match="'lines'.*not a varied key"):
         pfemx.study(scene(BLOCK), {"time.dt": [0.5]}, tmp_path, lines="material.E", runner=FakeRunner(),
                     progress=False)
+    assert main(["study", str(COOK), "--out", str(tmp_path), "--vary", "material.nu=0.3,0.4",
+                 "--link", "material.nu,material.E"]) == 2
+    assert "'link'" in capsys.readouterr().err and not (tmp_path / "runs").exists()
+
+
+def test_cli_link_runs_the_zipped_sweep(tmp_path, capsys, monkeypatch):
+    fake = FakeRunner()
+    monkeypatch.setattr(sys.modules["pfemx.study"], "subprocess_runner", lambda d, s, jobs=1: fake(d, s))
+    assert main(["study", str(COOK), "--out", str(tmp_path), "--quiet", "--vary", "mesh.divisions=[4,4,1],[8,8,1]",
+                 "--vary", "time.dt=0.5,0.25", "--vary", "formulation=u-p,u-phi", "--link",
+                 "mesh.divisions,time.dt"]) == 0
+    assert len(fake.calls) == 4
+    rows = list(csv.DictReader(open(tmp_path / "study.csv", newline="")))
+    assert [(r["geometry.divisions"], r["time.dt"]) for r in rows] == [("[4, 4, 1]", "0.5")] * 2 + [("[8, 8, 1]", "0.25")] * 2
+    assert json.loads((tmp_path / "study.json").read_text())["link"] == [["geometry.divisions", "time.dt"]]
 
 
 # ---------------------------------------------------------------------------- one real study
