@@ -172,9 +172,11 @@ SHEAR_AREA = 1.0 * 0.5  # top face [mm²]
 
 
 def shear_scene(gamma: float, steps: int, *, remesh_every: int = 5, formulation: str = "u-phi",
-                transfer: str = "sampled", divisions=(4, 4, 2)):
+                transfer: str = "sampled", divisions=(4, 4, 2), ends: str = "free", refine_boundary: bool = False):
     """Block 1 × 1 × 0.5 mm: bottom y = 0 clamped, top y = 1 moved by γ·1 mm along x, plane
-    strain (symmetry on z = 0 and z = 0.5), x faces free. E 200 GPa, ν 0.3; J2 with Voce
+    strain (symmetry on z = 0 and z = 0.5). ``ends = "free"``: the x faces are free;
+    ``"sheared"``: they move with the simple shear u_x = γ t Y, u_y = 0 (Y the reference
+    height), so the exact solution is homogeneous simple shear. E 200 GPa, ν 0.3; J2 with Voce
     hardening σ_y + (K∞ − σ_y)(1 − e^(−δ ēᵖ)) saturating at K∞ = 300 MPa."""
     d = {
         "title": f"simple shear to {gamma}",
@@ -191,8 +193,11 @@ def shear_scene(gamma: float, steps: int, *, remesh_every: int = 5, formulation:
         "solver": {"rtol": 1e-8, "max_it": 20},
         "output": {"fields": False, "reactions": ["top"]},
     }
+    if ends == "sheared":
+        d["regions"] |= {"x0": {"plane": {"axis": "x", "value": 0.0}}, "x1": {"plane": {"axis": "x", "value": 1.0}}}
+        d["bc"] += [{"region": r, "type": "displacement", "ux": f"{gamma}*t*y", "uy": 0.0} for r in ("x0", "x1")]
     if remesh_every:
-        d["remesh"] = {"every": remesh_every, "transfer": transfer}
+        d["remesh"] = {"every": remesh_every, "transfer": transfer, "refine_boundary": refine_boundary}
     return scene_from_dict(d)
 
 
@@ -215,24 +220,36 @@ def _check_shear(r, gamma):
 
 
 def test_simple_shear_with_remeshing_stays_below_saturation():
-    """γ = 0.6 in 30 steps with a regeneration every 5 (u–φ, sampled history transfer): the
-    largest shear strain at which the remeshed run stays within every check (measured: max von
-    Mises 298.1 MPa, V/V₀ − 1 = −5.1e-4, J_min 0.88, τ = 165 MPa = 0.95 K∞/√3). At γ = 0.7
-    the volume loss reaches 1.1e-3; see the slow test for γ = 5."""
+    """Free x faces, γ = 0.6 in 30 steps with a regeneration every 5 (u–φ, sampled history
+    transfer): max von Mises 298.1 MPa, V/V₀ − 1 = −5.1e-4, J_min 0.88, τ = 165 MPa =
+    0.95 K∞/√3 (measured). With free ends the block cannot be sheared to γ = 5: the material
+    joining the two clamped faces becomes a strip inclined at atan(1/γ), stretched along its
+    axis, and at saturation (H = 0) it necks like a bar in tension; the nominal τ falls
+    (98 MPa at γ = 2, 50 MPa at γ = 3, measured) and the strip tears. That is physics. The
+    test to γ = 5 below therefore shears the x faces too."""
     gamma = 0.6
     r = pfemx.run(shear_scene(gamma, 30), progress=False)
     _check_shear(r, gamma)
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="remeshed simple shear breaks down before γ = 5 (issue 6): at γ ≈ 0.8 "
-               "('closest' transfer) a regeneration leaves slivers (radius ratio 5e-5, see "
-               "test_regeneration_of_the_sheared_block_leaves_no_sliver) and the next step is NaN; with "
-               "'sampled' the run reaches γ ≈ 1.3, where element J falls to 0.59 and Newton fails")
 def test_simple_shear_to_five_with_remeshing():
+    """Homogeneous simple shear to γ = 5 (all four sides follow u_x = γ t Y), 8 × 8 × 2 block,
+    250 steps, a regeneration every 5 (50 in all) with the boundary refined where its edges
+    stretch (the x faces grow √26 ≈ 5.1 times longer). Without regeneration the elements
+    would reach an aspect ratio of 27 (principal stretch 5.19). The state carried through the
+    regenerations must stay the saturated one: von Mises ≤ 1.01 K∞, τ → K∞/√3, the volume
+    kept (the sides fix it, and the tessellation must fill them). Measured (2026-12-15):
+    |V/V₀ − 1| ≤ 3.4e-14 over the run, max von Mises 301.8 MPa, J_min 0.89, final τ 163.7 MPa
+    = 0.945 K∞/√3, 243 → 523 particles, 3 clipped fallbacks, no cutback, 32 s. τ dips to
+    126 MPa after the regeneration at γ = 4.42 that adds 130 particles (the 169° corners of the sheared block are not feature edges at 30°, so
+    the Hermite boundary curves round them a little and the prescribed sides pull the new
+    particles back) and recovers within 10 steps."""
     gamma = 5.0
-    r = pfemx.run(shear_scene(gamma, 250), progress=False)
+    r = pfemx.run(shear_scene(gamma, 250, divisions=(8, 8, 2), ends="sheared", refine_boundary=True),
+                  progress=False)
     _check_shear(r, gamma)
+    assert r.summary["cutbacks"] == 0 and r.history["particles"][-1] > 2 * r.summary["particles"]
+    assert np.abs(r.history["volume"] / r.summary["initial_volume"] - 1).max() < 1e-9
 
 
 # ---------------------------------------------------------------------------------------------
