@@ -36,6 +36,7 @@ converge on the u–p saddle point here (marked ✗).
     python bench/remesh_cost.py --newton-max 1.5e5                # Newton at 1e5 too (+18 min)
     python bench/remesh_cost.py --sizes 1e4,1e5,1e6 --newton-max 0
     python bench/remesh_cost.py --linear gamg
+    python bench/remesh_cost.py --sizes 1e5 --newton-max 0 --whole-cloud-passes   # the old sliver passes
 
 Writes ``remesh_cost.csv``, ``remesh_cost.png`` (time vs particles, log–log) and ``remesh_cost.md``
 in ``--out`` after every size (a long run can be stopped) and prints the markdown tables (the
@@ -111,12 +112,13 @@ def make_cloud(n: int, rng, jitter: float) -> tuple[Cloud, np.ndarray, float]:
     return Cloud(x, cells, nodal, cell_data), faces, t_setup
 
 
-def criteria_for(cloud: Cloud) -> RemeshCriteria:
+def criteria_for(cloud: Cloud, local_passes: bool = True) -> RemeshCriteria:
     """What a scene's [remesh] with h_factor 1.5 and plastic_work = threshold gives (simulation._criteria)."""
     e = edges(cloud.cells)
     h_mean = float(np.linalg.norm(cloud.x[e[:, 1]] - cloud.x[e[:, 0]], axis=1).mean())
     return RemeshCriteria(h_max=1.5 * h_mean, refine_field="work", refine_threshold=WORK_THRESHOLD,
-                          remove_fraction=0.3, smooth_field="ep", smooth_threshold=0.5, min_quality=0.05)
+                          remove_fraction=0.3, smooth_field="ep", smooth_threshold=0.5, min_quality=0.05,
+                          local_passes=local_passes)
 
 
 # ------------------------------------------------------------------------------- timed remesh()
@@ -269,14 +271,15 @@ def dolfinx_side(comm, scene, cloud: Cloud | None, newton: bool) -> dict:
 
 
 # ---------------------------------------------------------------------------------------- a size
-def measure(comm, scene, n: int, rng, jitter: float, newton_max: float, hxt_threads: int = 1) -> dict:
+def measure(comm, scene, n: int, rng, jitter: float, newton_max: float, hxt_threads: int = 1,
+            local_passes: bool = True) -> dict:
     row: dict = {"n_target": n}
     new = None
     if comm.rank == 0:
         cloud, faces, row["setup_tet_s"] = make_cloud(n, rng, jitter)
         row.update(particles=cloud.n_particles, cells=cloud.n_cells, boundary_faces=len(faces))
         row.update(bare_hxt(cloud.x, faces, hxt_threads))
-        crit = criteria_for(cloud)
+        crit = criteria_for(cloud, local_passes)
         try:
             with traced() as log:
                 t0 = time.perf_counter()
@@ -285,6 +288,7 @@ def measure(comm, scene, n: int, rng, jitter: float, newton_max: float, hxt_thre
             row.update(remesh_s=t1 - t0, **step_times(log, t0, t1), inserted=rep.inserted, removed=rep.removed,
                        smoothed=rep.smoothed, particles_after=rep.particles_after, cells_after=rep.cells_after,
                        min_quality=rep.min_quality, slivers=rep.slivers, peeled=getattr(rep, "peeled", ""),
+                       sliver_passes=rep.sliver_passes, local_passes=rep.local_passes,
                        volume_error=abs(rep.volume_after - rep.volume_before) / rep.volume_before)
         except RemeshError as err:  # keep the old mesh, as simulation.regenerate does
             row.update(remesh_s=float("nan"), error=str(err))
@@ -387,6 +391,8 @@ def main():
     p.add_argument("--linear", default="mumps", choices=("mumps", "gamg"), help="linear solver of the Newton step")
     p.add_argument("--jitter", type=float, default=0.25, help="interior jitter, fraction of the grid spacing")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--whole-cloud-passes", action="store_true",
+                   help="re-tessellate the whole cloud in every sliver pass (RemeshCriteria.local_passes = False)")
     p.add_argument("--hxt-threads", type=int, default=1,
                    help="General.NumThreads of the bare HXT calls (pfemx.remesh.delaunay uses 1; 0: all cores)")
     a = p.parse_args()
@@ -401,7 +407,7 @@ def main():
         out.mkdir(parents=True, exist_ok=True)
     for n in sizes:
         t0 = time.perf_counter()
-        rows.append(measure(comm, scene, n, rng, a.jitter, a.newton_max, a.hxt_threads))
+        rows.append(measure(comm, scene, n, rng, a.jitter, a.newton_max, a.hxt_threads, not a.whole_cloud_passes))
         if comm.rank == 0:
             r = rows[-1]
             print(f"n = {r['particles']}: remesh {r['remesh_s']:.2f} s, HXT {r['hxt_s']:.2f} s, "

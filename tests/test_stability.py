@@ -238,10 +238,12 @@ def test_simple_shear_to_five_with_remeshing():
     stretch (the x faces grow √26 ≈ 5.1 times longer). Without regeneration the elements
     would reach an aspect ratio of 27 (principal stretch 5.19). The state carried through the
     regenerations must stay the saturated one: von Mises ≤ 1.01 K∞, τ → K∞/√3, the volume
-    kept (the sides fix it, and the tessellation must fill them). Measured (2026-12-15):
-    |V/V₀ − 1| ≤ 3.4e-14 over the run, max von Mises 301.8 MPa, J_min 0.89, final τ 163.7 MPa
-    = 0.945 K∞/√3, 243 → 523 particles, 3 clipped fallbacks, no cutback, 32 s. τ dips to
-    126 MPa after the regeneration at γ = 4.42 that adds 130 particles (the 169° corners of the sheared block are not feature edges at 30°, so
+    kept (the sides fix it, and the tessellation must fill them; a boundary sliver peeled off
+    takes its volume with it). Measured (2026-12-15, local sliver passes): |V/V₀ − 1| ≤ 1.4e-5
+    over the run (3.4e-14 with whole-cloud passes, which peeled nothing), max von Mises
+    301.9 MPa, J_min 0.90, final τ 165.5 MPa = 0.955 K∞/√3, 243 → 531 particles, 2 clipped
+    fallbacks, no cutback. τ dips to 121 MPa after the regeneration at γ = 4.42 that adds
+    129 particles (the 169° corners of the sheared block are not feature edges at 30°, so
     the Hermite boundary curves round them a little and the prescribed sides pull the new
     particles back) and recovers within 10 steps."""
     gamma = 5.0
@@ -249,7 +251,7 @@ def test_simple_shear_to_five_with_remeshing():
                   progress=False)
     _check_shear(r, gamma)
     assert r.summary["cutbacks"] == 0 and r.history["particles"][-1] > 2 * r.summary["particles"]
-    assert np.abs(r.history["volume"] / r.summary["initial_volume"] - 1).max() < 1e-9
+    assert np.abs(r.history["volume"] / r.summary["initial_volume"] - 1).max() < 1e-4
 
 
 # ---------------------------------------------------------------------------------------------

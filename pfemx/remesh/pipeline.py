@@ -8,6 +8,7 @@ import numpy as np
 
 from .alpha_shape import alpha_tessellation, clipped_tessellation, neighbour_spacing
 from .boundary import long_edges, refine_surface
+from .cavity import retessellate_region
 from .cloud import Cloud
 from .delaunay import RemeshError, tetrahedralize
 from .particles import (
@@ -58,6 +59,10 @@ class RemeshCriteria:
     ``obstacles``: rigid bodies the workpiece must stay out of (tools at the regeneration's time),
     each with ``closest_point(x)`` giving ``gap`` [mm] and outward ``normal``. A new particle
     that falls inside one is moved onto its surface (see :func:`project_out`).
+    ``local_passes``: after the first tessellation, the sliver passes of the constrained path
+    re-tessellate only the stars of the particles they remove and the cavities of those they
+    insert (:mod:`pfemx.remesh.cavity`), the whole cloud only where that fails; False
+    re-tessellates the whole cloud every pass.
     ``transfer``: how the new elements get the Gauss-point history — "closest" (the old element
     containing the centroid), "sampled" (volume-weighted over sample points), "nodal" (recovered
     at the particles, then sampled); see :mod:`pfemx.remesh.transfer`.
@@ -80,6 +85,7 @@ class RemeshCriteria:
     clip: bool = False
     obstacles: tuple = ()
     transfer: str = "sampled"
+    local_passes: bool = True
 
 
 @dataclass
@@ -99,6 +105,8 @@ class RemeshReport:
     slivers: int
     peeled: int = 0  # boundary slivers removed from the surface (the volume drops by theirs)
     fallback: str | None = None  # set by the caller when this is a fallback: "clipped" or "alpha"
+    sliver_passes: int = 0  # re-tessellations of the quality control
+    local_passes: int = 0  # of those, done on the changed region only (cavity.py)
 
 
 def project_out(points: np.ndarray, obstacles) -> tuple[np.ndarray, int]:
@@ -240,7 +248,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     #    slivers is peeled off the surface (flat elements rejected, seed §2.5); anything left
     #    after that, worse than the old mesh, is an error — the next step would fail on it
     #    whatever its size.
-    sliver_drops = repairs = 0
+    sliver_drops = repairs = sliver_passes = local_passes = 0
     SLIVER_PASSES = 12  # re-tessellations before it gives up
     repair_ids = np.empty(0, dtype=ids.dtype)  # particles inserted by this quality control
     next_id = int(ids.max(initial=-1)) + 1  # fresh ids: never one of a particle removed here
@@ -267,6 +275,13 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         pts = sliver_repair_points(y, new_cells, bad & ~star, q_target=criteria.min_quality, avoid=star)
         if len(cand) == 0 and len(pts) == 0:
             break
+        local = None  # the constrained path changes only the stars and cavities (cavity.py)
+        if criteria.local_passes and criteria.alpha is None and not criteria.clip:
+            try:
+                local = retessellate_region(y, new_cells, gone, pts)
+                local_passes += 1
+            except RemeshError:  # (e.g. a region around a boundary sliver): the whole cloud
+                local = None
         if len(pts):
             vals = interpolate_nodal(x, cells, src_nodal, pts)
             y = np.vstack([y, pts])
@@ -284,8 +299,9 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         y, ids, fixed, hot = y[keep], ids[keep], fixed[keep], hot[keep]
         nodal = {k: v[keep] for k, v in nodal.items()}
         new_faces = ren[new_faces]
-        new_cells = tessellate()
+        new_cells = local if local is not None else tessellate()
         sliver_drops += len(cand)
+        sliver_passes += 1
     new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality,
                                               thin=criteria.clip and criteria.alpha is None)
     q = radius_ratio(y, new_cells)
@@ -308,5 +324,6 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         inserted=n_new + repairs, removed=int(drop.sum()) + sliver_drops + orphan_drops, smoothed=smoothed, particles_before=n0,
         particles_after=len(y), cells_before=len(cells), cells_after=len(new_cells),
         volume_before=float(volumes(x, cells).sum()), volume_after=float(volumes(y, new_cells).sum()),
-        min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()), peeled=peeled)
+        min_quality=float(q.min()), slivers=int((q < criteria.min_quality).sum()), peeled=peeled,
+        sliver_passes=sliver_passes, local_passes=local_passes)
     return Cloud(y, new_cells, nodal, cell_data, ids, fixed), report

@@ -186,7 +186,7 @@ def surface_pinches(faces: np.ndarray) -> np.ndarray:
     cols = np.concatenate([c_lo[r2], c_hi[r2]])
     g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
     _, label = connected_components(g, directed=False)
-    pairs = np.unique(np.column_stack([faces.ravel(), label]), axis=0)
+    pairs = unique_rows(np.column_stack([faces.ravel(), label]))
     v, count = np.unique(pairs[:, 0], return_counts=True)
     return v[count > 1]
 
