@@ -53,10 +53,13 @@ def test_removal_and_insertion_give_the_global_delaunay():
     # new points at the centroids of elements far from the removed particles' stars
     far = np.flatnonzero(~remove[cells].any(axis=1))
     pts = x[cells[rng.choice(far, 6, replace=False)]].mean(axis=1)
-    local = retessellate_region(x, cells, remove, pts)
-    y = np.vstack([x, pts])[np.concatenate([~remove, np.ones(len(pts), dtype=bool)])]
+    local, unchanged = retessellate_region(x, cells, remove, pts)
     keep = np.concatenate([~remove, np.ones(len(pts), dtype=bool)])
+    y = np.vstack([x, pts])[keep]
     ren = np.cumsum(keep) - 1
+    # the kept elements come first, in their order; the region is a small part of the body
+    np.testing.assert_array_equal(local[:int(unchanged.sum())], ren[cells[unchanged]])
+    assert 0.8 * len(cells) < unchanged.sum() < len(cells)
     full = tetrahedralize(y, ren[faces])
     assert as_set(local) == as_set(full)  # the same tessellation, element for element
     v = volumes(y, local)

@@ -159,13 +159,14 @@ def _manifold_region(cells: np.ndarray, region: np.ndarray, inc: Incidence, roun
 
 
 def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, points: np.ndarray,
-                        grow: int = 2) -> np.ndarray:
+                        grow: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """The tessellation after removing the particles ``remove`` ((n,) mask; interior ones) and
     inserting ``points`` (m, 3) inside the body, re-tessellating only their stars and cavities.
 
-    The result is numbered like the cloud ``np.vstack([x, points])[keep]``, ``keep`` the
-    complement of ``remove`` extended by ``True`` for the new points (the pipeline's order);
-    elements are positively oriented. Raises :class:`RemeshError` when the region cannot be
+    Returns the new elements and the (c,) mask of the old elements that are kept: they come
+    first, in their order, then the region's new ones. The result is numbered like the cloud
+    ``np.vstack([x, points])[keep]``, ``keep`` the complement of ``remove`` extended by
+    ``True`` for the new points (the pipeline's order); elements are positively oriented. Raises :class:`RemeshError` when the region cannot be
     tessellated alone (module docstring): the caller then tessellates the whole cloud.
     """
     remove = np.asarray(remove, dtype=bool)
@@ -200,5 +201,5 @@ def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, po
         if abs(float(v_sub.sum()) - v_old) > VOLUME_TOL * max(abs(v_old), 1e-300) or np.any(v_sub <= 0):
             err = RemeshError(f"the region's re-tessellation changes its volume by {float(v_sub.sum()) - v_old:.3e} mm³")
             continue
-        return np.vstack([ren[cells[~region]], ren[verts[sub]]])
+        return np.vstack([ren[cells[~region]], ren[verts[sub]]]), ~region
     raise RemeshError(f"local re-tessellation failed: {err}")

@@ -253,8 +253,9 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     repair_ids = np.empty(0, dtype=ids.dtype)  # particles inserted by this quality control
     next_id = int(ids.max(initial=-1)) + 1  # fresh ids: never one of a particle removed here
     best, stalled = (np.inf, 0.0), 0
+    q = None  # radius ratios of new_cells, kept up to date where the cells are known
     for _ in range(SLIVER_PASSES):
-        q = radius_ratio(y, new_cells)
+        q = radius_ratio(y, new_cells) if q is None else q
         bad = q < criteria.min_quality
         if not np.any(bad):
             break
@@ -278,7 +279,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         local = None  # the constrained path changes only the stars and cavities (cavity.py)
         if criteria.local_passes and criteria.alpha is None and not criteria.clip:
             try:
-                local = retessellate_region(y, new_cells, gone, pts)
+                local, unchanged = retessellate_region(y, new_cells, gone, pts)
                 local_passes += 1
             except RemeshError:  # (e.g. a region around a boundary sliver): the whole cloud
                 local = None
@@ -299,17 +300,22 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         y, ids, fixed, hot = y[keep], ids[keep], fixed[keep], hot[keep]
         nodal = {k: v[keep] for k, v in nodal.items()}
         new_faces = ren[new_faces]
-        new_cells = local if local is not None else tessellate()
+        if local is not None:  # only the region's elements are new
+            new_cells = local
+            q = np.concatenate([q[unchanged], radius_ratio(y, local[int(unchanged.sum()):])])
+        else:
+            new_cells, q = tessellate(), None
         sliver_drops += len(cand)
         sliver_passes += 1
     new_cells, peeled = peel_boundary_slivers(y, new_cells, criteria.min_quality,
                                               thin=criteria.clip and criteria.alpha is None)
-    q = radius_ratio(y, new_cells)
+    q = radius_ratio(y, new_cells) if (q is None or peeled or len(q) != len(new_cells)) else q
     # what is left is forced by the kept boundary (a body thinner than its spacing there: a rim
     # folded onto the wall) or beyond the repair; it is kept, and reported, only where the old
     # mesh — the caller's alternative, on which the last step converged — was as bad
-    q_old = float(radius_ratio(x, cells).min()) if len(cells) else np.inf
-    if np.any(q < criteria.min_quality) and q.min() < q_old * (1.0 - 1e-9):  # (the same sliver, renumbered)
+    worse = np.any(q < criteria.min_quality)
+    q_old = float(radius_ratio(x, cells).min()) if (worse and len(cells)) else np.inf
+    if worse and q.min() < q_old * (1.0 - 1e-9):  # (the same sliver, renumbered)
         worst = int(np.argmin(q))
         n_b = int(boundary_particles(len(y), new_cells)[new_cells[worst]].sum())
         raise RemeshError(
@@ -319,7 +325,6 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
             f"{np.array2string(y[new_cells[worst]].mean(axis=0), precision=4)} mm)")
     # 7. Gauss-point history by the chosen transfer rule
     cell_data = transfer_cells(x, cells, cloud.cell_data, y, new_cells, criteria.transfer)
-    q = radius_ratio(y, new_cells)
     report = RemeshReport(
         inserted=n_new + repairs, removed=int(drop.sum()) + sliver_drops + orphan_drops, smoothed=smoothed, particles_before=n0,
         particles_after=len(y), cells_before=len(cells), cells_after=len(new_cells),
