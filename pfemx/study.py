@@ -742,7 +742,9 @@ def plot_study(rows: list[dict], spec: StudySpec, path: Path, title: str | None 
 
     qs = spec.quantities
     fig, axes = plt.subplots(1, len(qs), figsize=(5.6 * len(qs), 4.2), dpi=100, squeeze=False)
-    others = [k for k in spec.vary if k not in (spec.lines or ())]
+    # a linked group is labelled by its first key (the others follow from it)
+    followers = {k for g in spec.link for k in g[1:]}
+    others = [k for k in spec.vary if k not in (spec.lines or ()) and k not in followers]
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(", ".join(str(r[k]) for k in spec.lines or ()) or "runs", []).append(r)
