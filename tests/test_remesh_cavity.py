@@ -59,7 +59,7 @@ def test_removal_and_insertion_give_the_global_delaunay():
     ren = np.cumsum(keep) - 1
     # the kept elements come first, in their order; the region is a small part of the body
     np.testing.assert_array_equal(local[:int(unchanged.sum())], ren[cells[unchanged]])
-    assert 0.8 * len(cells) < unchanged.sum() < len(cells)
+    assert 0.5 * len(cells) < unchanged.sum() < len(cells)  # (12 stars and 6 cavities of 3 072 elements)
     full = tetrahedralize(y, ren[faces])
     assert as_set(local) == as_set(full)  # the same tessellation, element for element
     v = volumes(y, local)

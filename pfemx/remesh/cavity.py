@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from .delaunay import RemeshError, tetrahedralize
 from .particles import circumcenters
-from .quality import EDGES, FACES, non_manifold_edges, surface_pinches, unique_rows, volumes
+from .quality import FACES, non_manifold_edges, surface_pinches, unique_rows, volumes
 from .transfer import barycentric
 
 __all__ = ["bowyer_watson_cavities", "retessellate_region"]
@@ -147,19 +147,14 @@ def _manifold_region(cells: np.ndarray, region: np.ndarray, inc: Incidence, roun
         bad_edges, pinch = verts[non_manifold_edges(compact)], verts[surface_pinches(compact)]
         if len(bad_edges) == 0 and len(pinch) == 0:
             return surface
-        if len(bad_edges):  # elements holding both ends of a non-manifold edge
-            bad = np.sort(bad_edges, axis=1)
-            n = np.int64(inc.n)
-            c = inc.around(bad.ravel())
-            e = np.sort(cells[c][:, EDGES], axis=2)
-            region[c[np.isin(e[..., 0] * n + e[..., 1], bad[:, 0] * n + bad[:, 1]).any(axis=1)]] = True
-        if len(pinch):
-            region[inc.around(pinch)] = True
+        # every element around the offending vertices (the ends of a non-manifold edge, a pinch):
+        # more than the elements around the edge alone, so that one or two rounds settle it
+        region[inc.around(np.concatenate([bad_edges.ravel(), pinch]))] = True
     return _region_surface(cells, region)
 
 
 def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, points: np.ndarray,
-                        grow: int = 2) -> tuple[np.ndarray, np.ndarray]:
+                        grow: int = 2, max_fraction: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """The tessellation after removing the particles ``remove`` ((n,) mask; interior ones) and
     inserting ``points`` (m, 3) inside the body, re-tessellating only their stars and cavities.
 
@@ -167,7 +162,10 @@ def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, po
     first, in their order, then the region's new ones. The result is numbered like the cloud
     ``np.vstack([x, points])[keep]``, ``keep`` the complement of ``remove`` extended by
     ``True`` for the new points (the pipeline's order); elements are positively oriented. Raises :class:`RemeshError` when the region cannot be
-    tessellated alone (module docstring): the caller then tessellates the whole cloud.
+    tessellated alone (module docstring), or when its stars and cavities hold more than
+    ``max_fraction`` of the elements and more than 2·10⁴ (a first pass that removes thousands
+    of particles; measured at 3·10⁵ particles, such a region took longer alone than the
+    whole cloud): the caller then tessellates the whole cloud.
     """
     remove = np.asarray(remove, dtype=bool)
     points = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -175,6 +173,9 @@ def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, po
     inc = Incidence(cells, n)
     region = bowyer_watson_cavities(x, cells, points, inc)
     region[inc.around(np.flatnonzero(remove))] = True
+    if region.sum() > max(max_fraction * len(cells), 2e4):  # a pass that changes much: cheaper as a whole
+        raise RemeshError(f"the region holds {region.sum() / len(cells):.0%} of the elements "
+                          f"(more than max_fraction = {max_fraction:g})")
     keep = np.concatenate([~remove, np.ones(m, dtype=bool)])
     ren = np.full(n + m, -1, dtype=np.int64)
     ren[keep] = np.arange(int(keep.sum()))
