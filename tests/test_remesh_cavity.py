@@ -94,15 +94,16 @@ def test_pipeline_with_local_passes_is_as_good_as_with_whole_cloud_passes():
     cube with a state) with local re-tessellation against whole-cloud re-tessellation. The
     particles on the cube's faces form a square grid (four co-circular on every face square),
     so the Delaunay tessellation is not unique there and the two may choose differently once
-    a pass re-tessellates near a face; both must then be equally valid: every pass local, no
-    sliver left, volume and history exact, the same number of particles to a few."""
+    a pass re-tessellates near a face; both must then be equally valid: no
+    sliver left, volume and history exact, the same number of particles to a few; at least
+    one pass local (a pass whose region stays non-manifold goes to the whole cloud)."""
     x, cells, _ = jittered_cube(m=10, jitter=0.45, seed=2)
     cloud = Cloud(x, cells, nodal={"u": 1e-3 * x}, cell_data={"ep": np.full((len(cells), 1), 0.6)})
     crit = RemeshCriteria(h_max=0.9 / 10, remove_fraction=0.45, smooth_field="ep", min_quality=0.1)
     a, ra = remesh(cloud, dataclasses.replace(crit, local_passes=False))
     b, rb = remesh(cloud, crit)
     assert ra.local_passes == 0 and ra.sliver_passes >= 2
-    assert rb.local_passes == rb.sliver_passes >= 1, rb
+    assert 1 <= rb.local_passes <= rb.sliver_passes, rb  # (a pass whose region is not manifold: whole cloud)
     for new, rep in ((a, ra), (b, rb)):
         assert rep.slivers == 0 and radius_ratio(new.x, new.cells).min() >= crit.min_quality
         assert volumes(new.x, new.cells).min() > 0

@@ -241,9 +241,9 @@ def test_simple_shear_to_five_with_remeshing():
     kept (the sides fix it, and the tessellation must fill them; a boundary sliver peeled off
     takes its volume with it). Measured (2026-12-15, local sliver passes): |V/V₀ − 1| ≤ 1.4e-5
     over the run (3.4e-14 with whole-cloud passes, which peeled nothing), max von Mises
-    301.9 MPa, J_min 0.90, final τ 165.5 MPa = 0.955 K∞/√3, 243 → 531 particles, 2 clipped
-    fallbacks, no cutback. τ dips to 121 MPa after the regeneration at γ = 4.42 that adds
-    129 particles (the 169° corners of the sheared block are not feature edges at 30°, so
+    301.7 MPa, J_min 0.93, final τ 161.3 MPa = 0.931 K∞/√3, 243 → 517 particles, 3 clipped
+    fallbacks, no cutback, 33 s. τ dips to 115 MPa after the regeneration at γ = 4.42 that
+    adds 131 particles (the 169° corners of the sheared block are not feature edges at 30°, so
     the Hermite boundary curves round them a little and the prescribed sides pull the new
     particles back) and recovers within 10 steps."""
     gamma = 5.0

@@ -14,10 +14,13 @@ surface (faces it shares with the rest of the mesh, and boundary faces of the bo
 constraints, and spliced into the unchanged rest. Everything outside the region keeps its
 elements; the body's boundary surface is unchanged.
 
-Where that cannot be done — the region's surface is not a closed 2-manifold (two stars touching
-at a vertex), gmsh would add Steiner points, a particle would end up outside every element, or
-the region's volume changes — the region grows by one layer of face neighbours and is tried
-again, and after that :class:`RemeshError` tells the caller to tessellate the whole cloud.
+Where stars and cavities touch along an edge or at a vertex, the elements around it join the
+region (up to 4 rounds). Where that cannot be done — the surface stays non-manifold, gmsh would
+add Steiner points, a particle would end up outside every element, or the region's volume
+changes — or where the region holds more than a tenth of the elements, :class:`RemeshError`
+tells the caller to tessellate the whole cloud. (Growing the whole region by rings of
+elements and trying again was measured to cost more than that: at 3·10⁵ particles a first pass
+region of 7 % grew to 49 % and 89 % of the elements and still failed.)
 """
 
 from __future__ import annotations
@@ -134,7 +137,7 @@ def _region_surface(cells: np.ndarray, region: np.ndarray) -> np.ndarray:
     return f[counts[inv.ravel()] == 1]
 
 
-def _manifold_region(cells: np.ndarray, region: np.ndarray, inc: Incidence, rounds: int = 6) -> np.ndarray:
+def _manifold_region(cells: np.ndarray, region: np.ndarray, inc: Incidence, rounds: int = 4) -> np.ndarray:
     """Grow ``region`` (in place) until its surface is a closed 2-manifold, and return the surface.
 
     Stars and cavities of nearby particles touch along an edge or at a vertex; every element
@@ -154,11 +157,13 @@ def _manifold_region(cells: np.ndarray, region: np.ndarray, inc: Incidence, roun
 
 
 def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, points: np.ndarray,
-                        grow: int = 2, max_fraction: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+                        also: np.ndarray | None = None, grow: int = 0,
+                        max_fraction: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """The tessellation after removing the particles ``remove`` ((n,) mask; interior ones) and
     inserting ``points`` (m, 3) inside the body, re-tessellating only their stars and cavities.
 
-    Returns the new elements and the (c,) mask of the old elements that are kept: they come
+    ``also``: (c,) mask of more elements to re-tessellate with them (the pipeline passes the
+    slivers). Returns the new elements and the (c,) mask of the old elements that are kept: they come
     first, in their order, then the region's new ones. The result is numbered like the cloud
     ``np.vstack([x, points])[keep]``, ``keep`` the complement of ``remove`` extended by
     ``True`` for the new points (the pipeline's order); elements are positively oriented. Raises :class:`RemeshError` when the region cannot be
@@ -173,6 +178,9 @@ def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, po
     inc = Incidence(cells, n)
     region = bowyer_watson_cavities(x, cells, points, inc)
     region[inc.around(np.flatnonzero(remove))] = True
+    if also is not None:  # e.g. the slivers themselves: with co-spherical particles (a grid on a
+        # face) the whole-cloud Delaunay may choose other elements there, which the region must too
+        region |= also
     if region.sum() > max(max_fraction * len(cells), 2e4):  # a pass that changes much: cheaper as a whole
         raise RemeshError(f"the region holds {region.sum() / len(cells):.0%} of the elements "
                           f"(more than max_fraction = {max_fraction:g})")

@@ -279,7 +279,7 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
         local = None  # the constrained path changes only the stars and cavities (cavity.py)
         if criteria.local_passes and criteria.alpha is None and not criteria.clip:
             try:
-                local, unchanged = retessellate_region(y, new_cells, gone, pts)
+                local, unchanged = retessellate_region(y, new_cells, gone, pts, also=bad)
                 local_passes += 1
             except RemeshError:  # (e.g. a region around a boundary sliver): the whole cloud
                 local = None
