@@ -38,6 +38,7 @@ from pfemx.study import (
 ROOT = Path(__file__).resolve().parents[1]
 COOK = ROOT / "demos" / "cook_membrane" / "cook.toml"
 TAYLOR = ROOT / "demos" / "taylor" / "taylor.toml"
+CUT = ROOT / "demos" / "cutting_ti6al4v" / "cut2d.toml"
 
 
 # ---------------------------------------------------------------------------- sweep and --vary
@@ -147,6 +148,21 @@ def test_study_table_in_a_scene_is_validated_with_line_numbers_and_ignored_by_th
     assert "history_mean" in str(e.value)
     with pytest.raises(SceneError, match="'study.vari': unknown key"):
         scene_from_text(text.replace("[study.vary]", "[study.vari]"))
+
+
+def test_cut_study_links_the_step_to_the_element_size():
+    """demos/cutting_ti6al4v/cut2d.toml declares 2 formulations × 4 linked levels: each run's
+    travel per step (Δt × 200 m/min) equals its Newton step bound, 0.1 h, with h from its divisions."""
+    s = load_scene(CUT)
+    runs = resolve_runs(s, s.study.vary, link=s.study.link)
+    assert len(runs) == 8 and s.study.link == (("geometry.divisions", "time.dt", "time.dt_max", "solver.max_step"),)
+    v = 3333.333  # mm/s, the tool's speed
+    for r in runs:
+        t, sol, g = r.scene.time, r.scene.solver, r.scene.geometry
+        h = (g.upper[0] - g.lower[0]) / g.divisions[0]
+        assert t.dt == t.dt_max and t.dt * v == pytest.approx(sol.max_step, rel=1e-6)
+        assert sol.max_step == pytest.approx(0.1 * h, rel=0.02)
+    assert {q.name: q.params["scale"] for q in s.study.quantities} == {"Fc": 20.0, "Ff": 20.0}  # 1/W, W = 0.05 mm
 
 
 @pytest.mark.parametrize("edit, key, what", [
