@@ -49,13 +49,16 @@ class Incidence:
         self.cell_of = np.argsort(flat, kind="stable") // 4
         self.start = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n))])
 
-    def around(self, vertices: np.ndarray) -> np.ndarray:
-        """Unique elements holding any of ``vertices``."""
-        v = np.unique(vertices)
+    def pairs(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(i, element) for every element around each particle v[i] (v may repeat)."""
         lens = self.start[v + 1] - self.start[v]
         first = np.repeat(self.start[v], lens)
         offset = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
-        return np.unique(self.cell_of[first + offset])
+        return np.repeat(np.arange(len(v)), lens), self.cell_of[first + offset]
+
+    def around(self, vertices: np.ndarray) -> np.ndarray:
+        """Unique elements holding any of ``vertices``."""
+        return np.unique(self.pairs(np.unique(vertices))[1])
 
 
 def bowyer_watson_cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray,
@@ -80,11 +83,8 @@ def bowyer_watson_cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray,
         # the ring of each frontier element, paired with its point
         keys = []
         for j in range(4):  # (a loop over the four vertices, not over points or cells)
-            v = cells[fc, j]
-            lens = inc.start[v + 1] - inc.start[v]
-            first = np.repeat(inc.start[v], lens)
-            offset = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
-            keys.append(np.repeat(fp, lens) * C + inc.cell_of[first + offset])
+            i, c = inc.pairs(cells[fc, j])
+            keys.append(fp[i] * C + c)
         keys = np.unique(np.concatenate(keys))
         keys = keys[~np.isin(keys, seen, assume_unique=True)]
         if len(keys) == 0:
@@ -110,12 +110,7 @@ def _hosts(x: np.ndarray, cells: np.ndarray, points: np.ndarray, inc: Incidence,
     host = np.full(len(points), -1, dtype=np.int64)
     best = np.full(len(points), -np.inf)
     for j in range(near.shape[1]):  # (over the k neighbours, not over points)
-        v = near[:, j]
-        lens = inc.start[v + 1] - inc.start[v]
-        first = np.repeat(inc.start[v], lens)
-        offset = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
-        c = inc.cell_of[first + offset]
-        p = np.repeat(np.arange(len(points)), lens)
+        p, c = inc.pairs(near[:, j])
         with np.errstate(all="ignore"):
             lam = barycentric(x, cells, c, points[p]).min(axis=1)
         lam = np.where(np.isfinite(lam), lam, -np.inf)
