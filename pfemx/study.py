@@ -4,8 +4,9 @@ A study runs a scene over the full factorial of the values given to some of its 
 (``--vary geometry.divisions=[8,8,1],[16,16,1] --vary formulation.type=u,u-p``, or the
 ``[study.vary]`` table). Keys that must change together (a mesh size and the time step and
 Newton step bound that scale with it) are *linked* (``--link KEY1,KEY2``, ``study.link``):
-their i-th values form one factor of the product instead of a factor each. Each run serially in its own worker process (``pfemx run``
-equivalent, never MPI inside a worker), and tabulates per run the varied values, the sizes
+their i-th values form one factor of the product instead of a factor each. It runs each
+point serially in its own worker process (``pfemx run`` equivalent, never MPI inside a
+worker), and tabulates per run the varied values, the sizes
 (dofs, cells, particles), steps, the wall time split by phase, and each declared quantity of
 interest q with its relative error against the reference value stated in the scene,
 
