@@ -5,6 +5,9 @@ The step is that of bench/step_profile.py on a coarse block: the top face of a q
 down by 0.2 % (yield strain 0.15 %), so the whole block flows plastically in this one step.
 """
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -14,27 +17,23 @@ from pfemx.scene import scene_from_dict
 from pfemx.scene.schema import SceneError
 from pfemx.simulation import PHASES, _Model
 
+# the scene is the bench's, so the test and the benchmark measure the same step
+_spec = importlib.util.spec_from_file_location(
+    "step_profile", Path(__file__).resolve().parents[1] / "bench" / "step_profile.py")
+_bench = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_bench)
+scene_dict = _bench.scene_dict
+
 
 def block(linear: str, m: int = 7, formulation: str = "u-p") -> dict:
-    a, k = 0.15 / m, [f"{c * m:.6g}" for c in (1.31, 0.87, 1.13)]
-
-    def jit(c, p):  # interior jitter (planar boundary) as in the bench: no co-spherical lattice
-        return f"{c} + {a:.6g}*sin(pi*{c})*sin({k[0]}*x + {k[1]}*y + {k[2]}*z + {p})"
-
-    return {
-        "title": f"fieldsplit_{linear}",
-        "geometry": {"type": "box", "lower": [0, 0, 0], "upper": [1, 1, 1], "divisions": [m, m, m],
-                     "transform": [jit("x", 0.3), jit("y", 1.7), jit("z", 2.9)]},
-        "regions": {"x0": {"plane": {"axis": "x", "value": 0.0}}, "y0": {"plane": {"axis": "y", "value": 0.0}},
-                    "z0": {"plane": {"axis": "z", "value": 0.0}}, "z1": {"plane": {"axis": "z", "value": 1.0}}},
-        "material": {"law": "neo_hookean", "E": 2.0e5, "nu": 0.3},
-        "plasticity": {"hardening": "linear", "sigma_y": 300.0, "H": 1000.0},
-        "formulation": {"type": formulation},
-        "bc": [{"region": r, "type": "symmetry"} for r in ("x0", "y0", "z0")]
-        + [{"region": "z1", "type": "displacement", "uz": "-0.002*t"}],
-        "time": {"end": 1.0, "dt": 1.0},
-        "solver": {"rtol": 1e-10, "atol": 1e-10, "max_it": 25, "linear": linear},
-    }
+    """bench/step_profile.py's jittered J2 block (one step of 0.2 %), without regeneration or output."""
+    d = scene_dict(m, steps=1, strain=0.002, linear=linear, jitter=0.15)
+    del d["remesh"], d["output"]
+    d["title"] = f"fieldsplit_{linear}"
+    d["formulation"] = {"type": formulation}
+    d["time"] = {"end": 1.0, "dt": 1.0}
+    d["solver"] = {"rtol": 1e-10, "atol": 1e-10, "max_it": 25, "linear": linear}
+    return d
 
 
 def one_step(linear: str):

@@ -326,7 +326,8 @@ def test_cli_link_runs_the_zipped_sweep(tmp_path, capsys, monkeypatch):
                  "--vary", "time.dt=0.5,0.25", "--vary", "formulation=u-p,u-phi", "--link",
                  "mesh.divisions,time.dt"]) == 0
     assert len(fake.calls) == 4
-    rows = list(csv.DictReader(open(tmp_path / "study.csv", newline="")))
+    with open(tmp_path / "study.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
     assert [(r["geometry.divisions"], r["time.dt"]) for r in rows] == [("[4, 4, 1]", "0.5")] * 2 + [("[8, 8, 1]", "0.25")] * 2
     assert json.loads((tmp_path / "study.json").read_text())["link"] == [["geometry.divisions", "time.dt"]]
 

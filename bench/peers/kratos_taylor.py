@@ -153,8 +153,8 @@ def hex_volumes(nodes: np.ndarray, hexes: np.ndarray) -> np.ndarray:
 
 def grid_mesh(h: float, full: bool = False) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int]]:
     """Structured hexahedral background grid on [0, X]^2 x [0, Z], spacing h."""
-    nx = int(math.ceil(9.6 / h - 1e-9))
-    nzg = int(math.ceil((L + h) / h - 1e-9))
+    nx = math.ceil(9.6 / h - 1e-9)
+    nzg = math.ceil((L + h) / h - 1e-9)
     xs = np.arange(nx + 1) * h
     if full:  # [-X, X]^2 for the whole bar
         xs = np.arange(-nx, nx + 1) * h
@@ -203,8 +203,8 @@ def write_case(work: Path, h: float, ppe: int, cfl: float, body_h: float | None 
     """Grid, body, materials and project parameters of one resolution; returns the sizes."""
     work.mkdir(parents=True, exist_ok=True)
     hb = body_h or h
-    nr = max(2, int(round(R / hb)))
-    nz = max(4, int(round(L / hb)))
+    nr = max(2, round(R / hb))
+    nz = max(4, round(L / hb))
     bn, bh = body_mesh(nr, nz)
     if full:  # whole bar: four copies rotated by 90 deg (duplicate nodes on the cuts are harmless,
         # the body mesh only seeds the material points)
@@ -240,7 +240,7 @@ def write_case(work: Path, h: float, ppe: int, cfl: float, body_h: float | None 
             "Tables": {}}}]}
     (work / "taylor_materials.json").write_text(json.dumps(materials, indent=2))
     dt_max = cfl * h / C_P
-    nsteps = int(math.ceil(T_END / dt_max))
+    nsteps = math.ceil(T_END / dt_max)
     dt = T_END / nsteps
     vec = "assign_vector_variable_process"
 
