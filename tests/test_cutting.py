@@ -88,17 +88,22 @@ def test_a_regeneration_no_step_converges_on_is_rolled_back(monkeypatch):
     d["remesh"] = {"every": 1}
     d["time"]["max_cutbacks"] = 1
     real = sim.regenerate
+    made = []
 
     def regenerate(model, *a, **k):
         new, rep = real(model, *a, **k)
-        fail = NewtonResult(False, -5, 25, np.array([1.0]), 0)
-        new.solver.solve = lambda: fail
+        if rep is not None:  # a new mesh (a failed regeneration keeps the old model): nothing converges on it
+            fail = NewtonResult(False, -5, 25, np.array([1.0]), 0)
+            new.solver.solve = lambda: fail
+            made.append(rep)
         return new, rep
 
     monkeypatch.setattr(sim, "regenerate", regenerate)
     r = pfemx.run(scene(d), progress=False)
     assert r.summary["status"] == "completed"
-    assert r.summary["remesh_rollbacks"] == len(r.history["time"]) - 1  # every regeneration
+    # every regeneration after a step either failed (mesh kept) or made a mesh that was rolled back
+    assert len(made) >= 1 and r.summary["remesh_rollbacks"] == len(made)
+    assert r.summary["remesh_rollbacks"] + r.summary["remesh_failures"] == len(r.history["time"]) - 1
     np.testing.assert_allclose(r.history["R_x1_x"], fixed.history["R_x1_x"], rtol=1e-10)
 
 

@@ -78,7 +78,10 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
         # cospherical points depend on the run, and a PFEM run must be reproducible
         gmsh.option.setNumber("General.NumThreads", 1)
         with _silenced_c_output():
-            tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
+            try:
+                tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
+            except Exception as err:  # gmsh reports its own failures as a bare Exception
+                raise RemeshError(f"gmsh HXT failed: {err}") from err
     finally:
         if started:
             gmsh.finalize()

@@ -130,9 +130,27 @@ def project_out(points: np.ndarray, obstacles) -> tuple[np.ndarray, int]:
     return points, moved
 
 
+#: what a cloud's geometry can make numpy, scipy or gmsh raise (a flat or inverted element, an
+#: empty selection, a singular matrix): the regeneration failed, and the caller's fallback chain
+#: runs. Programming errors (TypeError, AttributeError, NameError) are not caught: they are bugs.
+GEOMETRY_ERRORS = (ArithmeticError, LookupError, ValueError)
+
+
 def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
     """Regenerate the tessellation of ``cloud``; the boundary surface is preserved exactly (or, with
-    ``criteria.refine_boundary``, refined with new particles on the Hermite curves of its edges)."""
+    ``criteria.refine_boundary``, refined with new particles on the Hermite curves of its edges).
+
+    Raises only :class:`RemeshError` when the cloud cannot be regenerated (any of
+    :data:`GEOMETRY_ERRORS` is reported as one, naming its type)."""
+    try:
+        return _remesh(cloud, criteria)
+    except RemeshError:
+        raise
+    except GEOMETRY_ERRORS as err:
+        raise RemeshError(f"{type(err).__name__}: {err}") from err
+
+
+def _remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
     x, cells = cloud.x, cloud.cells
     n0 = len(x)
     src_nodal = cloud.nodal

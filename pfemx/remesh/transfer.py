@@ -56,24 +56,40 @@ __all__ = [
 TRANSFER_RULES = ("closest", "sampled", "nodal")
 
 
-def barycentric(x: np.ndarray, cells: np.ndarray, which: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Barycentric coordinates (n, 4) of ``points`` in tetrahedra ``cells[which]``."""
-    p = x[cells[which]]
+#: an element whose edge vectors a, b, c span less than this fraction of |a||b||c| (|det| / Π|·|,
+#: a sine-like, scale-free measure) counts as flat: it holds no point
+FLAT_TOLERANCE = 1e-12
+
+
+def _edge_matrices(x: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertices p (c, 4, 3), the maps T = [x₁ − x₀, x₂ − x₀, x₃ − x₀] (c, 3, 3) from barycentric
+    coordinates λ₁..₃ to x − x₀, and which elements are flat (:data:`FLAT_TOLERANCE`; also those
+    with non-finite coordinates): LAPACK never sees their singular T."""
+    p = x[cells]
     T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=2)
-    lam = np.linalg.solve(T, (points - p[:, 0])[..., None])[..., 0]
+    scale = np.prod(np.linalg.norm(T, axis=1), axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        flat = ~(np.abs(np.linalg.det(T)) > FLAT_TOLERANCE * scale)
+    return p, T, flat
+
+
+def barycentric(x: np.ndarray, cells: np.ndarray, which: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (n, 4) of ``points`` in tetrahedra ``cells[which]``; NaN in a flat
+    element (a point is in none: every comparison with NaN is false)."""
+    p, T, flat = _edge_matrices(x, cells[which])
+    lam = np.full((len(p), 3), np.nan)
+    ok = ~flat
+    lam[ok] = np.linalg.solve(T[ok], (points[ok] - p[ok, 0])[..., None])[..., 0]
     return np.column_stack([1.0 - lam.sum(axis=1), lam])
 
 
 def inverse_maps(x: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, cKDTree]:
     """What point location needs of a mesh, built once: the element vertices (c, 4, 3), the
-    inverse of each element's map from barycentric coordinates (c, 3, 3) and a k-d tree of
-    the centroids."""
-    p = x[cells]
-    T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=2)
-    try:
-        Tinv = np.linalg.inv(T)
-    except np.linalg.LinAlgError:  # a flat old element: its pseudo-inverse still ranks candidates
-        Tinv = np.linalg.pinv(T)
+    inverse of each element's map from barycentric coordinates (c, 3, 3; NaN for a flat element,
+    which then never holds a point) and a k-d tree of the centroids."""
+    p, T, flat = _edge_matrices(x, cells)
+    Tinv = np.full_like(T, np.nan)
+    Tinv[~flat] = np.linalg.inv(T[~flat])
     return p, Tinv, cKDTree(p.mean(axis=1))
 
 
@@ -116,6 +132,11 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16,
         todo = todo[best_score[todo] < -1e-10]
         if len(todo) == 0 or kk == len(cells):
             break
+    lost = np.isneginf(best_score)  # every candidate flat: the nearest centroid's element, its centroid's value
+    if np.any(lost):
+        best_cell[lost] = tree.query(points[lost])[1]
+        best_lam[lost] = 0.25
+        best_score[lost] = 0.0
     outside = best_score < -1e-10
     if np.any(outside):
         lam = np.clip(best_lam[outside], 0.0, None)
@@ -181,7 +202,7 @@ def interpolate_nodal(old_x, old_cells, values: dict[str, np.ndarray], points, s
     else:
         cell = np.asarray(start, dtype=np.int64).copy()
         lam = barycentric(old_x, old_cells, cell, points)
-        away = np.flatnonzero(lam.min(axis=1) < -1e-12)
+        away = np.flatnonzero(~(lam.min(axis=1) >= -1e-12))  # outside its start, or the start is flat
         if len(away):
             cell[away], lam[away] = locate(old_x, old_cells, points[away])
     nodes = old_cells[cell]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -594,7 +595,30 @@ def _time(r: _Reader, d: dict) -> TimeStepping:
     if growth < 1.0:
         r.fail(f"{key}.growth", f"must be >= 1, got {growth}")
     easy = r.number(d, key, "easy_iterations", 5, positive=True, integer=True)
+    ulps = dt_perturbation()
+    if ulps:  # the same shift of every step bound keeps dt_min <= dt <= dt_max
+        dt, dt_min, dt_max = (v + ulps * math.ulp(v) for v in (dt, dt_min, dt_max))
     return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start)
+
+
+#: environment variable: shift every scene's time-step values by this many units in the last place
+DT_ULPS_ENV = "PFEMX_DT_ULPS"
+
+
+def dt_perturbation() -> int:
+    """Units in the last place added to ``time.dt``, ``dt_min`` and ``dt_max`` of every scene
+    loaded (``PFEMX_DT_ULPS``, an integer; 0 or unset: none).
+
+    Regeneration, cutbacks and contact switches are discrete decisions that the last bits of
+    floating point flip; a result that survives this shift does not rest on them. The test
+    suite sets it with ``pytest --dt-ulps N``."""
+    raw = os.environ.get(DT_ULPS_ENV, "").strip()
+    if not raw:
+        return 0
+    try:
+        return int(raw)
+    except ValueError:
+        raise SceneError(DT_ULPS_ENV, f"expected an integer number of units in the last place, got {raw!r}") from None
 
 
 def _solver(r: _Reader, d: dict) -> Solver:
