@@ -1,20 +1,33 @@
 # pfemx — the two commands a newcomer needs: `make demo` and `make test`.
 # Both create .venv (Python >= 3.12) with the DOLFINx 0.11 wheel and pfemx, if not there yet.
+# The versions are those of constraints.txt (the set the suite last passed with): `make lock`
+# refreshes it, `make install CONSTRAINTS=` installs without it.
 PYTHON ?= $(shell scripts/find-python)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.pfemx-installed
+CONSTRAINTS ?= constraints.txt
 
-.PHONY: install demo demo-cook test test-slow bench clean
+.PHONY: install lock demo demo-cook test test-perturbed test-slow bench clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	@test -n "$(PYTHON)" || { echo "no Python >= 3.12 found"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[wheel,dev]"
+	$(BIN)/python -m pip install -q $(if $(CONSTRAINTS),-c $(CONSTRAINTS)) -e ".[wheel,dev]"
 	@touch $@
+
+# constraints.txt from the newest versions pyproject.toml allows (run `make test` before committing it)
+lock:
+	@test -n "$(PYTHON)" || { echo "no Python >= 3.12 found"; exit 1; }
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q --upgrade pip
+	.venv-lock/bin/python -m pip install -q -e ".[wheel,dev]"
+	{ sed -n '/^#/p' constraints.txt; .venv-lock/bin/python -m pip freeze --exclude-editable | grep -vi '^pfemx'; } > constraints.new
+	mv constraints.new constraints.txt && rm -rf .venv-lock
+	@echo "constraints.txt refreshed: now rm -rf $(VENV) && make test"
 
 # main demo: a coarse 3D orthogonal cut of Ti6Al4V (seed §4.3), forces/sections/table in results/cutting
 demo: $(STAMP)
@@ -27,6 +40,11 @@ demo-cook: $(STAMP)
 # whole default suite, serial, plus the tests that launch `mpiexec -n 2`
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -ra
+
+# the same suite with every scene's time step shifted by 3 units in the last place: what the
+# tests assert must not depend on the last bits of floating point
+test-perturbed: $(STAMP)
+	$(BIN)/python -m pytest -q -ra --dt-ulps 3
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -ra -m slow

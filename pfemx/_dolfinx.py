@@ -11,9 +11,18 @@ except ImportError:  # Debian python3-dolfinx route
     pass
 
 import dolfinx
+import dolfinx.jit
 from dolfinx import fem, io, mesh
 from dolfinx.fem import petsc
 from mpi4py import MPI
 from petsc4py import PETSc
+
+#: seconds a process waits for another one compiling the same form (FFCx's JIT cache) before it
+#: gives up; DOLFINx's 10 s is shorter than one compile of a plastic u–p form on a loaded 2-core
+#: machine, so two runs started together (a study, a test next to a demo) failed with
+#: "JIT compilation timed out". A user's dolfinx_jit_options.json still takes precedence.
+JIT_TIMEOUT_S = 600
+_default = dolfinx.jit.DOLFINX_DEFAULT_JIT_OPTIONS["timeout"]
+dolfinx.jit.DOLFINX_DEFAULT_JIT_OPTIONS["timeout"] = (max(JIT_TIMEOUT_S, _default[0]), _default[1])
 
 __all__ = ["MPI", "PETSc", "dolfinx", "fem", "io", "mesh", "petsc"]
