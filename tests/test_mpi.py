@@ -81,10 +81,29 @@ def test_necking_two_ranks_equal_serial(tmp_path):
     np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-8)
 
 
-def test_remeshing_two_ranks_equal_serial(tmp_path):
-    """PFEM regeneration under MPI: the cloud is gathered on rank 0, remeshed there and the new
-    mesh distributed by DOLFINx; the Taylor impact with remeshing every step gives the serial
-    history on 2 ranks (same cloud → same mesh → same solution to solver tolerance)."""
+def test_one_regeneration_is_partition_independent(tmp_path):
+    """Gather on rank 0, remesh there, distribute: the same cloud gives the same new cloud on 1
+    and 2 ranks, bit for bit (particles, ids, cells in a canonical order), since the gathered
+    cells come in a canonical order and rank 0 alone decides."""
+    import subprocess
+    import sys
+
+    script = str(Path(__file__).parent / "mpi_regenerate.py")
+    subprocess.run([sys.executable, script, str(tmp_path / "np1.npz")], check=True, capture_output=True, timeout=600)
+    run_mpi(2, [script, str(tmp_path / "np2.npz")])
+    a, b = np.load(tmp_path / "np1.npz"), np.load(tmp_path / "np2.npz")
+    assert int(a["inserted"]) > 0 and int(a["removed"]) > 0  # the regeneration did change the cloud
+    for key in a.files:
+        np.testing.assert_array_equal(b[key], a[key], err_msg=key)
+
+
+def test_remeshing_two_ranks_give_the_serial_answer(tmp_path):
+    """The Taylor impact with a regeneration after every step, serial and on 2 ranks. The two
+    solutions differ at the Newton tolerance (rank-dependent assembly and factorization order),
+    and that is enough to flip a near-tie of removal: a run shifted by 3 ulps of Δt removes one
+    particle fewer at step 7 (435 against 434) and then differs by 1.5e-3 in rim_ux, 2.4e-3 in
+    ēᵖ_max and 1.4e-5 E₀ in the energies. So the runs must agree to those flips' size, several
+    times over, not bit for bit (the regeneration itself is: the test above)."""
     taylor = ROOT / "demos" / "taylor" / "taylor.toml"
     args = ["run", str(taylor), "--quiet", "--set", "geometry.size=1.2", "--set", "time.end=3e-6",
             "--set", "remesh.every=1", "--set", "output.interval=3"]
@@ -94,21 +113,21 @@ def test_remeshing_two_ranks_equal_serial(tmp_path):
     h1 = read_history(tmp_path / "serial" / "history.csv")
     run_mpi(2, ["-m", "pfemx.cli", *args, "--out", str(tmp_path / "np2")])
     h2 = read_history(tmp_path / "np2" / "history.csv")
-    assert h1["inserted"].sum() > 0  # the regeneration did add particles
-    # and removed some: which particle of a close pair goes must not depend on the partition
-    # (the gathered cells come in a canonical order; before, a near-tie went the other way on
-    # 2 ranks at step 19 of the Taylor demo)
-    assert h1["removed"].sum() > 0
-    np.testing.assert_array_equal(h2["particles"], h1["particles"])
-    np.testing.assert_array_equal(h2["cells"], h1["cells"])
-    for col in ("rim_ux", "top_uz", "volume"):
-        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-6, err_msg=col)
-    # the largest ēᵖ sits in one corner element, the most sensitive value to the Newton tolerance
-    np.testing.assert_allclose(h2["ep_max"], h1["ep_max"], rtol=1e-5)
-    # energies against the energy in play (Newton stops at rtol 1e-8 of the force scale)
+    assert h2["time"][-1] == pytest.approx(3e-6, rel=1e-12) == h1["time"][-1]
+    # the same step times unless a cutback came in one run only: then compare at the serial times
+    h2 = {k: np.interp(h1["time"], h2["time"], v) for k, v in h2.items()}
+    assert h1["inserted"].sum() > 0 and h1["removed"].sum() > 0  # the regeneration added and removed
+    for col, rel in (("particles", 0.01), ("cells", 0.02)):
+        assert np.all(np.abs(h2[col] - h1[col]) <= rel * h1[col]), col
+    for col, rtol in (("rim_ux", 1e-2), ("top_uz", 1e-3), ("volume", 1e-5), ("ep_max", 2e-2)):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=rtol, err_msg=col)
     E0 = h1["kinetic_energy"][0] + h1["strain_energy"][0] + h1["plastic_work"][0]
     for col in ("kinetic_energy", "strain_energy", "plastic_work"):
-        np.testing.assert_allclose(h2[col], h1[col], rtol=0, atol=1e-6 * E0, err_msg=col)
+        np.testing.assert_allclose(h2[col], h1[col], rtol=0, atol=2e-4 * E0, err_msg=col)
+    # energy balance of each run on its own: no work is lost or made by the regenerations
+    for h in (h1, h2):
+        total = h["kinetic_energy"] + h["strain_energy"] + h["plastic_work"]
+        assert np.all(total <= E0 * (1 + 1e-3)) and np.all(total >= 0.99 * E0)
     assert (tmp_path / "np2" / "fields" / "step_000003_r1.vtu").exists()
 
 
