@@ -135,6 +135,36 @@ def history_mean(h: dict[str, np.ndarray], column: str, t0: float, t1: float, ov
     return float(scale * np.sum(0.5 * (ys[1:] + ys[:-1]) * np.diff(xs)) / (t1 - t0))
 
 
+def _steady(h: dict[str, np.ndarray], column: str, over: str, start: float, end: float, confidence: float):
+    """:func:`pfemx.stats.steady_stats` of a history column (±inf: the window bound is not declared;
+    rows weighted by their step: the ``dt`` column over time, the gaps of ``over`` otherwise)."""
+    from .stats import steady_stats
+
+    x, y = _increasing(h, over), _column(h, column)
+    dt = h["dt"] if over == "time" and "dt" in h else None
+    return steady_stats(x, y, start=None if math.isinf(start) else start, end=None if math.isinf(end) else end,
+                        dt=dt, confidence=confidence)
+
+
+@quantity_kind
+def steady_mean(h: dict[str, np.ndarray], column: str, over: str = "time", start: float = -math.inf,
+                end: float = math.inf, scale: float = 1.0) -> float:
+    """Mean of ``column`` over its steady window (start < ``over`` ≤ end where declared, else
+    detected by MSER: :mod:`pfemx.stats`), step-duration weighted, times ``scale``."""
+    return float(scale * _steady(h, column, over, start, end, 0.95).mean)
+
+
+def steady_ci(h: dict[str, np.ndarray], column: str, over: str = "time", start: float = -math.inf,
+              end: float = math.inf, scale: float = 1.0) -> float:
+    """Half-width of the 95 % confidence interval of :func:`steady_mean` (batch means: it accounts
+    for the correlation from step to step), times ``scale``."""
+    return float(scale * _steady(h, column, over, start, end, 0.95).ci)
+
+
+#: kinds whose value comes with a confidence interval: the study table gets a column ``<name>_ci``
+INTERVALS: dict[str, Callable[..., float]] = {"steady_mean": steady_ci}
+
+
 def _kind_params(kind: str) -> dict[str, tuple[str, object]]:
     """Keys of a kind: name → (type name 'str' | 'float', default or inspect.Parameter.empty)."""
     sig = inspect.signature(KINDS[kind])
@@ -695,6 +725,8 @@ def _table(runs: list[Run], spec: StudySpec, out: Path, executed: set[str]) -> S
         for q in spec.quantities:
             v = q.value(history) if history else math.nan
             row[q.name], row[f"{q.name}_error"] = v, q.error(v)
+            if q.kind in INTERVALS:
+                row[f"{q.name}_ci"] = INTERVALS[q.kind](history, **q.params) if history else math.nan
         rows.append(row)
     wall = [r.get("wall_time") if r.get("wall_time") is not None else math.nan for r in rows]
     errors = [[r[f"{q.name}_error"] for r in rows] for q in spec.quantities]
@@ -708,7 +740,8 @@ def _table(runs: list[Run], spec: StudySpec, out: Path, executed: set[str]) -> S
                     r[f"pareto_{q.name}"] = bool(f)
     columns = (["run", *spec.vary, "status", "cached", "dofs", "cells", "particles", "steps", "newton_iterations",
                 "cutbacks", "wall_time", *(f"t_{p}" for p in phases), "t_other", "process_wall"]
-               + [c for q in spec.quantities for c in (q.name, f"{q.name}_error")]
+               + [c for q in spec.quantities
+                  for c in (q.name, f"{q.name}_error", *([f"{q.name}_ci"] if q.kind in INTERVALS else []))]
                + (["pareto"] if errors else [])
                + ([f"pareto_{q.name}" for q in spec.quantities] if len(errors) > 1 else []))
     out.mkdir(parents=True, exist_ok=True)

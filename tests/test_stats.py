@@ -166,3 +166,20 @@ def test_bad_input_names_the_argument(call, name):
         call(t, y)
     msg = str(err.value)
     assert msg.startswith(name) and "expected" in msg and "\n" not in msg, msg
+
+
+def test_study_quantity_steady_mean_and_its_interval():
+    """The study kind on a history dict: a known level after a transient, on cut-back steps."""
+    from pfemx.study import INTERVALS, KINDS
+
+    rng = np.random.default_rng(7)
+    dt = np.where(np.arange(400) % 7 == 3, 0.25, 1.0)  # some steps cut back
+    t = np.cumsum(dt)
+    y = 100.0 + 80.0 * np.exp(-t / 15.0) + rng.normal(0.0, 2.0, len(t))
+    h = {"time": t, "dt": dt, "F": y}
+    mean = KINDS["steady_mean"](h, column="F", scale=0.5)
+    ci = INTERVALS["steady_mean"](h, column="F", scale=0.5)
+    assert 0 < ci < 1.0 and abs(mean - 50.0) < max(ci, 0.3)
+    declared = KINDS["steady_mean"](h, column="F", start=float(t[200]))
+    w = dt[201:]
+    assert declared == pytest.approx(np.sum(w * y[201:]) / w.sum(), rel=1e-12)
