@@ -68,12 +68,27 @@ def _cmd_check(a) -> int:
     print(f"{a.scene}: valid; effects: {', '.join(s.effects)}; formulation {s.formulation.type} "
           f"({s.formulation.kinematics}); {len(s.bcs)} mechanical"
           + (f" and {len(s.thermal.bcs)} thermal" if s.thermal else "") + f" conditions on {len(s.regions)} regions")
+    print(_size_line(s))
     if s.study is not None:  # every run of the sweep is validated too
         from .study import resolve_runs
 
         print(f"study: {len(resolve_runs(s, s.study.vary, link=s.study.link))} runs, quantities: "
               f"{', '.join(q.name for q in s.study.quantities) or 'none'}")
     return 0
+
+
+def _size_line(s) -> str:
+    """The pre-flight estimate of the initial mesh and the memory of a serial run (docs/scenes.md)."""
+    from .scene.schema import format_bytes, physical_memory
+
+    est = s.estimate
+    if est is None:
+        return "size: not known before meshing (a gmsh file)"
+    about = "" if est.exact else "about "
+    available = physical_memory()
+    return (f"size: {about}{est.cells} tetrahedra, {about}{est.particles} particles, {est.dofs} dofs "
+            f"({s.formulation.type}); memory about {format_bytes(est.memory)} (serial, {s.solver.linear})"
+            + (f" of {format_bytes(available)} available" if available else ""))
 
 
 def _cmd_plot(a) -> int:

@@ -10,18 +10,22 @@ the mechanics; later effects (``[thermal]``, ``[plasticity]``, ``[dynamics]``,
 
 from __future__ import annotations
 
+import ast
 import copy
+import itertools
 import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .errors import SceneError, locate_key
-from .expressions import ScalarFunction, parse_scalar_function
+from .expressions import ScalarFunction, first_nonfinite, parse_scalar_function
 
 __all__ = [
     "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Remesh", "Scene",
-    "Solver", "TimeStepping", "Tool", "Wall", "scene_from_dict",
+    "SizeEstimate", "Solver", "TimeStepping", "Tool", "Wall", "estimate_size", "physical_memory", "scene_from_dict",
 ]
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
@@ -331,6 +335,11 @@ class Scene:
             eff.append("remesh")
         return tuple(eff)
 
+    @property
+    def estimate(self) -> SizeEstimate | None:
+        """Pre-flight size of the initial mesh and memory need (``None`` for a gmsh file)."""
+        return estimate_size(self.geometry, self.formulation, self.solver.linear)
+
     def replace(self, **changes) -> Scene:
         """A new validated scene with dotted keys changed, e.g. ``replace(**{"material.E": 70})``.
 
@@ -365,6 +374,8 @@ class _Reader:
 
     def __init__(self, text: str | None, source: str | None):
         self.text, self.source = text, source
+        #: (key, function, role) of every function read; sampled once the scene is read (_check_functions)
+        self.functions: list[tuple[str, ScalarFunction, str]] = []
 
     def fail(self, key: str, message: str):
         raise SceneError(key, message, source=self.source, line=locate_key(self.text, key))
@@ -390,10 +401,10 @@ class _Reader:
         v = d[name]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(full, f"expected a {'whole ' if integer else ''}number, got {type(v).__name__} {v!r}")
+        if not _finite(v):
+            self.fail(full, f"expected a finite number, got {_show(v)}")
         if integer and not float(v).is_integer():
             self.fail(full, f"expected a whole number, got {v!r}")
-        if not math.isfinite(v):
-            self.fail(full, f"expected a finite number, got {v!r}")
         if positive and v <= 0:
             self.fail(full, f"must be > 0, got {v!r}")
         if nonneg and v < 0:
@@ -415,19 +426,41 @@ class _Reader:
         if not isinstance(v, list) or len(v) != n:
             self.fail(full, f"expected a list of {n} numbers, got {v!r}")
         for a in v:
-            if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a):
-                self.fail(full, f"expected a list of {n} numbers, got {v!r}")
+            if isinstance(a, bool) or not isinstance(a, (int, float)) or not _finite(a):
+                self.fail(full, f"expected a list of {n} numbers, got {_show(v)}")
             if integer and not float(a).is_integer():
                 self.fail(full, f"expected whole numbers, got {v!r}")
             if positive and a <= 0:
                 self.fail(full, f"entries must be > 0, got {v!r}")
         return tuple(int(a) for a in v) if integer else tuple(float(a) for a in v)
 
-    def function(self, v, full: str, *, allow_space: bool) -> ScalarFunction:
+    def function(self, v, full: str, *, allow_space: bool, role: str = "run") -> ScalarFunction:
+        """A function of the scene; ``role`` says where it is sampled at load (see _check_functions):
+        "run" over [time.start, time.end] (on the initial body's points if it uses x, y, z),
+        "transform" at t = 0 on the generated mesh's points, "initial" at t = 0 on the initial body's."""
         try:
-            return parse_scalar_function(v, allow_space=allow_space, key=full)
+            fn = parse_scalar_function(v, allow_space=allow_space, key=full)
         except ValueError as err:
             self.fail(full, str(err))
+        self.functions.append((full, fn, role))
+        return fn
+
+
+def _finite(v: float) -> bool:
+    """A finite number that fits a float (TOML integers have no size limit)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _show(v) -> str:
+    """A value for a message: an integer beyond the float range by its number of digits."""
+    if isinstance(v, list):
+        return "[" + ", ".join(_show(a) for a in v) + "]"
+    if isinstance(v, int) and not isinstance(v, bool) and not _finite(v):
+        return f"an integer of {len(str(abs(v)))} digits"
+    return repr(v)
 
 
 def _geometry(r: _Reader, d: dict) -> Geometry:
@@ -440,7 +473,7 @@ def _geometry(r: _Reader, d: dict) -> Geometry:
         t = d["transform"]
         if not isinstance(t, list) or len(t) != 3:
             r.fail(f"{key}.transform", f"expected three formulas [x', y', z'] in x, y, z, got {t!r}")
-        fns = tuple(r.function(c, f"{key}.transform", allow_space=True) for c in t)
+        fns = tuple(r.function(c, f"{key}.transform", allow_space=True, role="transform") for c in t)
         g = Geometry(**{**g.__dict__, "transform": fns})
     return g
 
@@ -459,6 +492,7 @@ def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
             r.fail(f"{key}.corners", "expected 8 corner points [[x,y,z], ...] ordered like a unit cube's "
                    "(x fastest, then y, then z)")
         corners = tuple(r.vector(p, f"{key}.corners") for p in c)
+        _check_hexahedron(r, f"{key}.corners", np.array(corners))
         return Geometry(kind, divisions=divisions, corners=corners)
     if kind == "cylinder":
         sector = r.number(d, key, "sector", 360.0, positive=True)
@@ -473,6 +507,27 @@ def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
         r.fail(f"{key}.file", f"expected a path to a .geo or .msh file, got {f!r}")
     size = r.number(d, key, "size", 0.0, nonneg=True)
     return Geometry(kind, file=f, size=size)
+
+
+def _check_hexahedron(r: _Reader, key: str, corners: np.ndarray) -> None:
+    """Refuse a flat or folded ``mapped_box``: the trilinear map's Jacobian at the 8 corners must
+    be non-zero and of one sign (a consistently mirrored ordering is a valid body)."""
+    dets = []
+    for k in range(8):
+        a, b, c = k & 1, (k >> 1) & 1, (k >> 2) & 1
+        # the three edges of the unit cube leaving corner k, mapped: dX/ds, dX/dt, dX/du there
+        edges = [corners[1 + 2 * b + 4 * c] - corners[2 * b + 4 * c], corners[a + 2 + 4 * c] - corners[a + 4 * c],
+                 corners[a + 2 * b + 4] - corners[a + 2 * b]]
+        dets.append(float(np.linalg.det(np.array(edges))))
+    scale = float(np.ptp(corners, axis=0).max()) ** 3
+    worst = int(np.argmin(np.abs(dets)))
+    if scale == 0.0 or abs(dets[worst]) <= 1e-12 * scale:
+        r.fail(key, f"the hexahedron is flat at corner {worst} (its three edges there span no volume): "
+               "the 8 corners must enclose a volume")
+    if min(dets) < 0.0 < max(dets):
+        k = int(np.argmin(dets) if sum(d > 0 for d in dets) > 4 else np.argmax(dets))
+        r.fail(key, f"the hexahedron is folded at corner {k} (the trilinear map turns inside out there): "
+               "order the corners like a unit cube's, x fastest, then y, then z")
 
 
 def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
@@ -649,7 +704,7 @@ def _continuation(r: _Reader, d: dict, key: str) -> tuple:
     full = f"{key}.penalty_continuation"
     if not isinstance(v, list) or not all(isinstance(f, (int, float)) and not isinstance(f, bool) for f in v):
         r.fail(full, f"expected a list of numbers in (0, 1), e.g. [0.01, 0.1], got {v!r}")
-    if any(not 0.0 < f < 1.0 for f in v) or any(b <= a for a, b in zip(v, v[1:])):
+    if any(not 0.0 < f < 1.0 for f in v) or any(b <= a for a, b in itertools.pairwise(v)):
         r.fail(full, f"the factors must lie in (0, 1) and increase, got {v!r}")
     return tuple(float(f) for f in v)
 
@@ -753,7 +808,7 @@ def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
         v = d["initial_velocity"]
         if not isinstance(v, list) or len(v) != 3:
             r.fail(f"{key}.initial_velocity", f"expected [vx, vy, vz] (numbers or formulas in x, y, z) [mm/s], got {v!r}")
-        v0 = tuple(r.function(c, f"{key}.initial_velocity", allow_space=True) for c in v)
+        v0 = tuple(r.function(c, f"{key}.initial_velocity", allow_space=True, role="initial") for c in v)
     return Dynamics(beta, gamma, v0)
 
 
@@ -918,10 +973,12 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     if not isinstance(bcs_raw, list):
         r.fail("bc", "expected an array of tables [[bc]]")
     bcs = tuple(_bc(r, i, b, regions) for i, b in enumerate(bcs_raw))
+    _check_dirichlet(r, bcs_raw, bcs, regions)
     time = _time(r, raw["time"])
     solver = _solver(r, raw.get("solver", {}))
     if solver.linear == "fieldsplit" and formulation.type != "u-p":
         r.fail("solver.linear", f"'fieldsplit' splits the u-p saddle point; formulation.type is {formulation.type!r}")
+    _check_size(r, geometry, formulation, solver)
     output = _output(r, raw.get("output", {}), regions)
     plasticity = _plasticity(r, raw["plasticity"], formulation) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
@@ -933,6 +990,244 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
         from ..study import parse_study_table
 
         study = parse_study_table(raw["study"], fail=r.fail)
+    _check_functions(r, geometry, time)
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
                  plasticity, thermal, dynamics, walls, remesh, tools=tools, study=study, raw=copy.deepcopy(raw),
                  source=source, base_dir=base_dir)
+
+
+# ---------------------------------------------------------------------------------------- Dirichlet overlaps
+def _check_dirichlet(r: _Reader, bcs_raw: list, bcs: tuple[BoundaryCondition, ...], regions: dict[str, Region]):
+    """Refuse two Dirichlet conditions (displacement, velocity, symmetry) that give one component
+    of the same particles different values: DOLFINx would apply the last one silently.
+
+    Decided without the mesh: the same region, two regions with the same selector, or any
+    boundary region and an ``all`` region (a point region may lie inside the body, so only the same
+    point counts). Equal prescriptions (the same formula text, or both zero: a symmetry is u_n = 0,
+    a zero velocity keeps u = 0) agree on the overlap and are accepted.
+    """
+    seen: list[tuple[int, str, int, tuple, str]] = []  # (bc index, region, component, prescription, description)
+    for i, bc in enumerate(bcs):
+        if bc.type == "symmetry":
+            key = f"bc[{i}].normal" if "normal" in bcs_raw[i] else f"bc[{i}]"
+            items = [(bc.normal, key, ("zero",), f"symmetry (u_{'xyz'[bc.normal]} = 0)")]
+        elif bc.type in _COMPONENTS:
+            names = _COMPONENTS[bc.type]
+            items = [(j, f"bc[{i}].{names[j]}", _prescription(bc.type, fn), _describe(names[j], fn))
+                     for j, fn in bc.components.items()]
+        else:
+            continue
+        region = regions[bc.region]
+        for j, key, value, text in items:
+            for k, other, j_k, value_k, text_k in seen:
+                if j_k != j or value_k == value or not _overlap(region, regions[other]):
+                    continue
+                if other == bc.region:
+                    where = f"which bc[{k}] already prescribes"
+                elif _selector(region) == _selector(regions[other]):
+                    where = f"which selects the same as region '{other}', where bc[{k}] already prescribes it"
+                else:
+                    whole = bc.region if region.kind == "all" else other
+                    where = (f"which overlaps region '{other}' ('{whole}' is the whole boundary), "
+                             f"where bc[{k}] already prescribes it")
+                r.fail(key, f"prescribes u_{'xyz'[j]} on region '{bc.region}', {where} ({text_k} there, {text} "
+                       "here): give each component of a particle one value")
+            seen.append((i, bc.region, j, value, text))
+
+
+def _selector(region: Region) -> tuple:
+    """What a region selects, without its name and tolerance (a smaller tol selects a subset)."""
+    return (region.kind, region.axis, region.value, region.lower, region.upper, region.physical, region.point)
+
+
+def _overlap(a: Region, b: Region) -> bool:
+    """Regions that surely share particles: the same selector, or a boundary region and the whole boundary."""
+    if a.kind == "point" or b.kind == "point":
+        return _selector(a) == _selector(b)
+    return a.kind == "all" or b.kind == "all" or _selector(a) == _selector(b)
+
+
+def _prescription(kind: str, fn: ScalarFunction) -> tuple:
+    """A comparable form of a prescribed value: ("zero",) for u = 0 or v = 0, else the kind and the
+    number, table or formula (its syntax tree, so spacing does not matter)."""
+    value = fn.constant
+    if fn.constant is None and fn.table is None:
+        tree = ast.parse(fn.text, mode="eval").body
+        if not isinstance(tree, ast.Constant):
+            return (kind, ast.dump(tree))
+        value = float(tree.value)
+    if value == 0.0:
+        return ("zero",)
+    return (kind, value) if value is not None else (kind, fn.table)
+
+
+def _describe(name: str, fn: ScalarFunction) -> str:
+    """``u_x = '10.0*t'`` for a message (``ux`` → ``u_x``)."""
+    text = fn.text if fn.constant is not None else "a table" if fn.table is not None else f"'{fn.text}'"
+    return f"{name[0]}_{name[1]} = {text}"
+
+
+# ---------------------------------------------------------------------------------------- formulas sampled at load
+#: times at which a function of time is sampled at load: evenly over [time.start, time.end], ends included,
+#: and the nominal step grid (time.start + k dt and its midpoints, where velocities are taken) up to MAX_STEP_SAMPLES
+SAMPLE_TIMES = 65
+MAX_STEP_SAMPLES = 10000
+
+
+def _sample_times(time: TimeStepping) -> np.ndarray:
+    """The times [s] at which the run's functions are sampled at load (see SAMPLE_TIMES)."""
+    steps = min(math.ceil((time.end - time.start) / time.dt), MAX_STEP_SAMPLES)
+    grid = time.start + time.dt * np.arange(0.5, steps + 0.5, 0.5)
+    grid = grid[grid <= time.end]
+    return np.unique(np.concatenate([np.linspace(time.start, time.end, SAMPLE_TIMES), grid]))
+
+
+def _sample_points(g: Geometry) -> np.ndarray | None:
+    """``(3, n)`` points of the generated body [mm], before ``transform``: the corners and the centre
+    of a box or mapped box; the axis and the rim of a cylinder (sector) at both ends and at mid-length.
+    All are mesh nodes or inside the body. ``None`` for a gmsh file, which is not read at load."""
+    if g.type == "box":
+        lo, up = np.array(g.lower), np.array(g.upper)
+        corners = [[(lo, up)[(k >> a) & 1][a] for a in range(3)] for k in range(8)]
+        return np.array([*corners, 0.5 * (lo + up)]).T
+    if g.type == "mapped_box":
+        c = np.array(g.corners)
+        return np.vstack([c, c.mean(axis=0)]).T
+    if g.type == "cylinder":
+        axis = AXES[g.axis]
+        # the sector starts on e1 and turns towards e2 (as gmsh orients it; docs/scenes.md, geometry)
+        e1, e2 = {2: ((1, 0, 0), (0, 1, 0)), 1: ((0, 0, 1), (1, 0, 0)), 0: ((0, 0, 1), (0, -1, 0))}[axis]
+        angles = np.deg2rad([0.0, 90.0, 180.0, 270.0] if g.sector == 360.0 else [0.0, g.sector / 2, g.sector])
+        pts = []
+        for s in (0.0, 0.5 * g.length, g.length):
+            centre = np.zeros(3)
+            centre[axis] = s
+            pts.append(centre)
+            pts += [centre + g.radius * (np.cos(a) * np.array(e1) + np.sin(a) * np.array(e2)) for a in angles]
+        return np.array(pts).T
+    return None
+
+
+def _check_functions(r: _Reader, geometry: Geometry, time: TimeStepping) -> None:
+    """Sample every function where the run evaluates it and refuse one that is not finite there
+    (a division by zero, the log or square root of a negative, an overflow), naming the time and
+    point. Conditions are sampled at _sample_times (65 in [time.start, time.end], the step grid), on the initial
+    body's sample points if they depend on x, y, z; ``geometry.transform`` at t = 0 on the generated
+    mesh's points; ``dynamics.initial_velocity`` at t = 0. A gmsh body is not known at load: its
+    formulas in x, y, z are evaluated (to catch what cannot be evaluated) but not judged in space."""
+    times = _sample_times(time)
+    generated = _sample_points(geometry)
+    # the transform first: every other function of space is sampled on the transformed points
+    order = sorted(r.functions, key=lambda item: item[2] != "transform")
+    initial = generated
+    for key, fn, role in order:
+        if role != "transform" and initial is generated and geometry.transform is not None and generated is not None:
+            initial = np.vstack([f(0.0, generated) for f in geometry.transform])
+        points = generated if role == "transform" else initial
+        at = times if role == "run" else np.zeros(1)
+        judged = points is not None or not fn.uses_space
+        if fn.uses_space and points is None:
+            points = np.zeros((3, 2))  # stand-in points: only whether the formula evaluates on arrays
+        try:
+            bad = first_nonfinite(fn, at, points if fn.uses_space else None)
+        except ValueError as err:
+            r.fail(key, str(err))
+        if bad is not None and judged:
+            t, p = bad
+            where = f"t = {t:g} s" + ("" if p is None else f", (x, y, z) = ({p[0]:g}, {p[1]:g}, {p[2]:g}) mm")
+            r.fail(key, f"the formula '{fn.text}' is not finite at {where} (a division by zero, the log or "
+                   "square root of a negative, or an overflow)")
+
+
+# ---------------------------------------------------------------------------------------- size and memory
+#: memory of a serial run by the rule of docs/scenes.md ("Size and memory") [bytes]: BASE_BYTES for
+#: Python, DOLFINx and the compiled forms, plus for N mechanical dofs either LU_BYTES × N^(4/3) (MUMPS:
+#: the LU fill of a 3D mesh grows like N^(4/3) under nested dissection) or ITERATIVE_BYTES[linear] × N.
+#: Calibrated on the peak RSS of one step of a box under uniaxial stretch (tests/scenes.py), serial,
+#: DOLFINx 0.11 / PETSc 3.25: u-p with MUMPS 8.8k–62.5k dofs: 0.48–0.50 kB × N^(4/3) beyond 178 MB;
+#: u with GAMG 2.7 kB/dof, u-p with fieldsplit 4.8–5.0 kB/dof (14.7k–62.5k dofs).
+BASE_BYTES = 180e6
+LU_BYTES = 500.0
+#: "custom" PETSc options may or may not factorize: the smallest rule, so that only a sure excess is refused
+ITERATIVE_BYTES = {"gamg": 3000.0, "fieldsplit": 5000.0, "custom": 3000.0}
+#: environment variable: the memory [GB] a run may use, instead of this machine's physical memory
+MEMORY_ENV = "PFEMX_MEMORY_GB"
+
+
+@dataclass(frozen=True)
+class SizeEstimate:
+    """Pre-flight size of the initial mesh: tetrahedra, particles (mesh nodes), mechanical dofs and the
+    memory of a serial run [bytes] by the rule above. ``exact``: cells and particles are counts (box,
+    mapped_box), not the cylinder's estimate from its volume."""
+
+    cells: int
+    particles: int
+    dofs: int
+    memory: float
+    exact: bool
+
+
+def estimate_size(geometry: Geometry, formulation: Formulation, linear: str = "mumps") -> SizeEstimate | None:
+    """Size of the initial mesh of ``geometry`` and memory of the run; ``None`` for a gmsh file.
+
+    A box of n_x × n_y × n_z divisions has 6 n_x n_y n_z tetrahedra and (n_x+1)(n_y+1)(n_z+1)
+    particles; a cylinder (sector) of volume V and surface A meshed by gmsh with size h about 5 V / h³
+    tetrahedra and 1/6 of them + 0.6 A / h² particles (gmsh 4.15, h ≤ radius / 4: within 12 %; a
+    coarser mesh has more tetrahedra than that, gmsh resolving the curvature).
+    Dofs: 3 per particle for ``u``, 4 for ``u-p`` and ``u-phi``. The memory is that of the mechanical
+    system (a thermal field adds its own scalar system, ~1/16 of the u-p matrix).
+    """
+    if geometry.type in ("box", "mapped_box"):
+        nx, ny, nz = geometry.divisions
+        cells, particles, exact = 6 * nx * ny * nz, (nx + 1) * (ny + 1) * (nz + 1), True
+    elif geometry.type == "cylinder":
+        R, L, h, share = geometry.radius, geometry.length, geometry.size, geometry.sector / 360.0
+        volume = math.pi * R**2 * L * share
+        area = 2 * math.pi * R * L * share + 2 * math.pi * R**2 * share + (2 * R * L if share < 1 else 0.0)
+        cells = max(1, math.ceil(5.0 * volume / h**3))
+        particles, exact = max(4, math.ceil(cells / 6 + 0.6 * area / h**2)), False
+    else:
+        return None
+    dofs = particles * (3 if formulation.type == "u" else 4)
+    per_dof = LU_BYTES * float(dofs) ** (1.0 / 3.0) if linear == "mumps" else ITERATIVE_BYTES[linear]
+    return SizeEstimate(cells, particles, dofs, BASE_BYTES + per_dof * dofs, exact)
+
+
+def physical_memory() -> float | None:
+    """Bytes a run may use: ``PFEMX_MEMORY_GB`` if set, else this machine's physical memory (None if unknown)."""
+    raw = os.environ.get(MEMORY_ENV, "").strip()
+    if raw:
+        try:
+            gb = float(raw)
+        except ValueError:
+            gb = -1.0
+        if not (math.isfinite(gb) and gb > 0):
+            raise SceneError(MEMORY_ENV, f"expected a memory in GB > 0, got {raw!r}")
+        return gb * 1e9
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):  # not a POSIX system
+        return None
+
+
+def format_bytes(b: float) -> str:
+    """``1.5 GB``: bytes in decimal units, 3 significant digits."""
+    for unit, size in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if b >= size:
+            return f"{b / size:.3g} {unit}"
+    return f"{b / 1e3:.3g} kB"
+
+
+def _check_size(r: _Reader, geometry: Geometry, formulation: Formulation, solver: Solver) -> None:
+    """Refuse a mesh whose run would need more memory than the machine has (before any meshing)."""
+    est = estimate_size(geometry, formulation, solver.linear)
+    available = physical_memory()
+    if est is None or available is None or est.memory <= available:
+        return
+    key, what = ("geometry.size", "a larger size") if geometry.type == "cylinder" else \
+        ("geometry.divisions", "fewer divisions")
+    about = "" if est.exact else "about "
+    r.fail(key, f"the initial mesh would have {about}{est.cells:.3g} tetrahedra, {est.particles:.3g} particles and "
+           f"{est.dofs:.3g} dofs ({formulation.type}): a run needs about {format_bytes(est.memory)} "
+           f"(docs/scenes.md, 'Size and memory'), more than the {format_bytes(available)} "
+           f"{'set by ' + MEMORY_ENV if os.environ.get(MEMORY_ENV, '').strip() else 'of this machine'}; use {what}")
