@@ -473,6 +473,25 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     return new_model, report
 
 
+def _steady_forces(rows: list[dict], columns: list[str]) -> dict | None:
+    """Steady-state mean, standard deviation and 95 % interval of each force column over its
+    MSER window, steps weighted by Δt (:func:`pfemx.stats.steady_stats`); a history too short or
+    too irregular for it gets the reason instead."""
+    from .stats import steady_stats
+
+    if not columns:
+        return None
+    t = np.array([r["time"] for r in rows], dtype=float)
+    dt = np.array([r["dt"] for r in rows], dtype=float)
+    out = {}
+    for c in columns:
+        try:
+            out[c] = steady_stats(t, np.array([r.get(c, np.nan) for r in rows], dtype=float), dt=dt).as_dict()
+        except ValueError as err:
+            out[c] = {"error": str(err)}
+    return out
+
+
 def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True) -> Result:
     """Run a scene; write results to ``out`` (none written when ``out`` is None).
 
@@ -697,6 +716,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
         "python": platform.python_version(),
         "initial_kinetic_energy": initial["initial_kinetic_energy"], "h_min": initial["h_min"],
+        "steady": _steady_forces(rows, [f"F{c}_{t.name}" for t in scene.tools for c in ("c", "f")]),
     }
     if out is not None and comm.rank == 0:
         tmp = out / "summary.json.tmp"

@@ -196,6 +196,22 @@ def test_cutting_force_rises_and_levels_off(coarse_cut):
     assert Ff[t > 2 * T / 3].mean() > 0.1 * last.mean()  # thrust on the tool, along +f
 
 
+def test_steady_force_statistics(coarse_cut):
+    """summary.json's steady-state statistics of the tool force (pfemx.stats): the window leaves
+    out the rise from first contact, its mean is the level of the last third, and the 95 %
+    interval of the mean is positive and well inside the step-to-step spread."""
+    s = coarse_cut["summary"]["steady"]["Fc_tool"]
+    W = coarse_cut["width"]
+    t, F = coarse_cut["travel"], coarse_cut["Fc"]
+    last = F[t > 2 * t[-1] / 3]
+    assert s["window"] == "mser" and 5 <= s["n_batches"] <= 30
+    assert s["t0"] * V_CUT > 0.05  # [mm] the window starts after half the depth of travel
+    assert s["mean"] / W == pytest.approx(last.mean(), rel=0.05)
+    assert 0.0 < s["ci"] / W < last.std()
+    assert s["low"] < s["mean"] < s["high"]
+    assert coarse_cut["summary"]["steady"]["Ff_tool"]["mean"] > 0.0
+
+
 def test_chip_rises_above_the_uncut_surface(coarse_cut):
     m = chip_measures(coarse_cut)
     d = coarse_cut["depth"]

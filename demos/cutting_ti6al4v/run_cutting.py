@@ -135,7 +135,7 @@ def _measures(case, scene, summary: dict, h: dict, wall: float, out, kw) -> dict
             "cutbacks": summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
             "cells0": summary["cells"], "particles0": summary["particles"],
             "radius": tool.radius, "width": W, "out": out,
-            "continued": summary.get("penalty_continuations")}
+            "continued": summary.get("penalty_continuations"), "summary": summary}
 # -
 
 
@@ -163,14 +163,14 @@ def chip_measures(res: dict) -> dict:
             "chip_height": float(x[:, 1].max() - H)}
 
 
-def plateau(travel: np.ndarray, force: np.ndarray, window: float) -> tuple[float, float]:
-    """Mean force over the last third of the travel and the spread of its running means over
-    ``window`` mm of travel, (max − min)/mean: a coarse PFEM force oscillates step to step as
-    particles enter and leave contact, so the level is judged on averages over a window."""
-    last = travel >= travel[-1] - (travel[-1] - travel[0]) / 3
-    t, f = travel[last], force[last]
-    means = [f[(t >= a) & (t <= a + window)].mean() for a in t[t <= t[-1] - window]] or [f.mean()]
-    return float(f.mean()), float((max(means) - min(means)) / f.mean())
+def steady(res: dict, key: str):
+    """Steady-state statistics of a force [N/mm] over the travel [mm] (:mod:`pfemx.stats`): the
+    window detected by MSER (the transient of chip formation is left out), the mean weighted by
+    the travel of each step, and a 95 % interval of the mean by batch means, which accounts for
+    the step-to-step correlation of a PFEM force (particles enter and leave contact)."""
+    from pfemx.stats import steady_stats
+
+    return steady_stats(res["travel"], res[key])
 # -
 
 
@@ -187,35 +187,39 @@ def write_outputs(results: list[dict], out: Path) -> str:
     out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.5, 4), dpi=120)
     for r in results:
-        ax.plot(r["travel"], r["Fc"], label=f"cutting force, {r['case']}")
-        ax.plot(r["travel"], r["Ff"], "--", label=f"feed force, {r['case']}")
+        for key, style, name in (("Fc", "-", "cutting"), ("Ff", "--", "feed")):
+            line, = ax.plot(r["travel"], r[key], style, lw=1, label=f"{name} force, {r['case']}")
+            s = steady(r, key)  # the steady window and its mean ± 95 % interval
+            ax.fill_between([s.t0, s.t1], s.low, s.high, color=line.get_color(), alpha=0.25, lw=0)
+            ax.hlines(s.mean, s.t0, s.t1, colors=line.get_color(), lw=2)
     ax.set_xlabel("tool travel [mm]")
     ax.set_ylabel("force per unit width [N/mm]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("Ti6Al4V, 200 m/min, rake 0°")
+    ax.set_title("Ti6Al4V, 200 m/min, rake 0° (bands: steady mean ± 95 % interval)", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "cutting_forces.png")
     plt.close(fig)
     for r in results:
         section_png(r, out / f"cutting_section_{r['case']}.png")
     lines = [("| case | mesh (start → end) | d [mm] | R [mm] | travel [mm] | Fc [N/mm] | Ff [N/mm] | "
-              "chip thickness [mm] | contact length [mm] | max θ [K] | steps / cutbacks | wall [s] |"),
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "steady window [mm] | chip thickness [mm] | contact length [mm] | max θ [K] | steps / cutbacks | "
+              "wall [s] |"),
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     lines.append(f"| seed 3D (d 0.6 mm, R 0.4 mm printed, 3.7 × 1.8 × 1 mm) | → {SEED['tets_3d']} tets / "
-                 f"{SEED['particles_3d']} particles at 2.2 mm | 0.6 | 0.4 | 2.2 | — | — | — | — | "
+                 f"{SEED['particles_3d']} particles at 2.2 mm | 0.6 | 0.4 | 2.2 | — | — | — | — | — | "
                  f"{SEED['max_temperature_K']} | — | — |")
     lines.append(f"| seed 2D | → {SEED['triangles_2d']} triangles / {SEED['particles_2d']} particles | 0.6 | 0.4 "
-                 "| 2.2 | — | — | — | — | 1539.5 | — | — |")
+                 "| 2.2 | — | — | — | — | — | 1539.5 | — | — |")
     for r in results:
         m = chip_measures(r)
-        fc, _ = plateau(r["travel"], r["Fc"], 0.05)
-        ff, _ = plateau(r["travel"], r["Ff"], 0.05)
+        fc, ff = steady(r, "Fc"), steady(r, "Ff")
         label = r["case"] + (f" (penalty continuation in {r['continued']} steps)" if r.get("continued") is not None
                              else "")
         lines.append(f"| pfemx {label} | {int(r['cells0'])} → {int(r['cells'][-1])} tets, "
                      f"{int(r['particles0'])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
-                     f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc:.1f} | {ff:.1f} | {m['chip_thickness']:.3f} | "
+                     f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc.mean:.1f} ± {fc.ci:.1f} | {ff.mean:.1f} ± {ff.ci:.1f} | "
+                     f"{fc.t0:.3f}–{fc.t1:.3f} | {m['chip_thickness']:.3f} | "
                      f"{m['contact_length']:.3f} | {r['theta_max'].max():.0f} | {r['steps']} / {r['cutbacks']} | "
                      f"{r['wall_s']:.0f} |")
     table = "\n".join(lines)
