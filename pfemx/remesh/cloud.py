@@ -35,6 +35,41 @@ class Cloud:
         if self.fixed is None:
             self.fixed = np.zeros(len(self.x), dtype=bool)
 
+    def renumbering(self, which) -> np.ndarray:
+        """(n,) the new index of each particle in :meth:`take` of ``which``, −1 where it is dropped:
+        maps other connectivity (boundary faces) the way ``take`` maps the cells."""
+        ren = np.full(len(self.x), -1, dtype=np.int64)
+        index = np.flatnonzero(which) if np.asarray(which).dtype == bool else np.asarray(which, dtype=np.int64)
+        ren[index] = np.arange(len(index))
+        return ren
+
+    def take(self, which) -> Cloud:
+        """The particles ``which`` (a boolean mask over the particles, or distinct indices in
+        their new order) with their nodal values, ids and fixed flags. A cell all of whose
+        particles are taken is kept, renumbered (see :meth:`renumbering`), with its cell
+        history; a cell that loses a particle is dropped with its history."""
+        which = np.asarray(which)
+        ren = self.renumbering(which)
+        cells = ren[self.cells]
+        whole = np.all(cells >= 0, axis=1)
+        return Cloud(self.x[which], cells[whole], {k: v[which] for k, v in self.nodal.items()},
+                     {k: v[whole] for k, v in self.cell_data.items()}, self.ids[which], self.fixed[which])
+
+    def append(self, x, nodal: dict[str, np.ndarray] | None = None, fixed=None, first_id: int | None = None) -> Cloud:
+        """This cloud with the particles ``x`` (m, 3) added after its own: ``nodal`` gives their
+        values of every nodal field (the same names as the cloud's), ``fixed`` their flags (none
+        by default); they get the fresh ids ``first_id``, ``first_id + 1`` … (default: one past
+        the largest id). The cells and their history are kept: the new particles are in none."""
+        x = np.asarray(x, dtype=float).reshape(-1, 3)
+        nodal = {} if nodal is None else nodal
+        if set(nodal) != set(self.nodal):
+            raise ValueError(f"append: nodal fields {sorted(nodal)} differ from the cloud's {sorted(self.nodal)}")
+        first = int(self.ids.max(initial=-1)) + 1 if first_id is None else int(first_id)
+        fixed = np.zeros(len(x), dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+        return Cloud(np.vstack([self.x, x]), self.cells, {k: np.concatenate([v, nodal[k]]) for k, v in self.nodal.items()},
+                     dict(self.cell_data), np.concatenate([self.ids, first + np.arange(len(x), dtype=np.int64)]),
+                     np.concatenate([self.fixed, fixed]))
+
     @property
     def n_particles(self) -> int:
         """Number of particles."""
