@@ -32,8 +32,9 @@ from .effects.tools import Tools
 from .forms.kinematics import volumetric_kirchhoff
 from .geometry import Body, create_body
 from .io import FieldSeries, HistoryWriter
-from .remesh import RemeshCriteria, RemeshError, remesh
+from .remesh import RemeshCriteria, RemeshError, remesh_with_fallbacks
 from .remesh.adapter import distribute_cloud, gather_cloud
+from .remesh.pipeline import FALLBACK_HOW
 from .scene import Scene
 from .solver import StepControl, StepFailure, StepSolver
 from .solver.snes import reason_name
@@ -421,31 +422,14 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
         if criteria is None:
             new = cloud
         else:
-            try:
-                new, report = remesh(cloud, criteria)
+            try:  # by the criteria, else by the fallbacks (remesh_with_fallbacks); if even the last
+                # fails, the caller keeps the old mesh (summary: remesh_fallbacks, remesh_failures)
+                new, report = remesh_with_fallbacks(cloud, criteria)
             except RemeshError as err:
-                # the boundary surface could not be recovered (it folds, or a particle crossed it).
-                # A scene that keeps its boundary retries with the Delaunay clipped to the old
-                # domain (an α-shape would open holes where insertion graded the spacing, and
-                # the holes later pinch the surface); a scene with α, which is already
-                # unconstrained, retries without boundary refinement. Then the same without
-                # insertion, removal or smoothing; if even that fails, the caller keeps the old
-                # mesh (summary: remesh_fallbacks, remesh_failures)
                 error = str(err)
-                first = dataclasses.replace(criteria, clip=criteria.alpha is None, refine_boundary=False)
-                plain = dataclasses.replace(first, h_max=None, refine_field=None, remove_fraction=0.0,
-                                            smooth_field=None)
-                for fallback in (first, plain):
-                    try:
-                        new, report = remesh(cloud, fallback)
-                        kind = "clipped" if fallback.clip else "alpha"
-                        report = dataclasses.replace(report, fallback=kind)
-                        how = "boundary clipped to the old domain" if fallback.clip else "α-shape without refinement"
-                        log.warning(f"pfemx: regeneration failed ({err}); {how}")
-                        error = None
-                        break
-                    except RemeshError as err2:
-                        error += f"; fallback: {err2}"
+            else:
+                if report.fallback is not None:
+                    log.warning(f"pfemx: regeneration failed ({report.first_error}); {FALLBACK_HOW[report.fallback]}")
     error = comm.bcast(error, root=0)
     if error is not None:
         log.warning(f"pfemx: regeneration failed ({error}); the mesh is kept") if comm.rank == 0 else None

@@ -1,5 +1,6 @@
 """The regeneration as stages (pfemx.remesh.stages) and the cloud operations they are built on
-(Cloud.take / Cloud.append), each on small arrays; the stages in order are remesh() exactly."""
+(Cloud.take / Cloud.append), each on small arrays; the stages in order are remesh() exactly, and
+remesh_with_fallbacks runs the fallback chain the driver used to."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from pfemx.remesh import (
     Cloud,
     RemeshCriteria,
     RemeshError,
+    pipeline,
     remesh,
+    remesh_with_fallbacks,
     stages,
     tetrahedralize,
 )
@@ -274,3 +277,45 @@ def test_the_stages_in_order_are_remesh():
     np.testing.assert_array_equal(out.cell_data["ep"], new.cell_data["ep"])
     assert (rep.smoothed, rep.min_quality, rep.sliver_passes) == (smoothed, float(slivers.q.min()), slivers.passes)
     assert rep.smoothed > 0 and rep.inserted > 0
+
+
+# --- the fallback chain ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("alpha", [None, 2.0])
+def test_fallbacks_in_order_and_the_report_says_which_and_why(monkeypatch, alpha):
+    c = jittered_cloud(n=3, seed=7)
+    crit = RemeshCriteria(h_max=0.3, alpha=alpha, refine_boundary=True)
+    first, plain = pipeline.fallbacks(crit)
+    assert first.clip == (alpha is None) and not first.refine_boundary and first.h_max == 0.3
+    assert plain.h_max is None and plain.remove_fraction == 0.0 and plain.smooth_field is None
+    real, seen = pipeline.remesh, []
+
+    def fails_unless(ok):
+        def fake(cloud, criteria):
+            seen.append(criteria)
+            if not ok(criteria):
+                raise RemeshError(f"no {len(seen)}")
+            return real(cloud, criteria)
+        return fake
+
+    monkeypatch.setattr(pipeline, "remesh", fails_unless(lambda k: k == first))
+    new, rep = remesh_with_fallbacks(c, crit)
+    kind = "clipped" if alpha is None else "alpha"
+    assert (rep.fallback, rep.fallback_level, rep.first_error) == (kind, 1, "no 1") and seen == [crit, first]
+    assert pipeline.FALLBACK_HOW[kind] == ("boundary clipped to the old domain" if alpha is None else
+                                           "α-shape without refinement")
+    ref, ref_rep = real(c, first)
+    np.testing.assert_array_equal(new.x, ref.x)
+    np.testing.assert_array_equal(new.cells, ref.cells)
+    assert dataclasses.replace(rep, fallback=None, fallback_level=0, first_error=None) == ref_rep
+    seen.clear()
+    monkeypatch.setattr(pipeline, "remesh", fails_unless(lambda k: k == plain))
+    _, rep = remesh_with_fallbacks(c, crit)
+    assert (rep.fallback, rep.fallback_level, rep.first_error) == (kind, 2, "no 1") and seen == [crit, first, plain]
+    seen.clear()
+    monkeypatch.setattr(pipeline, "remesh", fails_unless(lambda k: False))
+    with pytest.raises(RemeshError, match=r"^no 1; fallback: no 2; fallback: no 3$"):
+        remesh_with_fallbacks(c, crit)
+    monkeypatch.setattr(pipeline, "remesh", real)
+    new, rep = remesh_with_fallbacks(c, crit)  # the criteria work: no fallback
+    assert rep.fallback is None and rep.fallback_level == 0 and rep.first_error is None

@@ -9,7 +9,7 @@ from .alpha_shape import AlphaShape, alpha_shape
 from .boundary import BoundaryRefinement, refine_surface
 from .cloud import Cloud
 from .delaunay import RemeshError, tetrahedralize
-from .pipeline import RemeshCriteria, RemeshReport, remesh
+from .pipeline import RemeshCriteria, RemeshReport, remesh, remesh_with_fallbacks
 
 __all__ = ["AlphaShape", "BoundaryRefinement", "Cloud", "RemeshCriteria", "RemeshError", "RemeshReport", "alpha_shape",
-           "refine_surface", "remesh", "tetrahedralize"]
+           "refine_surface", "remesh", "remesh_with_fallbacks", "tetrahedralize"]

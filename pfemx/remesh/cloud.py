@@ -66,8 +66,9 @@ class Cloud:
             raise ValueError(f"append: nodal fields {sorted(nodal)} differ from the cloud's {sorted(self.nodal)}")
         first = int(self.ids.max(initial=-1)) + 1 if first_id is None else int(first_id)
         fixed = np.zeros(len(x), dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
-        return Cloud(np.vstack([self.x, x]), self.cells, {k: np.concatenate([v, nodal[k]]) for k, v in self.nodal.items()},
-                     dict(self.cell_data), np.concatenate([self.ids, first + np.arange(len(x), dtype=np.int64)]),
+        return Cloud(np.vstack([self.x, x]), self.cells,
+                     {k: np.concatenate([v, nodal[k]]) for k, v in self.nodal.items()}, dict(self.cell_data),
+                     np.concatenate([self.ids, first + np.arange(len(x), dtype=np.int64)]),
                      np.concatenate([self.fixed, fixed]))
 
     @property

@@ -3,6 +3,7 @@ refinement, refinement, removal, tessellation, smoothing, sliver control, transf
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,7 +15,8 @@ from .particles import boundary_particles
 from .quality import boundary_faces, radius_ratio, volumes
 from .stages import project_out
 
-__all__ = ["RemeshCriteria", "RemeshReport", "project_out", "remesh"]
+__all__ = ["FALLBACK_HOW", "RemeshCriteria", "RemeshReport", "fallbacks", "project_out", "remesh",
+           "remesh_with_fallbacks"]
 
 
 @dataclass(frozen=True)
@@ -94,14 +96,17 @@ class RemeshReport:
     min_quality: float
     slivers: int
     peeled: int = 0  # boundary slivers removed from the surface (the volume drops by theirs)
-    fallback: str | None = None  # set by the caller when this is a fallback: "clipped" or "alpha"
+    fallback: str | None = None  # set by remesh_with_fallbacks when this is a fallback: "clipped" or "alpha"
     sliver_passes: int = 0  # re-tessellations of the quality control
     local_passes: int = 0  # of those, done on the changed region only (cavity.py)
+    fallback_level: int = 0  # which fallback: 1 without boundary refinement, 2 also without insertion etc.
+    first_error: str | None = None  # with a fallback: why the regeneration by the criteria failed
 
 
 #: what a cloud's geometry can make numpy, scipy or gmsh raise (a flat or inverted element, an
-#: empty selection, a singular matrix): the regeneration failed, and the caller's fallback chain
-#: runs. Programming errors (TypeError, AttributeError, NameError) are not caught: they are bugs.
+#: empty selection, a singular matrix): the regeneration failed, and the fallback chain
+#: (:func:`remesh_with_fallbacks`) runs. Programming errors (TypeError, AttributeError,
+#: NameError) are not caught: they are bugs.
 GEOMETRY_ERRORS = (ArithmeticError, LookupError, ValueError)
 
 
@@ -124,7 +129,8 @@ def _remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport
     x, cells, n0 = cloud.x, cloud.cells, cloud.n_particles
     on_b, faces = boundary_particles(n0, cells), boundary_faces(cells)
     mean = stages.smoothing_mean(cloud, criteria)
-    src = stages.Source(cloud, criteria, on_b, faces, {**cloud.nodal, **({stages.MEAN: mean} if mean is not None else {})})
+    carried = {**cloud.nodal, **({stages.MEAN: mean} if mean is not None else {})}
+    src = stages.Source(cloud, criteria, on_b, faces, carried)
     work, faces = stages.start(src)
     work, faces = stages.refine_boundary(work, faces, src)
     work = stages.refine(work, src)
@@ -149,3 +155,43 @@ def _remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport
         slivers=int((q < criteria.min_quality).sum()), peeled=slivers.peeled, sliver_passes=slivers.passes,
         local_passes=slivers.local)
     return new, report
+
+
+#: how each kind of fallback regenerates (RemeshReport.fallback → the driver's log text)
+FALLBACK_HOW = {"clipped": "boundary clipped to the old domain", "alpha": "α-shape without refinement"}
+
+
+def fallbacks(criteria: RemeshCriteria) -> tuple[RemeshCriteria, RemeshCriteria]:
+    """The criteria of the two fallbacks, in order. A regeneration that keeps its boundary retries
+    with the Delaunay clipped to the old domain (an α-shape would open holes where insertion
+    graded the spacing, and the holes later pinch the surface); one with α, which is already
+    unconstrained, retries without boundary refinement. Then the same without insertion,
+    removal or smoothing."""
+    first = dataclasses.replace(criteria, clip=criteria.alpha is None, refine_boundary=False)
+    plain = dataclasses.replace(first, h_max=None, refine_field=None, remove_fraction=0.0, smooth_field=None)
+    return first, plain
+
+
+def remesh_with_fallbacks(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
+    """:func:`remesh` by ``criteria``; where that fails (the boundary surface could not be
+    recovered: it folds, or a particle crossed it) by each of :func:`fallbacks` in turn. The
+    report of a fallback names its kind (``fallback``: "clipped" or "alpha", see
+    :data:`FALLBACK_HOW`), which one it was (``fallback_level`` 1 or 2) and why the regeneration
+    by ``criteria`` failed (``first_error``).
+
+    Raises :class:`RemeshError` only when every fallback failed too, its message the first
+    failure's followed by each fallback's ("…; fallback: …"); the caller then keeps the old mesh.
+    """
+    try:
+        return remesh(cloud, criteria)
+    except RemeshError as err:
+        error = str(err)
+        for level, fallback in enumerate(fallbacks(criteria), start=1):
+            try:
+                new, report = remesh(cloud, fallback)
+            except RemeshError as err2:
+                error += f"; fallback: {err2}"
+                continue
+            kind = "clipped" if fallback.clip else "alpha"
+            return new, dataclasses.replace(report, fallback=kind, fallback_level=level, first_error=str(err))
+        raise RemeshError(error) from err
