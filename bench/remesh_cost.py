@@ -9,8 +9,9 @@ plastic work), one :func:`pfemx.remesh.remesh` call is timed in total and per st
     topology     boundary particles and faces of the old mesh
     refine       flagged elements (h_max = 1.5 × mean edge, plastic work > threshold on a band
                  of ≈ 5 % of the elements) and the midpoints of their longest edges
-    remove       local size and the k-d tree search for particles closer than 0.3 h
-    interpolate  nodal values of the inserted particles (old shape functions) and renumbering
+    interpolate  nodal values of the inserted particles (old shape functions)
+    remove       local size, the k-d tree search for particles closer than 0.3 h, and the
+                 compaction of the cloud (Cloud.take)
     delaunay     constrained Delaunay of the new cloud (gmsh HXT + exterior removal, checks)
     smooth       Laplacian smoothing where ēᵖ ≥ 0.5 (a quarter of the cube), re-interpolation
                  of the moved particles and re-tessellation
@@ -19,8 +20,9 @@ plastic work), one :func:`pfemx.remesh.remesh` call is timed in total and per st
     transfer     cell history by the scene's rule (transfer_cells; default "sampled")
     report       volumes and qualities for the RemeshReport
 
-The steps are timed inside the one call (the pipeline's helper functions are wrapped while it
-runs; a step spans from its first helper to the next step's), so their sum is the total. Next
+The steps are timed inside the one call (the helper functions of the pipeline and its stages
+are wrapped while it runs; a step spans from its first helper to the next step's), so their sum
+is the total. Next
 to it, in the same run and on the same (old) cloud: a bare ``gmsh.algorithm.tetrahedralize``
 (HXT, ``Mesh.Algorithm3D`` = 10, one thread like pfemx's own calls: ``--hxt-threads``) without
 and with the boundary triangles as constraint; and the
@@ -57,14 +59,14 @@ import numpy as np
 
 from pfemx._dolfinx import MPI
 from pfemx.geometry import Body
-from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, delaunay, pipeline, remesh, tetrahedralize
+from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, delaunay, pipeline, remesh, stages, tetrahedralize
 from pfemx.remesh.adapter import distribute_cloud, gather_cloud
 from pfemx.remesh.quality import edges
 from pfemx.scene import scene_from_dict
 from pfemx.simulation import PHASES, _Model
 
-STEPS = ("topology", "refine", "remove", "interpolate", "delaunay", "smooth", "quality", "transfer", "report")
-#: the pipeline's helpers that are timed; the first call of a marker opens a step
+STEPS = ("topology", "refine", "interpolate", "remove", "delaunay", "smooth", "quality", "transfer", "report")
+#: the helpers of the pipeline and its stages that are timed; the first call of a marker opens a step
 WRAPPED = ("boundary_particles", "boundary_faces", "edge_lengths", "insertion_points", "local_size", "too_close",
            "interpolate_nodal", "tetrahedralize", "laplacian_smoothing", "radius_ratio", "sliver_repair_points",
            "peel_boundary_slivers", "closest_cells", "transfer_cells", "volumes")
@@ -124,7 +126,8 @@ def criteria_for(cloud: Cloud, local_passes: bool = True) -> RemeshCriteria:
 # ------------------------------------------------------------------------------- timed remesh()
 @contextlib.contextmanager
 def traced():
-    """Wrap the pipeline's helpers (and the gmsh call inside tetrahedralize) to log (name, t0, t1)."""
+    """Wrap the helpers of the pipeline and its stages (and the gmsh call inside tetrahedralize) to
+    log (name, t0, t1)."""
     log, saved = [], {}
 
     def wrap(module, name, label):
@@ -139,9 +142,10 @@ def traced():
                 log.append((label, t0, time.perf_counter()))
         setattr(module, name, timed)
 
-    for name in WRAPPED:
-        if hasattr(pipeline, name):
-            wrap(pipeline, name, name)
+    for module in (pipeline, stages):
+        for name in WRAPPED:
+            if hasattr(module, name):
+                wrap(module, name, name)
     wrap(delaunay, "_gmsh_tetrahedralize", "gmsh")
     try:
         yield log
@@ -167,7 +171,7 @@ def step_times(log: list, t_start: float, t_end: float) -> dict:
     else:
         tc = first("closest_cells")
         after_tc = next((t0 for _, t0, _ in ev if tc is not None and t0 > tc), None)
-    marks = [t_start, first("boundary_faces", "end"), first("local_size"), first("too_close", "end"),
+    marks = [t_start, first("boundary_faces", "end"), first("interpolate_nodal"), first("local_size"),
              first("tetrahedralize"), first("tetrahedralize", "end"), first("radius_ratio"), tc, after_tc, t_end]
     b = [t_start]  # a step whose marker is missing (pipeline changed) gets zero time
     for v in marks[1:]:

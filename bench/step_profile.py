@@ -11,8 +11,8 @@ planar) so that its regeneration is not a Delaunay of co-spherical grid points.
 
 One step of ``pfemx.run`` is split into
 
-    remesh        pfemx.remesh.remesh() without its history transfer (refine, remove, interpolate,
-                  tessellate, smooth, sliver control, report) — on rank 0
+    remesh        pfemx.remesh.remesh_with_fallbacks() without its history transfer (refine,
+                  interpolate, remove, tessellate, smooth, sliver control, report) — on rank 0
     transfer      pfemx.remesh.transfer.transfer_cells inside it (Gauss-point history, "sampled")
     rebuild       the rest of simulation.regenerate: gather_cloud, distribute_cloud, the new _Model
                   (spaces, forms from the JIT cache, matrix, SNES) and the state loaded into it
@@ -22,8 +22,8 @@ One step of ``pfemx.run`` is split into
     output        fields.pvd (t_output)
     other         t_step minus all of the above: reactions, stress measures, energy integrals
 
-The three regeneration pieces are timed by wrapping ``pfemx.simulation.remesh``,
-``pfemx.remesh.pipeline.transfer_cells`` and ``pfemx.simulation.regenerate`` while the run goes
+The three regeneration pieces are timed by wrapping ``pfemx.simulation.remesh_with_fallbacks``,
+``pfemx.remesh.stages.transfer_cells`` and ``pfemx.simulation.regenerate`` while the run goes
 (nothing in pfemx is edited); their sum is the history's ``t_remesh``. A step's figure is the
 median over steps 2…n (the first one carries PETSc/MUMPS start-up); the regeneration's over the
 regenerations after steps 2…n−1 (none follows the last step). Timings are rank 0's.
@@ -159,7 +159,7 @@ def worker(args) -> None:
     import pfemx
     import pfemx.simulation as sim
     from pfemx._dolfinx import MPI
-    from pfemx.remesh import pipeline
+    from pfemx.remesh import stages
     from pfemx.scene import scene_from_dict
 
     comm = MPI.COMM_WORLD
@@ -179,8 +179,8 @@ def worker(args) -> None:
                 acc[key] += time.perf_counter() - t0
         setattr(module, name, g)
 
-    timed(sim, "remesh", "remesh_call")
-    timed(pipeline, "transfer_cells", "transfer")
+    timed(sim, "remesh_with_fallbacks", "remesh_call")
+    timed(stages, "transfer_cells", "transfer")
     regenerate = sim.regenerate
 
     def regen(*a, **kw):
