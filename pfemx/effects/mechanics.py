@@ -16,6 +16,7 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
+from ..forms.kinematics import elastic_deviator
 from ..geometry import Body
 from ..regions import locate_region_facets
 from ..scene.schema import Scene
@@ -118,11 +119,19 @@ class Mechanics:
         return F.residual(du, s, v, q, **self._kw())
 
     def cauchy_now(self):
-        """σ [MPa] of the converged state (call after :meth:`commit`: Δu = 0 there)."""
+        """σ [MPa] of the converged state (call after :meth:`commit`: Δu = 0 there).
+
+        The deviator is the hyperelastic μ dev b̄ᵉ of the committed bᵉₙ, never ``self.tau_dev``:
+        under plasticity bᵉₙ is already the returned state, and the plastic ``tau_dev`` would return
+        it a second time with the multiplier linearized around the last Newton iterate's trial
+        state (exact only at that trial; 35 % too high after a step with a large trial, e.g. the
+        first one on a regenerated mesh).
+        """
         _du, s = self.split(self.w)
         zero = fem.Function(self.Vu)  # Δu = 0: the state just committed
         F = _forms(self.scene.formulation.type)
-        return F.cauchy(zero, **self._kw()) if s is None else F.cauchy(zero, s, **self._kw())
+        kw = self._kw() | {"tau_dev": elastic_deviator(self.mu)}
+        return F.cauchy(zero, **kw) if s is None else F.cauchy(zero, s, **kw)
 
     def step_jacobian_det(self):
         """det f of the step, per cell (finite kinematics): must stay > 0."""
