@@ -37,3 +37,42 @@ def uniaxial(formulation: str, stretch: float = 2.0, *, dt: float = 0.25, nu: fl
 def scene(d: dict):
     """Validate a scene dict."""
     return scene_from_dict(copy.deepcopy(d))
+
+
+#: a 10 × 1 × 1 mm bar of 10 hexahedra (u–p), clamped by symmetry at x = 0 and stretched at x = 10, as TOML
+BAR_TOML = """\
+title = "bar"
+
+[geometry]
+type = "box"
+lower = [0.0, 0.0, 0.0]
+upper = [10.0, 1.0, 1.0]
+divisions = [10, 1, 1]
+
+[regions]
+left = { plane = { axis = "x", value = 0.0 } }
+right = { plane = { axis = "x", value = 10.0 } }
+tip = { point = [10.0, 1.0, 1.0] }
+skin = { all = true }
+
+[material]
+law = "neo_hookean"
+E = 100.0
+nu = 0.3
+
+[formulation]
+type = "u-p"
+
+[[bc]]
+region = "left"
+type = "symmetry"
+
+[[bc]]
+region = "right"
+type = "displacement"
+ux = "1.0*t"
+
+[time]
+end = 1.0
+dt = 0.25
+"""

@@ -17,48 +17,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from scenes import BAR_TOML
+
 from pfemx.cli import main
 from pfemx.scene import SceneError, load_scene, scene_from_dict, scene_from_text
 from pfemx.scene.schema import BASE_BYTES, ITERATIVE_BYTES, LU_BYTES, MEMORY_ENV, estimate_size, physical_memory
 
 ROOT = Path(__file__).resolve().parents[1]
 
-BASE = """\
-title = "bar"
-
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [10.0, 1.0, 1.0]
-divisions = [10, 1, 1]
-
-[regions]
-left = { plane = { axis = "x", value = 0.0 } }
-right = { plane = { axis = "x", value = 10.0 } }
-tip = { point = [10.0, 1.0, 1.0] }
-skin = { all = true }
-
-[material]
-law = "neo_hookean"
-E = 100.0
-nu = 0.3
-
-[formulation]
-type = "u-p"
-
-[[bc]]
-region = "left"
-type = "symmetry"
-
-[[bc]]
-region = "right"
-type = "displacement"
-ux = "1.0*t"
-
-[time]
-end = 1.0
-dt = 0.25
-"""
+BASE = BAR_TOML
 
 
 def sub(old: str, new: str, text: str = BASE) -> str:
