@@ -35,7 +35,8 @@ def test_run_writes_history_summary_fields_and_plot(tmp_path, capsys):
     for phase in ("assembly", "solve", "constitutive", "output"):
         assert f"t_{phase}" in h and s["wall_time_phases"][phase] >= 0
     steps = list(ET.parse(out / "fields.pvd").getroot().iter("DataSet"))
-    assert [float(d.get("timestep")) for d in steps] == [0.0, 0.25, 0.5, 0.75, 1.0]
+    # to round-off: the step times are sums of Δt (pytest --dt-ulps shifts it); the last lands on end
+    assert [float(d.get("timestep")) for d in steps] == pytest.approx([0.0, 0.25, 0.5, 0.75, 1.0], rel=1e-12, abs=0)
     assert all((out / d.get("file")).exists() for d in steps)
     png = tmp_path / "tip.png"
     assert main(["plot", str(out / "history.csv"), "--x", "time", "--y", "tip_uy", "--out", str(png)]) == 0

@@ -259,7 +259,7 @@ def _stiff(s, factor: float, continuation: tuple = ()):
 def test_cut_with_a_penalty_hundred_times_the_default(coarse_cut):
     """κ = 1e5 E/h_min: 100 × the code's default penalty_factor (1000) and 10⁴ × the cutting
     scene's (10), on the regression's mesh over 0.15 mm. Without help the contact Newton cycles
-    (the h 0.05 cut stopped at 0.04 mm of travel, 2026-12-15, even with bounded updates and
+    (the h 0.05 cut stopped at 0.04 mm of travel even with bounded updates and
     regeneration rollback); with the penalty continuation 1e-4 … 1e-1 every step converges.
     Physics, against the default-penalty regression run over the same travel: the penetration
     falls as 1/κ, and the cutting force, its level and its step-to-step oscillation (no chatter)

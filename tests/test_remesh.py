@@ -209,15 +209,18 @@ def test_plastic_work_refinement_stops_at_its_edge_floor():
         new = cloud.ids >= first_new
         return counts, int(np.sum(cloud.x[new, 0] > 0.6))  # new particles in the cold half
 
-    counts, cold_added = rounds(0.2, 8)  # measured 157, 222, 35, 17, 8, 2, 1, 0
-    assert counts[0] > 0 and counts[-1] == 0 and cold_added == 0
+    # measured 157, 222, 35, 17, 8, 2, 1, 0 on one set of wheels and 157, 222, 35, 17, 8, 4, 1, 0 on another:
+    # the round that first inserts nothing is a last-bit decision (an edge at the floor), so the
+    # test gives it two spare rounds and asks that the refinement has stopped and stays stopped
+    counts, cold_added = rounds(0.2, 10)
+    assert counts[0] > 0 and counts[-2] == counts[-1] == 0 and cold_added == 0, counts
     unbounded, _ = rounds(0.0, 4)
     assert min(unbounded) > 0 and sum(unbounded) > sum(counts[:4])
 
 
 def test_a_non_manifold_boundary_is_refused_not_crashed_on():
     """Two tetrahedra touching along one edge: that edge is shared by four boundary faces. HXT
-    segfaults on such a surface (a folded Taylor rim made one, 2026-12-15); tetrahedralize
+    segfaults on such a surface (a folded Taylor rim made one); tetrahedralize
     raises a RemeshError the regeneration recovers from instead."""
     x = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, 0.5, 1], [0.5, -1, 0], [0.5, -0.5, -1]], float)
     tets = np.array([[0, 1, 2, 3], [0, 1, 4, 5]])
@@ -229,7 +232,7 @@ def test_a_non_manifold_boundary_is_refused_not_crashed_on():
 def test_two_sheets_touching_at_a_vertex_are_refused_not_crashed_on():
     """Two tetrahedra sharing only a vertex: every edge is in two faces, but the faces around
     that vertex form two fans. HXT segfaults on such a surface too: the input saved from the
-    Taylor run with plastic-work insertion that crashed (2026-12-15, 870 particles, five pinched
+    Taylor run with plastic-work insertion that crashed (870 particles, five pinched
     vertices) is refused with a RemeshError."""
     from pfemx.remesh.quality import surface_pinches
 

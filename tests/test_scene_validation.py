@@ -7,51 +7,19 @@ of :func:`pfemx.scene.errors.locate_key`.
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scenes import BAR_TOML
 
 from pfemx.scene import Scene, SceneError, scene_from_dict, scene_from_text
 from pfemx.scene.expressions import ScalarFunction, parse_scalar_function
+from pfemx.scene.schema import DT_ULPS_ENV
 
-BASE = """\
-title = "bar"
-
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [10.0, 1.0, 1.0]
-divisions = [10, 1, 1]
-
-[regions]
-left = { plane = { axis = "x", value = 0.0 } }
-right = { plane = { axis = "x", value = 10.0 } }
-tip = { point = [10.0, 1.0, 1.0] }
-skin = { all = true }
-
-[material]
-law = "neo_hookean"
-E = 100.0
-nu = 0.3
-
-[formulation]
-type = "u-p"
-
-[[bc]]
-region = "left"
-type = "symmetry"
-
-[[bc]]
-region = "right"
-type = "displacement"
-ux = "1.0*t"
-
-[time]
-end = 1.0
-dt = 0.25
-
+BASE = BAR_TOML + """
 [output]
 reactions = ["left"]
 """
@@ -494,6 +462,13 @@ def test_formula_that_is_not_a_number_is_refused(formula):
 
 
 # ------------------------------------------------------------------------------ valid scenes
+@pytest.fixture
+def unshifted(monkeypatch):
+    """The scene reader without the time-step shift of ``pytest --dt-ulps`` (tests/conftest.py):
+    the tests that take it check that a value is read as written, to the bit."""
+    monkeypatch.delenv(DT_ULPS_ENV, raising=False)
+
+
 def test_base_scene_is_valid():
     s = scene_from_text(BASE, source="bar.toml")
     assert isinstance(s, Scene)
@@ -504,7 +479,7 @@ def test_base_scene_is_valid():
     assert s.effects == ("mechanics",)
 
 
-def test_example_scene_parses():
+def test_example_scene_parses(unshifted):
     s = scene_from_text(EXAMPLE, source="stretch.toml")
     assert s.geometry.type == "box" and s.geometry.divisions == (4, 4, 4)
     assert s.geometry.upper == (10.0, 10.0, 10.0)
@@ -532,7 +507,7 @@ def test_docs_example_is_valid_and_matches():
     assert doc == scene_from_text(EXAMPLE, source="stretch.toml")
 
 
-def test_defaults():
+def test_defaults(unshifted):
     s = scene_from_text(BASE, source="bar.toml")
     assert (s.time.start, s.time.dt_max, s.time.dt_min) == (0.0, 0.25, 0.25 * 0.5 ** 6)
     assert (s.time.max_cutbacks, s.time.growth, s.time.easy_iterations) == (6, 1.5, 5)
@@ -544,6 +519,21 @@ def test_defaults():
     assert s.material.density is None
     assert s.regions["left"].tol == 1e-8
     assert scene_from_text(BASE.replace('title = "bar"\n', ""), source="dir/beam.toml").title == "beam"
+
+
+@pytest.mark.parametrize("ulps", [3, -2])
+def test_dt_ulps_shifts_every_step_bound(monkeypatch, ulps):
+    """PFEMX_DT_ULPS = k (what ``pytest --dt-ulps k`` sets) adds k units in the last place to
+    time.dt, dt_min and dt_max, given or defaulted, and nothing else; a non-integer is refused."""
+    monkeypatch.setenv(DT_ULPS_ENV, str(ulps))
+    s = scene_from_text(EXAMPLE, source="stretch.toml")
+    assert (s.time.dt, s.time.dt_min, s.time.dt_max) == tuple(v + ulps * math.ulp(v) for v in (0.1, 1e-4, 0.25))
+    assert (s.time.end, s.time.max_cutbacks) == (1.0, 8)
+    d = scene_from_text(BASE, source="bar.toml").time
+    assert (d.dt, d.dt_max) == (0.25 + ulps * math.ulp(0.25),) * 2 and d.dt_min == d.dt * 0.5**6
+    monkeypatch.setenv(DT_ULPS_ENV, "three")
+    with pytest.raises(SceneError, match=rf"'{DT_ULPS_ENV}'.*integer.*'three'"):
+        scene_from_text(BASE, source="bar.toml")
 
 
 def test_surface_loads_effect_only_with_traction_or_pressure():
@@ -614,7 +604,7 @@ def test_parse_scalar_function_refusals():
 
 
 # ------------------------------------------------------------------------------ Scene.replace
-def test_replace_changes_value_and_keeps_original():
+def test_replace_changes_value_and_keeps_original(unshifted):
     s = scene_from_text(BASE, source="bar.toml")
     s2 = s.replace(**{"material.E": 70, "time.dt": 0.5, "geometry.divisions": [4, 2, 2]})
     assert s2.material.E == 70.0 and s2.time.dt == 0.5 and s2.geometry.divisions == (4, 2, 2)

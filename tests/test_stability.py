@@ -206,7 +206,10 @@ def _check_shear(r, gamma):
     assert r.summary["status"] == "completed", r.summary["message"]
     _finite_history(h)
     assert h["J_min"].min() > 0
-    # the Kirchhoff stress is returned onto the yield surface, σ_y(ēᵖ) ≤ K∞; Cauchy = τ/J
+    # the Kirchhoff deviator is returned onto the yield surface, σ_y(ēᵖ) ≤ K∞; the Cauchy stress of
+    # u–φ is τ̆/φ, so vM = σ_y/φ ≤ K∞/φ: the 1 % holds while φ ≥ 0.99 (measured ≥ 0.991 right after
+    # the regenerations). Before the output took μ dev b̄ᵉ of the committed state it returned that
+    # state a second time, linearized about the last trial: 407.6 MPa after one regeneration
     assert h["von_mises_max"].max() <= K_INF * 1.01, h["von_mises_max"].max()
     # plastic flow is isochoric and the elastic volume change is p/κ ~ 1e-3 at most
     assert abs(h["volume"][-1] / r.summary["initial_volume"] - 1) < 1e-3
@@ -239,7 +242,7 @@ def test_simple_shear_to_five_with_remeshing():
     would reach an aspect ratio of 27 (principal stretch 5.19). The state carried through the
     regenerations must stay the saturated one: von Mises ≤ 1.01 K∞, τ → K∞/√3, the volume
     kept (the sides fix it, and the tessellation must fill them; a boundary sliver peeled off
-    takes its volume with it). Measured (2026-12-15, local sliver passes): |V/V₀ − 1| ≤ 1.4e-5
+    takes its volume with it). Measured (local sliver passes): |V/V₀ − 1| ≤ 1.4e-5
     over the run (3.4e-14 with whole-cloud passes, which peeled nothing), max von Mises
     301.7 MPa, J_min 0.93, final τ 161.3 MPa = 0.931 K∞/√3, 243 → 517 particles, 3 clipped
     fallbacks, no cutback, 33 s. τ dips to 115 MPa after the regeneration at γ = 4.42 that
@@ -250,7 +253,14 @@ def test_simple_shear_to_five_with_remeshing():
     r = pfemx.run(shear_scene(gamma, 250, divisions=(8, 8, 2), ends="sheared", refine_boundary=True),
                   progress=False)
     _check_shear(r, gamma)
-    assert r.summary["cutbacks"] == 0 and r.history["particles"][-1] > 2 * r.summary["particles"]
+    # a cutback is a rescue, not a failure: which step needs one is a last-bit decision (a shift of
+    # Δt by a few ulps moves the regenerations' particles; measured 0 or 2 cutbacks in 250 steps
+    # over −2 … +3 ulps), so only their number is bounded: at most 2 % of the steps
+    assert r.summary["cutbacks"] <= 0.02 * r.summary["steps"], r.summary["cutbacks"]
+    # the boundary was refined where it stretched: the two x faces alone, kept at their initial
+    # edge length while they grow √26 times longer, gain ≈ 190 particles (0.8 × 243); measured
+    # 512 … 587 particles at the end over −2 … +3 ulps (2.1 … 2.4 × 243)
+    assert r.history["particles"][-1] > 1.75 * r.summary["particles"], r.history["particles"][-1]
     assert np.abs(r.history["volume"] / r.summary["initial_volume"] - 1).max() < 1e-4
 
 

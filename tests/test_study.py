@@ -21,6 +21,7 @@ from scenes import BLOCK, scene, uniaxial
 import pfemx
 from pfemx.cli import main
 from pfemx.scene import SceneError, load_scene, scene_from_dict, scene_from_text
+from pfemx.scene.schema import DT_ULPS_ENV
 from pfemx.study import (
     KINDS,
     check_vary,
@@ -89,7 +90,14 @@ def test_linked_keys_take_their_values_together():
         parse_study_table({"vary": {"time.dt": [0.5, 0.5], "time.dt_max": [0.5, 0.25]}})
 
 
-def test_linked_values_are_validated_together():
+@pytest.fixture
+def unshifted(monkeypatch):
+    """The scene reader without the time-step shift of ``pytest --dt-ulps`` (tests/conftest.py),
+    for the tests that compare a resolved run's time.dt with the value the sweep gave, to the bit."""
+    monkeypatch.delenv(DT_ULPS_ENV, raising=False)
+
+
+def test_linked_values_are_validated_together(unshifted):
     """dt ≤ dt_max: dt = 0.8 is valid only with its linked dt_max = 1.0, so each linked tuple is
     tried as a whole; a bad tuple names the keys and their values."""
     base = scene({**uniaxial("u-p"), "time": {"end": 1.0, "dt": 0.5, "dt_max": 0.5}})
@@ -116,7 +124,7 @@ def test_vary_table_is_flattened_and_checked():
         assert e.value.key == key and what in str(e.value)
 
 
-def test_resolved_runs_name_the_bad_key_and_value():
+def test_resolved_runs_name_the_bad_key_and_value(unshifted):
     base = scene(uniaxial("u-p"))
     runs = resolve_runs(base, {"formulation.type": ("u", "u-phi"), "time.dt": (0.5, 0.25)})
     assert [(r.scene.formulation.type, r.scene.time.dt) for r in runs] == [

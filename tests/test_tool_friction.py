@@ -302,14 +302,29 @@ def test_newton_converges_quadratically_while_sliding():
     N = -h["Fz_anvil"]
     last = r.rows[-1]["residual_history"]
     assert abs(h["Fx_anvil"][-1] / N[-1] / MU - 1) < 1e-3  # sliding
-    floor = 100 * EPS * 1000.0 * 1000.0 / r.summary["h_min"] * 0.25**2  # ε R κ A_I with R ~ 1 mm
-    res = last[last > floor]
-    assert len(res) >= 4, last
-    # the last three iterates above the floor, once the stick/slip set has settled (measured: ≈ 4.9;
-    # with the pressure coupling μ t̂⊗∂p/∂x dropped from the slip tangent it is ≈ 0.9, linear)
-    e0, e1, e2 = res[-3:]
-    order = np.log(e2 / e1) / np.log(e1 / e0)
-    assert order >= 1.8, (order, last)
+    # round-off of the residual: a penalty force κ A_I g from a gap computed out of coordinates of
+    # size R ~ 1 mm errs by ε R κ A_I ≈ 6e-11 N (the converged residuals measure 1e-11 … 7e-11);
+    # iterates below 100 × that are not used
+    floor = 100 * EPS * 1000.0 * 1000.0 / r.summary["h_min"] * 0.25**2
+    # quadratic convergence, ‖R_k+1‖ ≤ C ‖R_k‖², checked on the terminal pair of iterates above the
+    # floor of every sliding step, scale-free: K = (‖R_n‖/‖R_0‖) / (‖R_n−1‖/‖R_0‖)². Measured over
+    # time steps shifted by −2 … +5 ulps (a cutback or two moves every step): K ≤ 2.3, for ‖R_n−1‖
+    # from 1e-4 to 7e-2 N (quadratic: ‖R_n‖/‖R_n−1‖ falls in proportion to ‖R_n−1‖). With the pressure
+    # coupling μ t̂⊗∂p/∂x dropped from the slip tangent the rate is linear (‖R_k+1‖/‖R_k‖ ≈ 0.02–0.05
+    # whatever ‖R_k‖) and K ≥ 7.8e3. The three-point order log(e2/e1)/log(e1/e0) is not used: its
+    # first iterate is the step's pre-asymptotic one (just after the stick/slip set settles, C ≈ 0.05
+    # instead of ≈ 0.5), so it reads 1.5–1.7 when the terminal iterate clears the floor and 3.5–5 when
+    # it does not (issue 13).
+    sliding = (h["time"] > 1.0 + 1e-12) & (np.abs(h["Fx_anvil"] / N / MU - 1) < 1e-3)
+    assert sliding.sum() >= 3 and len(r.rows) == len(sliding), h["time"]
+    K = []
+    for row, slides in zip(r.rows, sliding):
+        if slides:
+            e = row["residual_history"]
+            res = e[e > floor]
+            assert len(res) >= 3, e  # the step took Newton iterations above round-off
+            K.append((res[-1] / res[0]) / (res[-2] / res[0]) ** 2)
+    assert max(K) <= 20.0, (K, last)
 
 
 # ------------------------------------------------------------------------------ scene and registry
