@@ -100,10 +100,12 @@ def test_one_regeneration_is_partition_independent(tmp_path):
 def test_remeshing_two_ranks_give_the_serial_answer(tmp_path):
     """The Taylor impact with a regeneration after every step, serial and on 2 ranks. The two
     solutions differ at the Newton tolerance (rank-dependent assembly and factorization order),
-    and that is enough to flip a near-tie of removal: a run shifted by 3 ulps of Δt removes one
-    particle fewer at step 7 (435 against 434) and then differs by 1.5e-3 in rim_ux, 2.4e-3 in
-    ēᵖ_max and 1.4e-5 E₀ in the energies. So the runs must agree to those flips' size, several
-    times over, not bit for bit (the regeneration itself is: the test above)."""
+    and that is enough to flip a near-tie of removal. Measured: a run shifted by 3 ulps of Δt
+    removes one particle fewer at step 7 and then differs by 1.5e-3 in rim_ux, 2.4e-3 in ēᵖ_max,
+    7.6e-7 in volume and 1.4e-5 E₀ in the energies; 1 and 2 ranks with that shift part at step 3
+    and differ by 2.6e-3 (rim_ux), 1.7e-2 (ēᵖ_max, one corner element), 2.2e-5 (volume) and
+    9.3e-5 E₀. So the runs must agree to those flips' size, three or more times over, not bit for
+    bit (the regeneration itself is: the test above)."""
     taylor = ROOT / "demos" / "taylor" / "taylor.toml"
     args = ["run", str(taylor), "--quiet", "--set", "geometry.size=1.2", "--set", "time.end=3e-6",
             "--set", "remesh.every=1", "--set", "output.interval=3"]
@@ -119,11 +121,11 @@ def test_remeshing_two_ranks_give_the_serial_answer(tmp_path):
     assert h1["inserted"].sum() > 0 and h1["removed"].sum() > 0  # the regeneration added and removed
     for col, rel in (("particles", 0.01), ("cells", 0.02)):
         assert np.all(np.abs(h2[col] - h1[col]) <= rel * h1[col]), col
-    for col, rtol in (("rim_ux", 1e-2), ("top_uz", 1e-3), ("volume", 1e-5), ("ep_max", 2e-2)):
+    for col, rtol in (("rim_ux", 1e-2), ("top_uz", 1e-3), ("volume", 1e-4), ("ep_max", 5e-2)):
         np.testing.assert_allclose(h2[col], h1[col], rtol=rtol, err_msg=col)
     E0 = h1["kinetic_energy"][0] + h1["strain_energy"][0] + h1["plastic_work"][0]
     for col in ("kinetic_energy", "strain_energy", "plastic_work"):
-        np.testing.assert_allclose(h2[col], h1[col], rtol=0, atol=2e-4 * E0, err_msg=col)
+        np.testing.assert_allclose(h2[col], h1[col], rtol=0, atol=3e-4 * E0, err_msg=col)
     # energy balance of each run on its own: no work is lost or made by the regenerations
     for h in (h1, h2):
         total = h["kinetic_energy"] + h["strain_energy"] + h["plastic_work"]
