@@ -33,24 +33,8 @@
 # within 0.5 % up to 37 µs), but the γ = ½ run still stops at 37.7 µs (Newton), so γ = 0.6
 # stays the default: u–p and u–φ complete, also with β perturbed by 5·10⁻¹⁷.
 #
-# Measured (u–p unless marked; serial, shared 2-core machine, wall ±30 %); energy = K + W + Dᵖ
-# against the analytic 239.6 J (the impact-face layer, at rest at t = 0, holds 3.5 % of it on
-# this mesh). The sliver control changed during the measurements (commit 241df28): (b) before,
-# (a) after, (d) while it was being written in the same tree.
-#
-# | run | final radius [mm] | final length [mm] | energy | steps / cutbacks | wall [s] |
-# |---|---:|---:|---:|---:|---:|
-# | sampled, γ 0.6 (d) | 6.842 | 21.569 | 94.9 % | 1171 / 370 | 904 |
-# | sampled, γ 0.6, β + 5e-17 (d) | 6.862 | 21.555 | 95.0 % | 1201 / 405 | 814 |
-# | sampled, γ 0.6, β + 5e-17 (a) | 7.070 | 21.469 | 96.8 % | 895 / 88 | 420 |
-# | u–φ, sampled, γ 0.6 (a) | 7.006 | 21.506 | 96.1 % | 948 / 141 | 854 |
-# | sampled, γ ½ (d) | stops at 37.7 µs | | 96.0 % at the stop | 833 / 332 | 634 |
-# | closest, γ 0.6 (b) | 6.974 | 21.364 | 102.5 % | 991 / 185 | 530 |
-# | closest, γ 0.6, β + 5e-17 (b) | stops at 40.7 µs | | | | |
-# | closest, γ 0.6, β + 5e-17 (a) | stops at 31.5 µs | | 99.0 % at the stop | | |
-# | u–φ, closest, γ 0.6 (b) | stops at 31.7 µs | | | | |
-# | u–φ, closest, γ 0.6 (a) | 7.295 | 21.304 | 105.8 % | 924 / 107 | 394 |
-# | closest, γ ½ (b) | stops at 35.6 µs | | drifts +2.5 % / 10 µs | | |
+# Measured results (radius, length, energy K + W + Dᵖ against the analytic 239.6 J, steps,
+# wall time) for each transfer rule and Newmark setting: the README's Taylor section.
 #
 # Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8] [--remesh-every 5]
 # [--formulations u-p] [--transfer sampled|nodal|closest] [--gamma 0.5] [--beta 0.30250000000000005]`.
