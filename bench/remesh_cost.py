@@ -261,9 +261,8 @@ def dolfinx_side(comm, scene, cloud: Cloud | None, newton: bool) -> dict:
         dt = scene.time.dt
 
         def solve():
-            model.mech.update_bcs(dt, dt)
-            model.plastic.dt = dt
-            model.mech.predict(dt, None)
+            model.begin_step(dt, dt)
+            model.predict(dt, None)
             return model.solver.solve()
 
         res, out["newton_s"] = timed(solve)

@@ -19,31 +19,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import ufl
 
 from . import __version__
-from ._dolfinx import MPI, PETSc, fem, petsc
-from .effects import Mechanics, SurfaceLoads
-from .effects.contact import Walls
-from .effects.dynamics import Newmark
-from .effects.plasticity import J2Plasticity
-from .effects.thermal import Thermal
-from .effects.tools import Tools
-from .forms.kinematics import volumetric_kirchhoff
+from ._dolfinx import MPI
+from .effects import Mechanics
 from .geometry import Body, create_body
 from .io import FieldSeries, HistoryWriter
+from .model import PHASES, Model, von_mises
 from .remesh import RemeshCriteria, RemeshError, remesh_with_fallbacks
 from .remesh.adapter import distribute_cloud, gather_cloud
 from .remesh.pipeline import FALLBACK_HOW
 from .scene import Scene
-from .solver import StepControl, StepFailure, StepSolver
+from .solver import StepControl, StepFailure
 from .solver.snes import reason_name
 
-__all__ = ["Result", "regenerate", "run"]
+__all__ = ["PHASES", "Model", "Result", "regenerate", "run"]
+
+_Model = Model  # the name the tests and bench scripts used
 
 log = logging.getLogger("pfemx")
-
-PHASES = ("assembly", "solve", "constitutive", "output")
 
 
 @dataclass
@@ -122,264 +116,6 @@ class _Probes:
         return out
 
 
-class _Model:
-    """Everything a scene builds on one mesh: the declared effects, the step solver, the forms of
-    the measured quantities. A regeneration (PFEM) builds a new one from the particle cloud;
-    the forms come from the JIT cache, so a rebuild compiles nothing."""
-
-    def __init__(self, scene: Scene, body, timers: dict, *, state=None, h_min: float | None = None):
-        comm = body.mesh.comm
-        self.scene, self.comm, self.timers = scene, comm, timers
-        self.registry = registry = {}
-        mech = self.mech = Mechanics(scene, body, registry)
-        plastic = self.plastic = None
-        if "plasticity" in scene.effects:
-            plastic = self.plastic = mech.plasticity = J2Plasticity(mech, registry)
-        self.loads = SurfaceLoads(mech, registry) if "surface_loads" in scene.effects else None
-        self.dynamics = None
-        if "dynamics" in scene.effects:
-            self.dynamics = mech.dynamics = Newmark(mech, registry)
-        self.walls = Walls(mech, registry, h_min=h_min) if scene.walls else None
-        self.tools = Tools(mech, registry, h_min=self.walls.h_min if self.walls else h_min) if scene.tools else None
-        # last: the heat equation builds its form at once, which freezes the shared boundary tags
-        thermal = self.thermal = None
-        if "thermal" in scene.effects:
-            thermal = self.thermal = Thermal(mech, registry, self.tools.heat_sources() if self.tools else ())
-            if thermal.thermal_pressure is not None:
-                mech.tau_vol = volumetric_kirchhoff(mech.kappa, thermal.thermal_pressure)
-            if plastic is not None:
-                plastic.theta_cell = thermal.theta_cell
-        if state is not None:
-            self.load(state.nodal, state.cell_data)
-        F = mech.residual()
-        for effect in (self.loads, self.dynamics, self.walls, self.tools):
-            if effect is not None:
-                F = F + effect.residual()
-        J = ufl.derivative(F, mech.w)
-        forms = ["residual", "jacobian"] + (["surface_loads"] if self.loads is not None else [])
-        if thermal is not None:
-            forms += ["heat_residual", "heat_jacobian"]
-        if self.dynamics is not None:
-            forms += ["mass", "kinetic_energy"]
-        if self.walls is not None:
-            forms += ["contact"]
-        if self.tools is not None:
-            forms += ["tool_contact"] + (["tool_friction"] if "tool_traction" in registry else [])
-
-        admissible = None
-        if mech.kinematics == "finite":
-            Q0 = fem.functionspace(mech.mesh, ("DG", 0))
-            det_expr = fem.Expression(mech.step_jacobian_det(), Q0.element.interpolation_points)
-            cells = np.arange(mech.mesh.topology.index_map(3).size_local, dtype=np.int32)
-
-            def admissible():
-                local = det_expr.eval(mech.mesh, cells)
-                ok = bool(local.size == 0 or (np.all(np.isfinite(local)) and local.min() > 0.0))
-                return bool(comm.allreduce(ok, op=MPI.LAND))
-
-        hooks = (plastic.update,) if plastic is not None else ()  # run at every iterate, before assembly
-        hooks += (self.tools.refresh,) if self.tools is not None else ()
-        fields = None
-        if scene.solver.linear == "fieldsplit":  # owned u dofs (Vu node order) and p dofs of W
-            n_u = mech.Vu.dofmap.index_map.size_local
-            fields = (mech.u_map[:3 * n_u], mech.s_map[:mech.Vs.dofmap.index_map.size_local],
-                      mech.Vu.tabulate_dof_coordinates()[:n_u])
-        self.solver = StepSolver(F, J, mech.w, mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
-                                 timers=timers, admissible=admissible, hooks=hooks, step_dofs=mech.u_map,
-                                 fields=fields)
-        self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
-        self.energy_form = fem.form(mech.strain_energy())
-        self.volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
-        forms += ["strain_energy", "volume"]
-        self.ncell = mech.mesh.topology.index_map(3).size_local
-        self.cells_local = np.arange(self.ncell, dtype=np.int32)
-        Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
-        self.stress_expr = fem.Expression(mech.cauchy_now(), Qs.element.interpolation_points)
-        forms.append("cauchy_stress")
-        self.forms_built = forms
-        self.phases = PHASES + (("thermal",) if thermal is not None else ())
-
-    # ---------------------------------------------------------------- sizes
-    @property
-    def n_cells(self) -> int:
-        return self.mech.mesh.topology.index_map(3).size_global
-
-    @property
-    def n_particles(self) -> int:
-        return self.mech.mesh.topology.index_map(0).size_global
-
-    @property
-    def n_dofs(self) -> int:
-        return self.mech.W.dofmap.index_map.size_global * self.mech.W.dofmap.index_map_bs
-
-    # ---------------------------------------------------------------- state
-    def state(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """Nodal and cell arrays of every effect (what a regeneration carries)."""
-        nodal, cells = self.mech.state()
-        if self.plastic is not None:
-            cells.update(self.plastic.state())
-        if self.dynamics is not None:
-            nodal.update(self.dynamics.state())
-        if self.thermal is not None:
-            nodal.update(self.thermal.state())
-        if self.tools is not None:  # tangential traction history of frictional tools
-            nodal.update(self.tools.state())
-        return nodal, cells
-
-    def load(self, nodal: dict[str, np.ndarray], cells: dict[str, np.ndarray]) -> None:
-        self.mech.load(nodal, cells)
-        if self.plastic is not None:
-            self.plastic.load(cells)
-        if self.dynamics is not None:
-            self.dynamics.load(nodal)
-        if self.thermal is not None:
-            self.thermal.load(nodal)
-        if self.tools is not None:
-            self.tools.load(nodal)
-
-    # ---------------------------------------------------------------- measures
-    def cell_stress(self) -> np.ndarray:
-        """Cauchy stress of the converged state per local cell, (cells, 3, 3) [MPa]."""
-        return self.stress_expr.eval(self.mech.mesh, self.cells_local).reshape(-1, 3, 3)
-
-    def J_cells(self) -> np.ndarray:
-        J_n = self.mech.J_n
-        return J_n.x.array[J_n.function_space.dofmap.list[: self.ncell, 0]]
-
-    def stress_measures(self, S: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
-        comm = self.comm
-        dev = S - np.trace(S, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
-        vm = np.sqrt(1.5 * np.einsum("cij,cij->c", dev, dev))
-        s1 = np.linalg.eigvalsh(0.5 * (S + S.transpose(0, 2, 1)))[:, -1]
-        out = {"sigma1_max": comm.allreduce(float(s1.max()) if s1.size else -np.inf, op=MPI.MAX),
-               "von_mises_max": comm.allreduce(float(vm.max()) if vm.size else -np.inf, op=MPI.MAX)}
-        if self.plastic is not None:
-            ep = self.plastic.ep_cells()
-            out["ep_max"] = comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX)
-        if self.mech.J_n is not None:  # every element positively oriented: J > 0 (promise 2)
-            Jc = self.J_cells()
-            out["J_min"] = comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)
-        if self.thermal is not None:
-            out["theta_min"], out["theta_max"] = self.thermal.extremes()
-            out["heat_content"] = self.thermal.heat_content()
-        return out, vm
-
-    def residual_vector(self):
-        """Assembled residual of the current iterate without Dirichlet rows applied (PETSc Vec)."""
-        for hook in self.solver.hooks:  # return map, tool gaps at the current iterate
-            hook()
-        vec = petsc.assemble_vector(self.solver.F)
-        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        return vec
-
-    def equilibrate(self) -> float | None:
-        """After a regeneration: the acceleration that balances the forces on this mesh (dynamics)."""
-        if self.dynamics is None:
-            return None
-        mech = self.mech
-        mech.w.x.array[mech.u_map] = 0.0
-        mech.w.x.scatter_forward()
-        vec = self.residual_vector()
-        n = mech.W.dofmap.index_map.size_local * mech.W.dofmap.index_map_bs
-        arr = np.zeros(mech.w.x.array.size)
-        arr[:n] = vec.getArray(readonly=True)
-        vec.destroy()
-        return self.dynamics.equilibrate(arr)
-
-    def reactions(self) -> dict[str, float]:
-        vec = petsc.assemble_vector(self.solver.F)
-        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        arr = vec.getArray(readonly=True)
-        # at equilibrium this vector holds the support reactions: the run's force scale
-        self.solver.force_scale = max(self.solver.force_scale, vec.norm())
-        res = {}
-        for name, dofs in self.reaction_dofs.items():
-            for c, d in zip("xyz", dofs):
-                res[f"R_{name}_{c}"] = float(self.comm.allreduce(arr[d].sum(), op=MPI.SUM))
-        vec.destroy()
-        return res
-
-    def solve(self, soft_first: bool = False):
-        """Newton for the step from the predictor in ``w``: (:class:`~pfemx.solver.NewtonResult`,
-        whether the penalty continuation was used).
-
-        With ``solver.penalty_continuation`` = (f₁ < f₂ < … < 1) and contact, a failed solve is
-        retried from the same predictor as a sequence of solves with every contact penalty scaled
-        by f₁, f₂, …, 1, each started from the last. A stiff penalty makes Newton cycle as particles
-        enter and leave contact; the soft one finds the contact set, and the stiffer ones then only
-        push the particles out of the tool by the small difference of the penetrations.
-        ``soft_first`` goes to the continuation at once (the run does so for the ``SOFT_STEPS``
-        steps after one needed it, then tries the direct solve again).
-        The iterations of every attempt are counted.
-        """
-        factors = self.scene.solver.penalty_continuation
-        penalties = [p for c in (self.walls, self.tools) if c is not None for p in c.penalties]
-        if not factors or not penalties:
-            return self.solver.solve(), False
-        w = self.mech.w
-        start = w.x.array.copy()
-        iterations = 0
-        if not soft_first:
-            res = self.solver.solve()
-            if res.converged:
-                return res, False
-            iterations = res.iterations
-            w.x.array[:] = start
-            w.x.scatter_forward()
-        try:
-            for f in factors + (1.0,):
-                for const, kappa in penalties:
-                    const.value = f * kappa
-                res = self.solver.solve()
-                iterations += res.iterations
-                if not res.converged:
-                    break
-        finally:
-            for const, kappa in penalties:
-                const.value = kappa
-        return dataclasses.replace(res, iterations=iterations), True
-
-    @property
-    def h_min(self) -> float | None:
-        """Shortest initial edge that sets the default contact penalty [mm] (None without contact)."""
-        contact = self.walls or self.tools
-        return contact.h_min if contact is not None else None
-
-    def penetration(self) -> float:
-        """Largest penetration of a particle into any wall or tool [mm]."""
-        return max(c.penetration() for c in (self.walls, self.tools) if c is not None)
-
-    def integral(self, form) -> float:
-        return float(self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM))
-
-    def write_fields(self, series: FieldSeries, step: int, t: float, S: np.ndarray, vm: np.ndarray):
-        t0 = time.perf_counter()
-        mech = self.mech
-        m = mech.mesh
-        pdata = {"u": mech.nodal(mech.U.x.array, 3), "particle_id": mech.node_ids.astype(float)}
-        if mech.scalar_name is not None:
-            pdata[mech.scalar_name] = mech.scalar_nodal()
-        if self.thermal is not None:
-            pdata["theta"] = self.thermal.nodal()
-        if self.dynamics is not None:
-            pdata["v"] = mech.nodal(self.dynamics.v.x.array, 3)
-        cdata = {"sigma": S.reshape(-1, 9), "von_mises": vm}
-        if mech.J_n is not None:
-            cdata["J"] = self.J_cells()
-        if self.plastic is not None:
-            cdata["ep"] = self.plastic.ep_cells()
-            rate = getattr(self.plastic, "rate", None)  # none before the first step on this mesh
-            cdata["ep_rate"] = rate if rate is not None else np.zeros(self.ncell)
-        series.write(step, t, m.geometry.x, m.geometry.dofmaps[0][: self.ncell], pdata, cdata)
-        self.timers["output"] += time.perf_counter() - t0
-
-    def destroy(self):
-        """Free the PETSc objects of this mesh."""
-        self.solver.destroy()
-        if self.thermal is not None:
-            self.thermal.destroy()
-
-
 SOFT_STEPS = 10  # steps solved by penalty continuation from the start after one needed it
 
 
@@ -403,7 +139,7 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         alpha=r.alpha, transfer=r.transfer)
 
 
-def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None,
+def regenerate(model: Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None,
                keep_old: bool = False):
     """One PFEM regeneration: gather the cloud on rank 0, remesh it (or, with ``criteria`` None,
     keep its tessellation), distribute the new mesh and build a new model carrying the state.
@@ -416,8 +152,9 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     nodal, cells = model.state()
     cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, nodal, cells, fixed_ids)
     report, error = None, None
-    if criteria is not None and model.tools is not None:  # new particles start outside the tools
-        criteria = dataclasses.replace(criteria, obstacles=tuple(term.now for term in model.tools.terms))
+    obstacles = model.obstacles()
+    if criteria is not None and obstacles:  # new particles start outside the tools
+        criteria = dataclasses.replace(criteria, obstacles=obstacles)
     if comm.rank == 0:
         if criteria is None:
             new = cloud
@@ -438,22 +175,13 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     local = distribute_cloud(comm, new if comm.rank == 0 else None)
     regions = {name: local.nodal[f"region:{name}"] > 0.5 for name in model.scene.regions}
     body = Body(local.mesh, node_ids=local.ids, node_regions=regions)
-    h_min = model.h_min
-    old_tools = model.tools
-    force_scale = model.solver.force_scale
+    h_min, memo, force_scale = model.h_min, model.memo(), model.solver.force_scale
     if not keep_old:
         model.destroy()
-    dt = float(model.dynamics.dt.value) if model.dynamics is not None else None
-    new_model = _Model(model.scene, body, model.timers, state=local, h_min=h_min)
-    new_model.solver.force_scale = force_scale
-    if old_tools is not None:  # the tools stay where the step left them
-        new_model.tools.take_over(old_tools)
-    if dt is not None:
-        new_model.dynamics.dt.value = dt
-        if new_model.plastic is not None:
-            new_model.plastic.dt = dt
-        if criteria is not None:  # an unchanged mesh keeps its balanced acceleration exactly
-            new_model.equilibrate()
+    new_model = Model(model.scene, body, model.timers, state=local, h_min=h_min)
+    new_model.restore(memo, force_scale=force_scale)  # the tools stay where the step left them
+    if criteria is not None:  # an unchanged mesh keeps its balanced acceleration exactly
+        new_model.regenerated()
     return new_model, report
 
 
@@ -474,6 +202,181 @@ def _steady_forces(rows: list[dict], columns: list[str]) -> dict | None:
         except ValueError as err:
             out[c] = {"error": str(err)}
     return out
+
+
+class _Run:
+    """One run's bookkeeping around the model of the current mesh: step control, counters, the model
+    before the last regeneration (until a step converges on the new one), history and fields."""
+
+    def __init__(self, scene: Scene, out: Path | None, comm, progress: bool):
+        self.scene, self.out, self.comm, self.progress = scene, out, comm, progress
+        self.timers = timers = dict.fromkeys(PHASES + ("remesh",), 0.0)  # shared by every model of the run
+        model = self.model = Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
+        timers.update({p: 0.0 for p in model.phases if p not in timers})
+        self.phases = model.phases + (("remesh",) if scene.remesh is not None else ())
+        self.probes = _Probes(model.mech, scene.output.probes)
+        self.initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
+                        "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
+                        "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
+                        "h_min": model.h_min, "volume": model.integral(model.volume_form),
+                        "initial_kinetic_energy": None} | model.summary()
+        self.criteria = self._criteria() if scene.remesh is not None else None
+        self.fixed_ids = self._fixed_ids()
+        self.columns = (["step", "time", "dt", "newton_iterations", "residual", "cutbacks"]
+                        + [f"R_{name}_{c}" for name in scene.output.reactions for c in "xyz"]
+                        + list(self.probes.values(model.mech)) + ["strain_energy", "volume", "sigma1_max",
+                                                                  "von_mises_max"] + model.columns()
+                        + (["particles", "cells", "inserted", "removed"] if scene.remesh is not None else [])
+                        + [f"t_{p}" for p in self.phases] + ["t_step"])
+        self.history = HistoryWriter(out / "history.csv", self.columns, comm.rank) if out is not None else None
+        self.series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
+        self.rows: list[dict] = []
+        self.control = StepControl(scene.time)
+        self.status, self.message = "completed", ""
+        self.step, self.dt_prev, self.newton = 0, None, 0
+        self.counts = dict.fromkeys(("remesh_failures", "remesh_rollbacks", "remesh_fallbacks"), 0)
+        self.continued = self.soft_left = 0  # steps that start with the penalty continuation
+        self.fallback = None  # the model before the last regeneration
+        if self.series is not None:
+            S0 = model.cell_stress()
+            model.write_fields(self.series, 0, self.control.t, S0, von_mises(S0))
+        self.log(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
+                 f"{self.initial['cells']} tets, {self.initial['particles']} particles, {self.initial['dofs']} "
+                 f"dofs, {comm.size} rank(s), effects: {', '.join(scene.effects)}")
+
+    def log(self, text: str, level=logging.INFO):
+        if self.progress and self.comm.rank == 0:
+            log.log(level, text)
+
+    def _criteria(self) -> RemeshCriteria:
+        from .remesh.particles import local_size
+
+        m = self.model
+        cloud = gather_cloud(m.mech.mesh, m.mech.node_ids, {}, {})
+        h_mean = self.comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if self.comm.rank == 0 else None)
+        return _criteria(self.scene, h_mean, m.find("plasticity") is not None)
+
+    def _fixed_ids(self) -> np.ndarray:
+        """Probes and point regions: particles that every regeneration must keep."""
+        mech, ids = self.model.mech, [self.probes.ids]
+        for name, r in self.scene.regions.items():
+            if r.kind == "point":
+                own = mech.node_regions[name][: mech.mesh.geometry.index_map().size_local]
+                ids += self.comm.allgather(mech.node_ids[: len(own)][own])
+        return np.concatenate(ids)
+
+    # ---------------------------------------------------------------- one step
+    def advance(self) -> None:
+        """One attempt at the next step: accepted (committed, measured, written, the domain
+        regenerated when due) or rejected and cut back."""
+        model, control, timers = self.model, self.control, self.timers
+        step_t0, before = time.perf_counter(), dict(timers)
+        dt = control.propose()
+        t_new = control.t + dt
+        model.begin_step(t_new, dt)
+        backup = model.mech.w.x.array.copy()
+        model.predict(dt, self.dt_prev)
+        soft_first = self.soft_left > 0
+        res, used = model.solve(soft_first)
+        self.continued += used and res.converged
+        self.soft_left = max(self.soft_left - 1, 0) if soft_first else (SOFT_STEPS if used else 0)
+        if not res.converged:
+            model.mech.w.x.array[:] = backup
+            model.mech.w.x.scatter_forward()
+            self.reject(dt, f"SNES {reason_name(res.reason)} after {res.iterations} iterations")
+            return
+        if self.fallback is not None:  # the regenerated mesh carried a step: the old one is not needed
+            self.fallback.destroy()
+            self.fallback = None
+        self.step += 1
+        self.newton += res.iterations
+        row = {"step": self.step, "time": t_new, "dt": dt, "newton_iterations": res.iterations,
+               "residual": float(res.residuals[-1]) if res.residuals.size else 0.0,
+               "cutbacks": control.consecutive_cutbacks}
+        row.update(model.commit(t_new, dt))
+        control.accept(dt, res.iterations)
+        self.dt_prev = dt
+        row.update(self.probes.values(model.mech))
+        measures, S, vm = model.measure()
+        row.update(measures)
+        row["residual_history"] = res.residuals
+        interval = self.scene.output.interval
+        if self.series is not None and ((interval > 0 and self.step % interval == 0) or control.finished):
+            model.write_fields(self.series, self.step, t_new, S, vm)
+        if self.scene.remesh is not None:
+            row.update(self.regenerate_if_due())
+        row.update({f"t_{p}": timers[p] - before[p] for p in self.phases}, t_step=time.perf_counter() - step_t0)
+        self.rows.append(row)
+        if self.history is not None:
+            self.history.write(row)
+        extra = f"  particles {row['particles']}" if self.scene.remesh is not None else ""
+        self.log(f"step {self.step:4d}  t = {t_new:.6g}  dt = {dt:.3g}  newton {res.iterations:2d}  "
+                 f"|R| = {row['residual']:.2e}{extra}")
+
+    def reject(self, dt: float, why: str) -> None:
+        """Cut the step back; when no cutback is left on a freshly regenerated mesh, go back to the
+        mesh before the regeneration (its transferred state may be out of balance at any Δt)."""
+        self.log(f"  step at t = {self.control.t:.6g} with dt = {dt:.3g} failed ({why}): cutting back")
+        try:
+            self.control.reject(dt, why)
+        except StepFailure:
+            if self.fallback is None:
+                raise
+            self.model.destroy()
+            self.model, self.fallback = self.fallback, None
+            self.control.consecutive_cutbacks, self.control.dt = 0, self.dt_prev or self.scene.time.dt
+            self.counts["remesh_rollbacks"] += 1
+            if self.comm.rank == 0:
+                log.warning(f"pfemx: no step converges on the regenerated mesh at t = {self.control.t:.6g}; "
+                            "back to the mesh before the regeneration")
+
+    def regenerate_if_due(self) -> dict[str, int]:
+        """Box 1: regenerate the domain for the next step every ``remesh.every`` steps."""
+        out = {"inserted": 0, "removed": 0}
+        if self.step % self.scene.remesh.every == 0 and not self.control.finished:
+            t0 = time.perf_counter()
+            old = self.model
+            self.model, rep = regenerate(old, self.criteria, self.fixed_ids, keep_old=True)
+            self.timers["remesh"] += time.perf_counter() - t0
+            if self.model is not old:
+                self.fallback = old
+            if rep is None:
+                self.counts["remesh_failures"] += 1
+            else:
+                out = {"inserted": rep.inserted, "removed": rep.removed}
+                self.counts["remesh_fallbacks"] += rep.fallback is not None
+        return out | {"particles": self.model.n_particles, "cells": self.model.n_cells}
+
+    # ---------------------------------------------------------------- the end
+    def close(self) -> None:
+        if self.history is not None:
+            self.history.close()
+        self.model.destroy()
+        if self.fallback is not None:
+            self.fallback.destroy()
+
+    def summary(self, wall: float) -> dict:
+        scene, model, control, initial = self.scene, self.model, self.control, self.initial
+        remeshed = scene.remesh is not None
+        last = self.rows[-1] if self.rows else {}
+        return {
+            "pfemx": __version__, "title": scene.title, "source": scene.source, "status": self.status,
+            "message": self.message, "time_reached": control.t, "end_time": scene.time.end, "steps": self.step,
+            "cutbacks": control.total_cutbacks, "newton_iterations": self.newton,
+            "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
+            "effects": list(scene.effects), "spaces": initial["spaces"],
+            "fields": initial["fields"], "history_fields": initial["history_fields"],
+            "forms": initial["forms"], "cells": initial["cells"], "particles": initial["particles"],
+            "initial_volume": initial["volume"], "dofs": initial["dofs"], "ranks": self.comm.size,
+            "final_cells": model.n_cells, "final_particles": model.n_particles,
+            **{k: (v if remeshed else None) for k, v in self.counts.items()},
+            "penalty_continuations": self.continued if scene.solver.penalty_continuation else None,
+            "wall_time": wall, "wall_time_phases": {p: self.timers[p] for p in self.phases},
+            "final": {k: v for k, v in last.items() if k != "residual_history"},
+            "python": platform.python_version(),
+            "initial_kinetic_energy": initial["initial_kinetic_energy"], "h_min": initial["h_min"],
+            "steady": _steady_forces(self.rows, [f"F{c}_{t.name}" for t in scene.tools for c in ("c", "f")]),
+        }
 
 
 def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True) -> Result:
@@ -497,218 +400,24 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     if out is not None and comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.Barrier()
-
-    timers = dict.fromkeys(PHASES + ("thermal", "remesh"), 0.0)
-    model = _Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
-    phases = model.phases + (("remesh",) if scene.remesh is not None else ())
-    timers = model.timers
-    probes = _Probes(model.mech, scene.output.probes)
-    initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
-               "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
-               "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
-               "initial_kinetic_energy": model.dynamics.initial_kinetic_energy if model.dynamics else None,
-               "h_min": model.h_min}
-    criteria = None
-    if scene.remesh is not None:
-        from .remesh.particles import local_size
-
-        cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, {}, {})
-        h_mean = comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if comm.rank == 0 else None, root=0)
-        criteria = _criteria(scene, h_mean, model.plastic is not None)
-    fixed_ids = probes.ids
-    for name, r in scene.regions.items():  # point regions are particles that must survive
-        if r.kind == "point":
-            own = model.mech.node_regions[name][: model.mech.mesh.geometry.index_map().size_local]
-            fixed_ids = np.concatenate([fixed_ids, *comm.allgather(model.mech.node_ids[: len(own)][own])])
-
-    columns = ["step", "time", "dt", "newton_iterations", "residual", "cutbacks"]
-    for name in scene.output.reactions:
-        columns += [f"R_{name}_x", f"R_{name}_y", f"R_{name}_z"]
-    columns += list(probes.values(model.mech))
-    columns += ["strain_energy", "volume", "sigma1_max", "von_mises_max"]
-    columns += ["J_min"] if model.mech.J_n is not None else []
-    columns += (["ep_max", "plastic_work"] if model.plastic is not None else [])
-    columns += ["theta_min", "theta_max", "heat_content"] if model.thermal else []
-    columns += ["kinetic_energy"] if model.dynamics is not None else []
-    columns += [f"F_{w.name}" for w in scene.walls] + Tools.columns(scene)
-    columns += ["penetration_max"] if model.h_min is not None else []
-    columns += ["particles", "cells", "inserted", "removed"] if scene.remesh is not None else []
-    columns += [f"t_{p}" for p in phases] + ["t_step"]
-    history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
-    series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
-
-    initial_volume = model.integral(model.volume_form)
-    rows: list[dict] = []
-    control = StepControl(scene.time)
-    status, message = "completed", ""
-    step, dt_prev, total_newton = 0, None, 0
-    plastic_work = 0.0
-    remesh_failures = remesh_rollbacks = remesh_fallbacks = 0
-    continued = 0
-    soft_left = 0  # steps that start with the penalty continuation (after one needed it)
-    fallback = None  # the model before the last regeneration, until a step converges on the new one
-    if series is not None:
-        S0 = model.cell_stress()
-        model.write_fields(series, 0, control.t, S0, model.stress_measures(S0)[1])
-    last = {}
-    if progress and comm.rank == 0:
-        log.info(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
-                 f"{initial['cells']} tets, {initial['particles']} particles, {initial['dofs']} dofs, "
-                 f"{comm.size} rank(s), effects: {', '.join(scene.effects)}")
+    r = _Run(scene, out, comm, progress)
     try:
-        while not control.finished:
-            mech, solver = model.mech, model.solver
-            step_t0 = time.perf_counter()
-            before = dict(timers)
-            dt = control.propose()
-            t_new = control.t + dt
-            mech.update_bcs(t_new, dt)
-            if model.loads is not None:
-                model.loads.update(t_new)
-            if model.tools is not None:
-                model.tools.update(t_new)
-            backup = mech.w.x.array.copy()
-            if model.plastic is not None:
-                model.plastic.dt = dt
-            if model.dynamics is not None:
-                model.dynamics.dt.value = dt
-            mech.predict(dt, dt_prev)
-            if solver.admissible is not None and not solver.admissible():
-                # the previous increment inverts an element of this mesh (a thin element made by
-                # the last regeneration): start from zero instead
-                mech.predict(dt, None)
-            soft_first = soft_left > 0
-            res, used = model.solve(soft_first)
-            continued += used and res.converged
-            soft_left = max(soft_left - 1, 0) if soft_first else (SOFT_STEPS if used else 0)
-            if not res.converged:
-                mech.w.x.array[:] = backup
-                mech.w.x.scatter_forward()
-                why = f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
-                if progress and comm.rank == 0:
-                    log.info(f"  step at t = {control.t:.6g} with dt = {dt:.3g} failed ({why}): cutting back")
-                try:
-                    control.reject(dt, why)
-                except StepFailure:
-                    if fallback is None:
-                        raise
-                    # no step size converges on the regenerated mesh (its transferred state is out
-                    # of balance at any Δt): take this step on the mesh before the regeneration
-                    model.destroy()
-                    model, fallback = fallback, None
-                    control.consecutive_cutbacks, control.dt = 0, dt_prev or scene.time.dt
-                    remesh_rollbacks += 1
-                    if comm.rank == 0:
-                        log.warning(f"pfemx: no step converges on the regenerated mesh at t = {control.t:.6g}; "
-                                    "back to the mesh before the regeneration")
-                continue
-            if fallback is not None:  # the regenerated mesh carried a step: the old one is not needed
-                fallback.destroy()
-                fallback = None
-            step += 1
-            total_newton += res.iterations
-            row = {"step": step, "time": t_new, "dt": dt, "newton_iterations": res.iterations,
-                   "residual": float(res.residuals[-1]) if res.residuals.size else 0.0,
-                   "cutbacks": control.consecutive_cutbacks}
-            row.update(model.reactions())
-            if model.walls is not None:
-                row.update(model.walls.forces())
-            if model.tools is not None:
-                row.update(model.tools.forces())
-                model.tools.commit()  # friction history, before the particles move
-            t0 = time.perf_counter()
-            mech.commit(dt)
-            timers["constitutive"] += time.perf_counter() - t0
-            if model.thermal is not None:  # isothermal split: heat conduction on the configuration reached
-                J_old = mech.J_n_old[model.thermal.cell_dofs]
-                work = model.plastic.work if model.plastic is not None else None
-                timers["thermal"] += model.thermal.step(t_new, dt, work, J_old)
-            control.accept(dt, res.iterations)
-            dt_prev = dt
-            row.update(probes.values(mech))
-            if model.plastic is not None:
-                plastic_work += model.plastic.step_work()
-                row["plastic_work"] = plastic_work
-            if model.dynamics is not None:
-                row["kinetic_energy"] = model.dynamics.kinetic_energy()
-            if model.h_min is not None:
-                row["penetration_max"] = model.penetration()
-            S_cells = model.cell_stress()
-            measures, vm_cells = model.stress_measures(S_cells)
-            row.update(measures)
-            row["strain_energy"] = model.integral(model.energy_form)
-            row["volume"] = model.integral(model.volume_form)  # current volume [mm³] (the mesh moved)
-            row["residual_history"] = res.residuals
-            write_now = series is not None and scene.output.interval > 0 and step % scene.output.interval == 0
-            if series is not None and (write_now or control.finished):
-                model.write_fields(series, step, t_new, S_cells, vm_cells)
-            if scene.remesh is not None:  # Box 1: regenerate the domain for the next step
-                row["inserted"] = row["removed"] = 0
-                if step % scene.remesh.every == 0 and not control.finished:
-                    t0 = time.perf_counter()
-                    old = model
-                    model, rep = regenerate(model, criteria, fixed_ids, keep_old=True)
-                    timers["remesh"] += time.perf_counter() - t0
-                    if model is not old:
-                        fallback = old
-                    if rep is None:
-                        remesh_failures += 1
-                    else:
-                        row["inserted"], row["removed"] = rep.inserted, rep.removed
-                        remesh_fallbacks += rep.fallback is not None
-                row["particles"], row["cells"] = model.n_particles, model.n_cells
-            for p in phases:
-                row[f"t_{p}"] = timers[p] - before[p]
-            row["t_step"] = time.perf_counter() - step_t0
-            rows.append(row)
-            last = row
-            if history is not None:
-                history.write(row)
-            if progress and comm.rank == 0:
-                extra = f"  particles {row['particles']}" if scene.remesh is not None else ""
-                log.info(f"step {step:4d}  t = {t_new:.6g}  dt = {dt:.3g}  newton {res.iterations:2d}  "
-                         f"|R| = {row['residual']:.2e}{extra}")
+        while not r.control.finished:
+            r.advance()
     except (StepFailure, FloatingPointError) as err:  # FloatingPointError: the heat equation failed
-        status, message = "failed", str(err)
-        if progress and comm.rank == 0:
-            log.error(f"pfemx: run stopped: {message}")
+        r.status, r.message = "failed", str(err)
+        r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
     finally:
-        if history is not None:
-            history.close()
-        model.destroy()
-        if fallback is not None:
-            fallback.destroy()
-
-    wall = time.perf_counter() - wall0
-    summary = {
-        "pfemx": __version__, "title": scene.title, "source": scene.source, "status": status,
-        "message": message, "time_reached": control.t, "end_time": scene.time.end, "steps": step,
-        "cutbacks": control.total_cutbacks, "newton_iterations": total_newton,
-        "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
-        "effects": list(scene.effects), "spaces": initial["spaces"],
-        "fields": ["u"] + ([model.mech.scalar_name] if model.mech.scalar_name else [])
-        + (["theta"] if model.thermal else []) + (["v"] if model.dynamics else []),
-        "history_fields": [n for n in ("b_n", "J_n") if n in model.registry] + (["ep"] if model.plastic else []),
-        "forms": initial["forms"], "cells": initial["cells"], "particles": initial["particles"],
-        "initial_volume": initial_volume, "dofs": initial["dofs"], "ranks": comm.size,
-        "final_cells": model.n_cells, "final_particles": model.n_particles,
-        "remesh_failures": remesh_failures if scene.remesh is not None else None,
-        "remesh_fallbacks": remesh_fallbacks if scene.remesh is not None else None,
-        "remesh_rollbacks": remesh_rollbacks if scene.remesh is not None else None,
-        "penalty_continuations": continued if scene.solver.penalty_continuation else None,
-        "wall_time": wall, "wall_time_phases": {p: timers[p] for p in phases},
-        "final": {k: v for k, v in last.items() if k not in ("residual_history",)},
-        "python": platform.python_version(),
-        "initial_kinetic_energy": initial["initial_kinetic_energy"], "h_min": initial["h_min"],
-        "steady": _steady_forces(rows, [f"F{c}_{t.name}" for t in scene.tools for c in ("c", "f")]),
-    }
+        r.close()
+    summary = r.summary(time.perf_counter() - wall0)
     if out is not None and comm.rank == 0:
         tmp = out / "summary.json.tmp"
         tmp.write_text(json.dumps(summary, indent=2, default=float))
         tmp.replace(out / "summary.json")
-    if progress and comm.rank == 0 and status == "completed":
-        log.info(f"pfemx: done, {step} steps, {total_newton} Newton iterations, {control.total_cutbacks} "
-                 f"cutbacks, {wall:.2f} s (assembly {timers['assembly']:.2f} s, solve {timers['solve']:.2f} s)"
-                 + (f"; results in {out}" if out is not None else ""))
-    hist = {c: np.array([r.get(c, np.nan) for r in rows], dtype=float) for c in columns}
-    return Result(hist, summary, out, rows)
+    if r.status == "completed":
+        t = r.timers
+        r.log(f"pfemx: done, {r.step} steps, {r.newton} Newton iterations, {r.control.total_cutbacks} cutbacks, "
+              f"{summary['wall_time']:.2f} s (assembly {t['assembly']:.2f} s, solve {t['solve']:.2f} s)"
+              + (f"; results in {out}" if out is not None else ""))
+    hist = {c: np.array([row.get(c, np.nan) for row in r.rows], dtype=float) for c in r.columns}
+    return Result(hist, summary, out, r.rows)

@@ -37,7 +37,7 @@ def main(out: str) -> None:
     x[:, 0] += 0.3 * z * x[:, 2]
     cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, {}, {})
     h_mean = comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if comm.rank == 0 else None, root=0)
-    new, report = regenerate(model, _criteria(scene, h_mean, model.plastic is not None))
+    new, report = regenerate(model, _criteria(scene, h_mean, model.find("plasticity") is not None))
     assert report is not None, "the regeneration failed"
     result = gather_cloud(new.mech.mesh, new.mech.node_ids, {}, {})
     if comm.rank == 0:

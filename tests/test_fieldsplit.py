@@ -43,8 +43,7 @@ def one_step(linear: str):
     model = _Model(scene, create_body(MPI.COMM_WORLD, scene.geometry, scene.base_dir), timers)
     try:
         mech = model.mech
-        mech.update_bcs(1.0, 1.0)
-        model.plastic.dt = 1.0
+        model.begin_step(1.0, 1.0)
         res = model.solver.solve()
         ksp = model.solver.snes.getKSP()
         w = mech.w.x.array

@@ -1,6 +1,8 @@
 """J2 plasticity through the finite-element solver: homogeneous tension follows the law,
 the assembled tangent is the derivative of the assembled residual, Newton is quadratic."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import ufl
@@ -72,7 +74,7 @@ def test_assembled_tangent_equals_finite_differences(formulation):
     registry = {}
     body = create_body(MPI.COMM_SELF, s.geometry)
     mech = Mechanics(s, body, registry)
-    mech.plasticity = plast = J2Plasticity(mech, registry)
+    plast = J2Plasticity(mech, SimpleNamespace(registry=registry))
     plast.dt = 1e-3
     rng = np.random.default_rng(3)
     # a pre-strained history: ēᵖ > 0 and an elastic b with some shear

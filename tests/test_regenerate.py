@@ -40,25 +40,20 @@ def _scene(formulation="u-p", dynamic=True):
 
 
 def _step(model, t_new, dt, dt_prev):
-    mech = model.mech
-    mech.update_bcs(t_new, dt)
-    model.plastic.dt = dt
-    if model.dynamics is not None:
-        model.dynamics.dt.value = dt
-    mech.predict(dt, dt_prev)
+    model.begin_step(t_new, dt)
+    model.predict(dt, dt_prev)
     res = model.solver.solve()
     assert res.converged
-    mech.commit(dt)
-    model.thermal.step(t_new, dt, model.plastic.work, mech.J_n_old[model.thermal.cell_dofs])
+    model.commit(t_new, dt)
 
 
 def _residual_by_particle(model, trial_scale=0.5, dt=3e-7):
     """Residual of a next step of size dt at the trial increment Δu = scale · (last increment),
     per particle id (all ranks)."""
     mech = model.mech
-    model.plastic.dt = dt
-    if model.dynamics is not None:
-        model.dynamics.dt.value = dt
+    model.find("plasticity").dt = dt
+    if model.find("dynamics") is not None:
+        model.find("dynamics").dt.value = dt
     mech.w.x.array[mech.u_map] = trial_scale * mech.du_prev
     mech.w.x.scatter_forward()
     vec = model.residual_vector()
@@ -88,10 +83,10 @@ def test_identity_regeneration_keeps_the_residual(formulation):
     timers = dict.fromkeys(PHASES + ("thermal", "remesh"), 0.0)
     model = _Model(s, create_body(MPI.COMM_WORLD, s.geometry), timers)
     _advance(model)
-    assert model.plastic.ep_cells().max() > 0  # the state is elasto-plastic
+    assert model.find("plasticity").ep_cells().max() > 0  # the state is elasto-plastic
     ids0, r0 = _residual_by_particle(model)
     energy0 = model.integral(model.energy_form)
-    kinetic0, heat0 = model.dynamics.kinetic_energy(), model.thermal.heat_content()
+    kinetic0, heat0 = model.find("dynamics").kinetic_energy(), model.find("thermal").heat_content()
     new, report = regenerate(model, None)
     assert report is None and new is not model
     ids1, r1 = _residual_by_particle(new)
@@ -100,8 +95,8 @@ def test_identity_regeneration_keeps_the_residual(formulation):
     assert scale > 0
     np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-12 * scale)
     assert new.integral(new.energy_form) == pytest.approx(energy0, rel=1e-12)
-    assert new.dynamics.kinetic_energy() == pytest.approx(kinetic0, rel=1e-12)
-    assert new.thermal.heat_content() == pytest.approx(heat0, rel=1e-12)
+    assert new.find("dynamics").kinetic_energy() == pytest.approx(kinetic0, rel=1e-12)
+    assert new.find("thermal").heat_content() == pytest.approx(heat0, rel=1e-12)
     new.destroy()
 
 
@@ -127,7 +122,7 @@ def test_regeneration_through_the_pipeline_without_change():
     timers = dict.fromkeys(PHASES + ("thermal", "remesh"), 0.0)
     model = _Model(s, Body(local.mesh, node_ids=local.ids), timers)
     _advance(model, n=4)  # small strains: the tessellation stays Delaunay
-    assert model.plastic.ep_cells().max() > 0
+    assert model.find("plasticity").ep_cells().max() > 0
     ids0, r0 = _residual_by_particle(model)
     cells0 = model.n_cells
     criteria = RemeshCriteria(h_max=None, remove_fraction=0.0, smooth_field=None, min_quality=0.0)

@@ -327,7 +327,7 @@ def test_contact_tangent_matches_finite_differences(zone):
     d["contact"] = {"tool": [_fd_tool(zone)]}
     sc = scene(d)
     model = _Model(sc, create_body(MPI.COMM_WORLD, sc.geometry, sc.base_dir), dict.fromkeys(PHASES, 0.0))
-    mech, tools = model.mech, model.tools
+    mech, tools = model.mech, model.find("tools")
     term = tools.terms[0]
     residual = fem.form(tools.residual())
     jacobian = fem.form(ufl.derivative(tools.residual(), mech.w))

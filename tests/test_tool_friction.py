@@ -162,7 +162,7 @@ def test_assembled_tangent_matches_finite_differences(zone, mu):
     d["contact"] = {"tool": [tool]}
     sc = scene(d)
     model = _Model(sc, create_body(MPI.COMM_WORLD, sc.geometry, sc.base_dir), dict.fromkeys(PHASES, 0.0))
-    mech, tools = model.mech, model.tools
+    mech, tools = model.mech, model.find("tools")
     tools.update(0.01)  # the tool moved by velocity × 0.01 s in the step
     term = tools.terms[0]
     rng = np.random.default_rng(4)

@@ -1,6 +1,20 @@
-"""Physical effects a scene can declare; the driver builds only the declared ones."""
+"""Physical effects a scene can declare; the driver builds only the declared ones.
 
+:data:`REGISTRY` lists them in build order (:mod:`pfemx.effects.base`): an effect may use, while
+it is built, the effects before it (the heat equation takes the tools' frictional heat sources).
+"""
+
+from .base import REGISTRY, Effect, declared, register
+from .contact import Walls
+from .dynamics import Newmark
 from .mechanics import Mechanics
+from .plasticity import J2Plasticity
 from .surface_loads import SurfaceLoads
+from .thermal import Thermal
+from .tools import Tools
 
-__all__ = ["Mechanics", "SurfaceLoads"]
+for _cls in (Mechanics, J2Plasticity, SurfaceLoads, Newmark, Walls, Tools, Thermal):
+    register(_cls)
+
+__all__ = ["REGISTRY", "Effect", "J2Plasticity", "Mechanics", "Newmark", "SurfaceLoads", "Thermal", "Tools",
+           "Walls", "declared", "register"]

@@ -18,6 +18,7 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
+from .base import Effect
 
 __all__ = ["Walls"]
 
@@ -36,11 +37,15 @@ def _min_edge(m: mesh.Mesh) -> float:
     return float(m.comm.allreduce(lengths.min() if lengths.size else np.inf, op=MPI.MIN))
 
 
-class Walls:
+class Walls(Effect):
     """Penalty terms of every declared wall; ``forces()`` gives each wall's normal force [N]."""
 
-    def __init__(self, mech, registry: dict, h_min: float | None = None):
-        self.mech = mech
+    key = "walls"
+    forms = ("contact",)
+
+    def __init__(self, mech, model):
+        super().__init__(mech, model)
+        registry = model.registry
         m = mech.mesh
         m.topology.create_connectivity(m.topology.dim, 0)
         fdim = m.topology.dim - 1
@@ -49,7 +54,7 @@ class Walls:
         groups = [mech.boundary.request(mech.facets[w.region] if w.region is not None else all_facets)
                   for w in mech.scene.walls]
         # a regenerated mesh keeps the penalty of the initial one (κ must not jump at a remesh)
-        self.h_min = _min_edge(m) if h_min is None else h_min
+        self.h_min = model.contact_length()
         E = mech.scene.material.E
         x = ufl.SpatialCoordinate(m)
         du, _ = mech.split(mech.w)
@@ -71,6 +76,16 @@ class Walls:
             self.penalties.append((kc, kappa))
         self._force_forms = None
         registry["contact_walls"] = len(self.terms)
+
+    @staticmethod
+    def declared(scene) -> bool:
+        return bool(scene.walls)
+
+    def columns(self) -> list[str]:
+        return [f"F_{w.name}" for w in self.mech.scene.walls]
+
+    def converged(self) -> dict[str, float]:
+        return self.forces()
 
     def residual(self):
         """Σ −∫ κ⟨−g_N⟩ n·η dA over the walls."""

@@ -19,15 +19,22 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem
+from .base import Effect
 
 __all__ = ["Newmark"]
 
 
-class Newmark:
+class Newmark(Effect):
     """Velocity and acceleration fields, the inertia residual and the Newmark update."""
 
-    def __init__(self, mech, registry: dict):
-        self.mech = mech
+    key = "dynamics"
+    column_names = ("kinetic_energy",)
+    fields = ("v",)
+    forms = ("mass", "kinetic_energy")
+
+    def __init__(self, mech, model):
+        super().__init__(mech, model)
+        registry = model.registry
         d = mech.scene.dynamics
         m = mech.mesh
         self.beta, self.gamma = d.beta, d.gamma
@@ -67,6 +74,40 @@ class Newmark:
                 self.v.x.array[local] = 0.0
         self.v.x.scatter_forward()
 
+    @staticmethod
+    def declared(scene) -> bool:
+        return scene.dynamics is not None
+
+    def begin_step(self, t_new: float, dt: float) -> None:
+        self.dt.value = dt
+
+    def measure(self) -> dict[str, float]:
+        return {"kinetic_energy": self.kinetic_energy()}
+
+    def point_data(self) -> dict[str, np.ndarray]:
+        return {"v": self.mech.nodal(self.v.x.array, 3)}
+
+    def memo(self) -> dict:
+        return {"dt": float(self.dt.value)}
+
+    def restore(self, memo: dict) -> None:
+        self.dt.value = memo["dt"]
+
+    def summary(self) -> dict:
+        return {"initial_kinetic_energy": self.initial_kinetic_energy}
+
+    def regenerated(self) -> None:
+        """The acceleration that balances the forces on the new mesh (:meth:`equilibrate`)."""
+        mech = self.mech
+        mech.w.x.array[mech.u_map] = 0.0
+        mech.w.x.scatter_forward()
+        vec = self.model.residual_vector()
+        n = mech.W.dofmap.index_map.size_local * mech.W.dofmap.index_map_bs
+        arr = np.zeros(mech.w.x.array.size)
+        arr[:n] = vec.getArray(readonly=True)
+        vec.destroy()
+        self.equilibrium_change = self.equilibrate(arr)
+
     def residual(self):
         """Inertia term ∫ ρ a·η dV (residual sign)."""
         v_test, _ = self.mech.split(ufl.TestFunction(self.mech.W))
@@ -76,9 +117,11 @@ class Newmark:
         """Δu guess at constant acceleration: Δt vₙ + ½ Δt² aₙ (Vu-ordered array)."""
         return dt * self.v.x.array + 0.5 * dt**2 * self.a.x.array
 
-    def commit(self, du: np.ndarray, dt: float) -> None:
-        """Newmark update of a and v from the converged increment (call before the particles move:
+    def commit(self, dt: float) -> None:
+        """Newmark update of a and v from the converged increment (before the particles move:
         v, a are nodal and move with them, so no interpolation is needed)."""
+        mech = self.mech
+        du = mech.w.x.array[mech.u_map].copy()
         a_old = self.a.x.array.copy()
         a_new = (du - dt * self.v.x.array - dt**2 * (0.5 - self.beta) * a_old) / (self.beta * dt**2)
         self.v.x.array[:] += dt * ((1 - self.gamma) * a_old + self.gamma * a_new)
@@ -152,11 +195,11 @@ class Newmark:
         den = comm.allreduce(float(np.sum(a_old**2)), op=MPI.SUM)
         return float(np.sqrt(num / den)) if den > 0 else 0.0
 
-    def state(self) -> dict[str, np.ndarray]:
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """Nodal v [mm/s] and a [mm/s²] at the geometry nodes."""
-        return {"v": self.mech.nodal(self.v.x.array, 3), "a": self.mech.nodal(self.a.x.array, 3)}
+        return {"v": self.mech.nodal(self.v.x.array, 3), "a": self.mech.nodal(self.a.x.array, 3)}, {}
 
-    def load(self, nodal: dict[str, np.ndarray]) -> None:
+    def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
         """Restore :meth:`state` on a new mesh (replaces the initial velocity)."""
         for f, k in ((self.v, "v"), (self.a, "a")):
             f.x.array.reshape(-1, 3)[self.mech.g2v] = nodal[k]

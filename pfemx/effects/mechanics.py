@@ -20,6 +20,7 @@ from ..forms.kinematics import elastic_deviator
 from ..geometry import Body
 from ..regions import locate_region_facets
 from ..scene.schema import Scene
+from .base import Effect
 
 __all__ = ["Mechanics"]
 
@@ -31,11 +32,19 @@ def _forms(kind: str):
     return importlib.import_module(f"pfemx.forms.{_FORMS[kind]}")
 
 
-class Mechanics:
-    """Builds what the scene's formulation needs on one mesh; ``registry`` records each space."""
+class Mechanics(Effect):
+    """Builds what the scene's formulation needs on one mesh; ``registry`` records each space.
 
-    def __init__(self, scene: Scene, body: Body, registry: dict):
-        self.scene, self.body, self.registry = scene, body, registry
+    The first effect of every model: it owns the fields (Δu and p/φ in ``w``, the total u, bₙ, Jₙ),
+    the Dirichlet conditions and the move of the particles. ``model``: the
+    :class:`~pfemx.model.Model` it belongs to (None when built alone, e.g. by a test).
+    """
+
+    key = "mechanics"
+
+    def __init__(self, scene: Scene, body: Body, registry: dict, model=None):
+        self.scene, self.body, self.registry, self.model = scene, body, registry, model
+        self.mech = self
         m = self.mesh = body.mesh
         f = scene.formulation
         self.kinematics = f.kinematics
@@ -82,8 +91,7 @@ class Mechanics:
         from ..forms.kinematics import elastic_deviator, volumetric_kirchhoff
 
         self.tau_dev = elastic_deviator(self.mu)  # replaced by J2 plasticity when declared
-        self.plasticity = None
-        self.dynamics = None
+        self.elastic_history = True  # bₙ₊₁ = f bₙ fᵀ; J2 plasticity commits the returned bᵉ instead
         self.tau_vol = volumetric_kirchhoff(self.kappa)  # gains −3ακΔθ when thermal is declared
         self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
         self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
@@ -254,27 +262,65 @@ class Mechanics:
                 g.x.array[:] = fn(t_new - 0.5 * dt, X) * dt
 
     # ---------------------------------------------------------------- step life cycle
-    def predict(self, dt: float, dt_prev: float | None):
-        """Initial guess: the previous increment scaled to the new step (or zero).
+    @staticmethod
+    def declared(scene) -> bool:
+        return True
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return ("u",) + ((self.scalar_name,) if self.scalar_name else ())
+
+    @property
+    def history_fields(self) -> tuple[str, ...]:
+        return tuple(n for n in ("b_n", "J_n") if n in self.registry)
+
+    def columns(self) -> list[str]:
+        return ["J_min"] if self.J_n is not None else []
+
+    def begin_step(self, t_new: float, dt: float) -> None:
+        self.update_bcs(t_new, dt)
+
+    def measure(self) -> dict[str, float]:
+        """J_min: every element positively oriented, J > 0 (promise 2)."""
+        if self.J_n is None:
+            return {}
+        Jc = self.J_cells()
+        return {"J_min": self.mesh.comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)}
+
+    def J_cells(self) -> np.ndarray:
+        """Jₙ per local cell."""
+        ncell = self.mesh.topology.index_map(3).size_local
+        return self.J_n.x.array[self.J_n.function_space.dofmap.list[:ncell, 0]]
+
+    def point_data(self) -> dict[str, np.ndarray]:
+        out = {"u": self.nodal(self.U.x.array, 3), "particle_id": self.node_ids.astype(float)}
+        if self.scalar_name is not None:
+            out[self.scalar_name] = self.scalar_nodal()
+        return out
+
+    def cell_data(self) -> dict[str, np.ndarray]:
+        return {"J": self.J_cells()} if self.J_n is not None else {}
+
+    def predict(self, dt: float, dt_prev: float | None, guess: np.ndarray | None = None):
+        """Initial guess: ``guess`` (an effect's, e.g. Newmark's), else the previous increment
+        scaled to the new step (or zero).
 
         The prescribed values are not written into the guess: SNES imposes them through the
         lifted residual (rows x − g), so the first Newton update spreads a boundary increment
         over the body as the linearized response instead of shearing the boundary layer of
         elements alone — which is what makes a large first step converge.
         """
-        if self.dynamics is not None:  # constant-acceleration guess Δt v + ½Δt² a
-            du = self.dynamics.predictor(dt) if self.scene.solver.predictor == "previous" else 0.0
+        if guess is not None:
+            du = guess if self.scene.solver.predictor == "previous" else 0.0
         else:
             du = self.du_prev * (dt / dt_prev) if (self.scene.solver.predictor == "previous" and dt_prev) else 0.0
         self.w.x.array[self.u_map] = du
         self.w.x.scatter_forward()
 
     def commit(self, dt: float | None = None):
-        """Accept the step: update history (bₙ, Jₙ), v and a (dynamics), total displacement, and
-        move the particles."""
+        """Accept the step after the other effects' commits: update the history (bₙ, Jₙ) and the
+        total displacement, and move the particles."""
         du = self.w.x.array[self.u_map].copy()
-        if self.dynamics is not None:
-            self.dynamics.commit(du, dt)
         if self.kinematics == "finite":
             if not hasattr(self, "_history_update"):  # compiled once per mesh
                 f = ufl.Identity(3) + ufl.grad(self.split(self.w)[0])
@@ -283,9 +329,7 @@ class Mechanics:
                     fem.Expression(f * self.b_n * f.T, pts), fem.Expression(ufl.det(f) * self.J_n, pts),
                     fem.Function(self.b_n.function_space), fem.Function(self.J_n.function_space))
             eb, ej, tmpb, tmpj = self._history_update
-            if self.plasticity is not None:  # bᵉ from the return map at the converged iterate
-                self.plasticity.commit()
-            else:
+            if self.elastic_history:  # else bᵉ came from the return map at the converged iterate
                 tmpb.interpolate(eb)
                 self.b_n.x.array[:] = tmpb.x.array
             tmpj.interpolate(ej)

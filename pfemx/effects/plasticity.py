@@ -20,15 +20,21 @@ from .._dolfinx import MPI, fem
 from ..forms.kinematics import dev, isochoric, left_cauchy_green, step_gradient
 from ..materials.hardening import hardening_law
 from ..materials.j2 import radial_return
+from .base import Effect
 
 __all__ = ["J2Plasticity"]
 
 
-class J2Plasticity:
+class J2Plasticity(Effect):
     """Owns ēᵖ and the return-map coefficients; replaces ``mech.tau_dev``."""
 
-    def __init__(self, mech, registry: dict):
-        self.mech = mech
+    key = "plasticity"
+    column_names = ("ep_max", "plastic_work")
+    history_fields = ("ep",)
+
+    def __init__(self, mech, model):
+        super().__init__(mech, model)
+        registry = model.registry
         p = mech.scene.plasticity
         self.law = hardening_law(p.hardening, **p.params)
         self.theta_ref = p.params["theta_ref"]
@@ -41,6 +47,7 @@ class J2Plasticity:
         self.dt = 1.0
         self.theta_cell = None  # DG0 temperature (set by the thermal effect), else θ_ref
         self.work = np.zeros(self.ncell)  # plastic work of the last committed step per V₀ [MPa]
+        self.work_total = 0.0  # ∫ Wᵖ dV₀ since the start of the run [N·mm]
         self.work_fn = fem.Function(Q0, name="plastic_work")
         # ∫ W dV₀ on the committed configuration (mesh moved, Jₙ updated): [N·mm]
         self.work_form = fem.form(self.work_fn / mech.J_n * mech.dx1)
@@ -52,6 +59,34 @@ class J2Plasticity:
         self._J = fem.Expression(J, pts)
         self._cells = np.arange(self.ncell, dtype=np.int32)
         mech.tau_dev = self.tau_dev
+        mech.elastic_history = False  # commit() writes the returned bᵉ
+
+    @staticmethod
+    def declared(scene) -> bool:
+        return scene.plasticity is not None
+
+    def begin_step(self, t_new: float, dt: float) -> None:
+        self.dt = dt
+
+    def iterate(self) -> None:
+        self.update()
+
+    def measure(self) -> dict[str, float]:
+        """ēᵖ_max and the plastic work since the start [N·mm] (call once per committed step)."""
+        ep = self.ep_cells()
+        self.work_total += self.step_work()
+        return {"ep_max": self.mech.mesh.comm.allreduce(float(ep.max()) if ep.size else 0.0, op=MPI.MAX),
+                "plastic_work": self.work_total}
+
+    def cell_data(self) -> dict[str, np.ndarray]:
+        rate = getattr(self, "rate", None)  # none before the first step on this mesh
+        return {"ep": self.ep_cells(), "ep_rate": rate if rate is not None else np.zeros(self.ncell)}
+
+    def memo(self) -> dict:
+        return {"dt": self.dt, "work_total": self.work_total}
+
+    def restore(self, memo: dict) -> None:
+        self.dt, self.work_total = memo["dt"], memo["work_total"]
 
     # ---------------------------------------------------------------- UFL
     def tau_dev(self, b_bar):
@@ -83,7 +118,7 @@ class J2Plasticity:
                              ("dg_dM", rm.dg_dM), ("S", rm.S), ("M", rm.M)):
             self.f[name].x.array[self.cell_dofs] = values
 
-    def commit(self):
+    def commit(self, dt: float | None = None):
         """Converged step: bᵉₙ₊₁ = J^(2/3) b̄ᵉ (det b̄ᵉ = 1) and ēᵖₙ₊₁; call before the mesh moves."""
         rm = self._return_map()
         J = self._J.eval(self.mech.mesh, self._cells).reshape(-1)
@@ -102,12 +137,12 @@ class J2Plasticity:
         """Plastic work of the last committed step over the body, ∫ ΔWᵖ dV₀ [N·mm] (all ranks)."""
         return float(self.mech.mesh.comm.allreduce(fem.assemble_scalar(self.work_form), op=MPI.SUM))
 
-    def state(self) -> dict[str, np.ndarray]:
+    def state(self) -> tuple[dict, dict[str, np.ndarray]]:
         """Cell history for a regeneration: ēᵖ and the plastic work of the last step [MPa]."""
         dofs = self.f["ep_n"].function_space.dofmap.list[:, 0]
-        return {"ep": self.f["ep_n"].x.array[dofs], "work": self.work_fn.x.array[dofs]}
+        return {}, {"ep": self.f["ep_n"].x.array[dofs], "work": self.work_fn.x.array[dofs]}
 
-    def load(self, cells: dict[str, np.ndarray]) -> None:
+    def load(self, nodal: dict, cells: dict[str, np.ndarray]) -> None:
         """Restore :meth:`state` on a new mesh (values per local cell)."""
         dofs = self.f["ep_n"].function_space.dofmap.list[:, 0]
         self.f["ep_n"].x.array[dofs] = cells["ep"]

@@ -11,15 +11,20 @@ import ufl
 
 from .._dolfinx import PETSc, fem
 from ..forms import loads
+from .base import Effect
 
 __all__ = ["SurfaceLoads"]
 
 
-class SurfaceLoads:
+class SurfaceLoads(Effect):
     """Residual terms −∫ t·η da and ∫ p n·η da on the regions that carry them."""
 
-    def __init__(self, mech, registry: dict):
-        self.mech = mech
+    key = "surface_loads"
+    forms = ("surface_loads",)
+
+    def __init__(self, mech, model):
+        super().__init__(mech, model)
+        registry = model.registry
         m = mech.mesh
         s = mech.scene
         items = [bc for bc in s.bcs if bc.type in ("traction", "pressure")]
@@ -46,6 +51,13 @@ class SurfaceLoads:
             else:
                 R += loads.pressure(c, v, du, ds, kin)
         return R
+
+    @staticmethod
+    def declared(scene) -> bool:
+        return any(bc.type in ("traction", "pressure") for bc in scene.bcs)
+
+    def begin_step(self, t_new: float, dt: float) -> None:
+        self.update(t_new)
 
     def update(self, t_new: float):
         """Load values at the end of the step (t_new [s])."""

@@ -25,20 +25,33 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem
+from ..forms.kinematics import volumetric_kirchhoff
 from ..scene.schema import Solver
 from ..solver import StepSolver
+from .base import Effect
 
 __all__ = ["Thermal"]
 
 
-class Thermal:
-    """P1 temperature, its DG0 cell value for the constitutive law, and one linear solve per step."""
+class Thermal(Effect):
+    """P1 temperature, its DG0 cell value for the constitutive law, and one linear solve per step.
 
-    def __init__(self, mech, registry: dict, boundary_sources=()):
-        """``boundary_sources``: (q, facet group) pairs of heat fluxes into the body [N/(mm·s)] held
-        in P1 functions that another effect updates (frictional heating at tools); each adds
-        −∫ q ŵ da, integrated particle by particle (vertex rule)."""
-        self.mech = mech
+    Built after the effects that heat the boundary: their :meth:`heat_sources` — (q, facet group)
+    pairs of heat fluxes into the body [N/(mm·s)] held in P1 functions they update (frictional
+    heating at tools) — each add −∫ q ŵ da, integrated particle by particle (vertex rule). The
+    plastic work of the plasticity effect is the volume source.
+    """
+
+    key = "thermal"
+    phase = "thermal"
+    column_names = ("theta_min", "theta_max", "heat_content")
+    fields = ("theta",)
+    forms = ("heat_residual", "heat_jacobian")
+
+    def __init__(self, mech, model):
+        super().__init__(mech, model)
+        registry = model.registry
+        boundary_sources = [src for e in model.effects for src in e.heat_sources()]
         th = self.params = mech.scene.thermal
         m = mech.mesh
         V = self.V = fem.functionspace(m, ("Lagrange", 1))
@@ -102,6 +115,31 @@ class Thermal:
             alpha3k = 3.0 * th.expansion * mech.kappa
             self.thermal_pressure = alpha3k * (self.theta_cell - th.reference_temperature)
 
+    @staticmethod
+    def declared(scene) -> bool:
+        return scene.thermal is not None
+
+    def couple(self) -> None:
+        """θ reaches the mechanics through the yield stress (thermal softening) and the thermal
+        pressure; the plastic work of the step heats the cells."""
+        self.plastic = self.model.find("plasticity")
+        if self.plastic is not None:
+            self.plastic.theta_cell = self.theta_cell
+        if self.thermal_pressure is not None:
+            self.mech.tau_vol = volumetric_kirchhoff(self.mech.kappa, self.thermal_pressure)
+
+    def after_move(self, t_new: float, dt: float) -> float:
+        """Isothermal split: heat conduction on the configuration the mechanical step reached."""
+        work = self.plastic.work if self.plastic is not None else None
+        return self.step(t_new, dt, work, self.mech.J_n_old[self.cell_dofs])
+
+    def measure(self) -> dict[str, float]:
+        lo, hi = self.extremes()
+        return {"theta_min": lo, "theta_max": hi, "heat_content": self.heat_content()}
+
+    def point_data(self) -> dict[str, np.ndarray]:
+        return {"theta": self.nodal()}
+
     def _mixed_lnJ(self, theta_c: np.ndarray) -> np.ndarray:
         """Cell value of the mixed ln J at the current state; ``theta_c``: the cells' θ of the
         mechanical step (the thermal pressure of u–p is part of p)."""
@@ -160,11 +198,11 @@ class Thermal:
         g2t[gdofs.ravel()] = self.V.dofmap.list.ravel()
         return self.theta.x.array[g2t]
 
-    def state(self) -> dict[str, np.ndarray]:
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """θ [K] at the geometry nodes."""
-        return {"theta": self.nodal()}
+        return {"theta": self.nodal()}, {}
 
-    def load(self, nodal: dict[str, np.ndarray]) -> None:
+    def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
         """Restore :meth:`state` on a new mesh."""
         gdofs = self.mech.mesh.geometry.dofmaps[0]
         g2t = np.empty(self.mech.mesh.geometry.x.shape[0], dtype=np.int32)

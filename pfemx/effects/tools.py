@@ -37,7 +37,7 @@ equation), the rest goes into the tool and is only reported.
 
 The tool is rigid and defined by the scene (its tip moves as tip + velocity·t): after a PFEM
 regeneration the effect is rebuilt with the same h_min (κ must not jump) and
-:meth:`Tools.take_over` puts it back at the time it had, with its accumulated heat.
+:meth:`Tools.memo` / :meth:`Tools.restore` put it back at the time it had, with its accumulated heat.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ import ufl
 from .._dolfinx import MPI, PETSc, fem, mesh
 from ..regions import node_to_vertex
 from ..tools import CuttingTool, coulomb_return_map
-from .contact import _min_edge
+from .base import Effect
 
 __all__ = ["Tools", "cutting_tool"]
 
@@ -96,18 +96,21 @@ class _Term:
             self.heat = 0.0  # frictional heat since the start [N·mm]
 
 
-class Tools:
+class Tools(Effect):
     """Penalty terms of every declared tool; ``forces()`` gives the contact force on each [N]."""
 
-    def __init__(self, mech, registry: dict, h_min: float | None = None):
-        self.mech = mech
+    key = "tools"
+
+    def __init__(self, mech, model):
+        super().__init__(mech, model)
+        registry = model.registry
         m = mech.mesh
         tdim, fdim = m.topology.dim, m.topology.dim - 1
         for d0, d1 in ((fdim, tdim), (fdim, 0), (tdim, 0)):
             m.topology.create_connectivity(d0, d1)
         all_facets = mesh.exterior_facet_indices(m.topology)
         # a regenerated mesh keeps the penalty of the initial one (κ must not jump at a remesh)
-        self.h_min = _min_edge(m) if h_min is None else h_min
+        self.h_min = model.contact_length()
         E = mech.scene.material.E
         V1 = fem.functionspace(m, ("Lagrange", 1))
         V33 = fem.functionspace(m, ("Lagrange", 1, (3, 3)))
@@ -130,6 +133,36 @@ class Tools:
         registry["tool_gap"], registry["tool_hessian"] = V1, V33
         if any(term.friction for term in self.terms):
             registry["tool_traction"] = mech.Vu
+        self.forms = ("tool_contact",) + (("tool_friction",) if "tool_traction" in registry else ())
+
+    @staticmethod
+    def declared(scene) -> bool:
+        return bool(scene.tools)
+
+    def columns(self) -> list[str]:
+        return Tools.tool_columns(self.mech.scene)
+
+    def begin_step(self, t_new: float, dt: float) -> None:
+        self.update(t_new)
+
+    def iterate(self) -> None:
+        self.refresh()
+
+    def converged(self) -> dict[str, float]:
+        return self.forces()
+
+    def obstacles(self) -> tuple:
+        return tuple(term.now for term in self.terms)
+
+    def memo(self) -> dict:
+        """The tools stay where the step left them (time, accumulated heat) on a new mesh."""
+        return {"t": self.t, "t_start": self.t_start, "heat": [term.heat for term in self.terms]}
+
+    def restore(self, memo: dict) -> None:
+        for term, heat in zip(self.terms, memo["heat"]):
+            if term.friction:
+                term.heat = heat
+        self.update(memo["t"], memo["t_start"])
 
     @property
     def penalties(self) -> list[tuple]:
@@ -149,13 +182,6 @@ class Tools:
         for term in self.terms:
             term.now = dataclasses.replace(term.shape, tip=term.tool.tip_at(t_new))
             term.shift = np.asarray(term.tool.tip_at(t_new)) - np.asarray(term.tool.tip_at(self.t_start))
-
-    def take_over(self, old: Tools):
-        """After a regeneration: the tools stay where ``old`` left them (time, accumulated heat)."""
-        for term, prev in zip(self.terms, old.terms):
-            if term.friction:
-                term.heat = prev.heat
-        self.update(old.t, old.t_start)
 
     def positions(self) -> np.ndarray:
         """Current particle positions xₙ + Δu at the geometry nodes (n, 3) [mm]."""
@@ -237,7 +263,7 @@ class Tools:
         return [comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) if f is not None else 0.0
                 for f in self._power_forms]
 
-    def commit(self):
+    def commit(self, dt: float | None = None):
         """Accept the step (call at the converged iterate, before the particles move): the traction
         becomes the history, the frictional power the heat flux of the step, the heat accumulates."""
         if not any(term.friction for term in self.terms):
@@ -251,12 +277,12 @@ class Tools:
                 term.heat += power * dt
         self.t_start = self.t
 
-    def state(self) -> dict[str, np.ndarray]:
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """Tangential traction history t_T,n at the geometry nodes (n, 3) [MPa], per frictional tool."""
         return {f"traction_{term.tool.name}": self.mech.nodal(term.t_n.x.array, 3)
-                for term in self.terms if term.friction}
+                for term in self.terms if term.friction}, {}
 
-    def load(self, nodal: dict[str, np.ndarray]) -> None:
+    def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
         """Restore :meth:`state` on a new mesh; particles that are not on the checked boundary carry none."""
         m3 = self._maps[1]
         for term in self.terms:
@@ -307,7 +333,7 @@ class Tools:
         return float(self.mech.mesh.comm.allreduce(pen, op=MPI.MAX))
 
     @staticmethod
-    def columns(scene) -> list[str]:
+    def tool_columns(scene) -> list[str]:
         """History columns of the tools' forces (and frictional power and heat for frictional tools)."""
         cols = []
         for t in scene.tools:
