@@ -156,7 +156,7 @@ class Tools(Effect):
 
     def memo(self) -> dict:
         """The tools stay where the step left them (time, accumulated heat) on a new mesh."""
-        return {"t": self.t, "t_start": self.t_start, "heat": [term.heat for term in self.terms]}
+        return {"t": self.t, "t_start": self.t_start, "heat": [getattr(term, "heat", 0.0) for term in self.terms]}
 
     def restore(self, memo: dict) -> None:
         for term, heat in zip(self.terms, memo["heat"]):
