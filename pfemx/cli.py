@@ -17,6 +17,12 @@ def _run_args(p):
     p.add_argument("--quiet", action="store_true", help="no progress line per step")
 
 
+def _restart_arg(p):
+    p.add_argument("--restart", action="store_true",
+                   help="continue from the last checkpoint in --out (output.checkpoint; [time], [solver], "
+                        "[output] may change)")
+
+
 def _overrides(items):
     import tomllib
 
@@ -38,7 +44,7 @@ def _cmd_run(a) -> int:
     scene = load_scene(a.scene)
     if a.set:
         scene = scene.replace(**_overrides(a.set))
-    result = run(scene, a.out, progress=not a.quiet)
+    result = run(scene, a.out, progress=not a.quiet, restart=a.restart)
     return 0 if result.completed else 3
 
 
@@ -106,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a scene")
     _run_args(p)
+    _restart_arg(p)
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="validate a scene without computing")
     p.add_argument("scene")

@@ -77,7 +77,10 @@ class _Probes:
     """Particles nearest to given points at t = 0, followed through the run by their persistent
     id (particles are the nodes; a regeneration keeps them: they are marked fixed)."""
 
-    def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]]):
+    def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]], items=None):
+        if items is not None:  # a restart: the particles chosen at t = 0
+            self.items = [(name, int(pid), float(dist)) for name, pid, dist in items]
+            return
         comm = mech.mesh.comm
         x = mech.mesh.geometry.x
         n_owned = mech.mesh.geometry.index_map().size_local
@@ -172,17 +175,31 @@ def regenerate(model: Model, criteria: RemeshCriteria | None, fixed_ids: np.ndar
         log.warning(f"pfemx: regeneration failed ({error}); the mesh is kept") if comm.rank == 0 else None
         return model, None
     report = comm.bcast(report, root=0)
-    local = distribute_cloud(comm, new if comm.rank == 0 else None)
-    regions = {name: local.nodal[f"region:{name}"] > 0.5 for name in model.scene.regions}
-    body = Body(local.mesh, node_ids=local.ids, node_regions=regions)
-    h_min, memo, force_scale = model.h_min, model.memo(), model.solver.force_scale
-    if not keep_old:
-        model.destroy()
-    new_model = Model(model.scene, body, model.timers, state=local, h_min=h_min)
-    new_model.restore(memo, force_scale=force_scale)  # the tools stay where the step left them
+    new_model = rebuild(model, new if comm.rank == 0 else None, keep_old=keep_old)
     if criteria is not None:  # an unchanged mesh keeps its balanced acceleration exactly
         new_model.regenerated()
     return new_model, report
+
+
+def model_from_cloud(scene: Scene, comm, cloud, timers: dict, *, h_min: float | None, memo: dict,
+                     force_scale: float) -> Model:
+    """A model on the mesh of ``cloud`` (on rank 0, None elsewhere) carrying its state, with the
+    scalars ``memo`` of the effects (:meth:`Model.memo`) and the solver's force scale."""
+    local = distribute_cloud(comm, cloud)
+    regions = {name: local.nodal[f"region:{name}"] > 0.5 for name in scene.regions}
+    body = Body(local.mesh, node_ids=local.ids, node_regions=regions)
+    model = Model(scene, body, timers, state=local, h_min=h_min)
+    model.restore(memo, force_scale=force_scale)  # e.g. the tools stay where the step left them
+    return model
+
+
+def rebuild(model: Model, cloud, *, keep_old: bool = False) -> Model:
+    """The model of ``cloud`` (rank 0) in place of ``model`` (destroyed unless ``keep_old``)."""
+    h_min, memo, force_scale = model.h_min, model.memo(), model.solver.force_scale
+    if not keep_old:
+        model.destroy()
+    return model_from_cloud(model.scene, model.comm, cloud, model.timers, h_min=h_min, memo=memo,
+                            force_scale=force_scale)
 
 
 def _steady_forces(rows: list[dict], columns: list[str]) -> dict | None:
@@ -208,20 +225,35 @@ class _Run:
     """One run's bookkeeping around the model of the current mesh: step control, counters, the model
     before the last regeneration (until a step converges on the new one), history and fields."""
 
-    def __init__(self, scene: Scene, out: Path | None, comm, progress: bool):
+    def __init__(self, scene: Scene, out: Path | None, comm, progress: bool, resume: tuple | None = None):
+        """``resume``: (cloud on rank 0 / None, state) of a checkpoint (:mod:`pfemx.io.checkpoint`)."""
+        self.wall0 = time.perf_counter()
         self.scene, self.out, self.comm, self.progress = scene, out, comm, progress
         self.timers = timers = dict.fromkeys(PHASES + ("remesh",), 0.0)  # shared by every model of the run
-        model = self.model = Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
+        st = resume[1] if resume is not None else None
+        if st is None:
+            model = Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
+        else:
+            model = model_from_cloud(scene, comm, resume[0], timers, h_min=st["h_min"], memo=st["memo"],
+                                     force_scale=st["force_scale"])
+            timers.update(st["timers"])
+        self.model = model
         timers.update({p: 0.0 for p in model.phases if p not in timers})
         self.phases = model.phases + (("remesh",) if scene.remesh is not None else ())
-        self.probes = _Probes(model.mech, scene.output.probes)
-        self.initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
-                        "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
-                        "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
-                        "h_min": model.h_min, "volume": model.integral(model.volume_form),
-                        "initial_kinetic_energy": None} | model.summary()
-        self.criteria = self._criteria() if scene.remesh is not None else None
-        self.fixed_ids = self._fixed_ids()
+        self.probes = _Probes(model.mech, scene.output.probes, items=st and st["probes"])
+        if st is None:
+            self.initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
+                            "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
+                            "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
+                            "h_min": model.h_min, "volume": model.integral(model.volume_form),
+                            "initial_kinetic_energy": None} | model.summary()
+            self.h_mean = self._mean_size() if scene.remesh is not None else None
+            self.fixed_ids = self._fixed_ids()
+        else:
+            self.initial, self.h_mean = st["initial"], st["h_mean"]
+            self.fixed_ids = np.asarray(st["fixed_ids"], dtype=np.int64)
+        self.criteria = (_criteria(scene, self.h_mean, model.find("plasticity") is not None)
+                         if scene.remesh is not None else None)
         self.columns = (["step", "time", "dt", "newton_iterations", "residual", "cutbacks"]
                         + [f"R_{name}_{c}" for name in scene.output.reactions for c in "xyz"]
                         + list(self.probes.values(model.mech)) + ["strain_energy", "volume", "sigma1_max",
@@ -237,24 +269,87 @@ class _Run:
         self.counts = dict.fromkeys(("remesh_failures", "remesh_rollbacks", "remesh_fallbacks"), 0)
         self.continued = self.soft_left = 0  # steps that start with the penalty continuation
         self.fallback = None  # the model before the last regeneration
-        if self.series is not None:
+        self.last_checkpoint, self.wall_before = 0, 0.0
+        if st is not None:
+            self._resume(st)
+        elif self.series is not None:
             S0 = model.cell_stress()
             model.write_fields(self.series, 0, self.control.t, S0, von_mises(S0))
         self.log(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
                  f"{self.initial['cells']} tets, {self.initial['particles']} particles, {self.initial['dofs']} "
-                 f"dofs, {comm.size} rank(s), effects: {', '.join(scene.effects)}")
+                 f"dofs, {comm.size} rank(s), effects: {', '.join(scene.effects)}"
+                 + (f"; resumed at step {self.step}, t = {self.control.t:.6g}" if st is not None else ""))
+
+    # ---------------------------------------------------------------- checkpoints
+    _COUNTERS = ("step", "dt_prev", "newton", "counts", "continued", "soft_left")
+
+    def _resume(self, st: dict) -> None:
+        """Continue from a checkpoint's state: counters, step control, history rows, field series."""
+        for k in self._COUNTERS:
+            setattr(self, k, st[k])
+        c = st["control"]
+        self.control.t, self.control.dt = c["t"], c["dt"]
+        self.control.consecutive_cutbacks, self.control.total_cutbacks = c["consecutive"], c["total"]
+        self.rows, self.last_checkpoint, self.wall_before = st["rows"], self.step, st["wall_time"]
+        if st["columns"] != self.columns:
+            raise ValueError("the checkpoint's history columns differ from this scene's")
+        if self.history is not None:
+            for row in self.rows:
+                self.history.write(row)
+        if self.series is not None:
+            self.series.resume([tuple(e) for e in st["fields"]])
+
+    def _checkpoint_state(self, wall: float) -> dict:
+        c = self.control
+        return {k: getattr(self, k) for k in self._COUNTERS} | {
+            "scene": self.scene.raw, "columns": self.columns, "initial": self.initial, "h_mean": self.h_mean,
+            "fixed_ids": self.fixed_ids, "probes": self.probes.items, "h_min": self.model.h_min,
+            "memo": self.model.memo(), "force_scale": self.model.solver.force_scale,
+            "control": {"t": c.t, "dt": c.dt, "consecutive": c.consecutive_cutbacks, "total": c.total_cutbacks},
+            "rows": [{k: v for k, v in r.items() if k != "residual_history"} for r in self.rows],
+            "fields": self.series.entries if self.series is not None else [], "timers": self.timers,
+            "wall_time": self.wall_before + wall}
+
+    def checkpoint(self, wall: float, *, rebuild_model: bool) -> None:
+        """Write the checkpoint of the converged state (collective). With ``rebuild_model`` the run
+        continues on the model rebuilt from the cloud just written, as a restart from it would:
+        the continued and a resumed run take the same path to the last bit."""
+        from .io.checkpoint import write_checkpoint
+
+        model, comm = self.model, self.comm
+        nodal, cells = model.state()
+        cloud = gather_cloud(model.mech.mesh, model.mech.node_ids, nodal, cells, self.fixed_ids)
+        error = None
+        if comm.rank == 0:
+            try:
+                write_checkpoint(self.out, cloud, self._checkpoint_state(wall))
+            except OSError as err:
+                error = f"{type(err).__name__}: {err}"
+        error = comm.bcast(error, root=0)
+        if error is not None:
+            raise OSError(f"checkpoint not written ({error})")
+        self.last_checkpoint = self.step
+        if rebuild_model:
+            self.model = rebuild(model, cloud)
+
+    def checkpoint_due(self) -> bool:
+        """Every ``output.checkpoint`` steps, at a step boundary where the mesh has carried a step
+        (no model kept for a rollback)."""
+        every = self.scene.output.checkpoint
+        return (self.out is not None and every > 0 and self.step - self.last_checkpoint >= every
+                and self.fallback is None)
 
     def log(self, text: str, level=logging.INFO):
         if self.progress and self.comm.rank == 0:
             log.log(level, text)
 
-    def _criteria(self) -> RemeshCriteria:
+    def _mean_size(self) -> float:
+        """Mean local element size of the initial mesh [mm] (the regeneration's default h_max)."""
         from .remesh.particles import local_size
 
         m = self.model
         cloud = gather_cloud(m.mech.mesh, m.mech.node_ids, {}, {})
-        h_mean = self.comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if self.comm.rank == 0 else None)
-        return _criteria(self.scene, h_mean, m.find("plasticity") is not None)
+        return self.comm.bcast(float(local_size(cloud.x, cloud.cells).mean()) if self.comm.rank == 0 else None)
 
     def _fixed_ids(self) -> np.ndarray:
         """Probes and point regions: particles that every regeneration must keep."""
@@ -269,6 +364,8 @@ class _Run:
     def advance(self) -> None:
         """One attempt at the next step: accepted (committed, measured, written, the domain
         regenerated when due) or rejected and cut back."""
+        if self.checkpoint_due():
+            self.checkpoint(time.perf_counter() - self.wall0, rebuild_model=True)
         model, control, timers = self.model, self.control, self.timers
         step_t0, before = time.perf_counter(), dict(timers)
         dt = control.propose()
@@ -379,14 +476,19 @@ class _Run:
         }
 
 
-def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True) -> Result:
+def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True,
+        restart: bool = False) -> Result:
     """Run a scene; write results to ``out`` (none written when ``out`` is None).
 
     Args:
         scene: a validated scene (:func:`pfemx.load_scene`, or ``scene.replace(...)``).
-        out: output folder; it receives ``history.csv``, ``summary.json`` and ``fields.pvd``.
+        out: output folder; it receives ``history.csv``, ``summary.json``, ``fields.pvd`` and
+            ``checkpoint/`` (every ``output.checkpoint`` steps and at the end).
         comm: MPI communicator (``MPI.COMM_WORLD`` by default).
         progress: log one line per step on rank 0.
+        restart: continue from the last checkpoint in ``out`` (on any number of ranks); the scene
+            may differ from the checkpoint's only in ``[time]``, ``[solver]``, ``[output]`` and the
+            title (:func:`restart_scene_check`).
 
     Returns:
         :class:`Result` with the history as arrays. A run that fails after every cutback
@@ -400,11 +502,17 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     if out is not None and comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.Barrier()
-    r = _Run(scene, out, comm, progress)
+    r = _Run(scene, out, comm, progress, resume=_read_restart(scene, out, comm) if restart else None)
     try:
-        while not r.control.finished:
-            r.advance()
-    except (StepFailure, FloatingPointError) as err:  # FloatingPointError: the heat equation failed
+        try:
+            while not r.control.finished:
+                r.advance()
+        except StepFailure as err:  # the state is the last converged one: a checkpoint can resume it
+            r.status, r.message = "failed", str(err)
+            r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
+        if out is not None:
+            r.checkpoint(time.perf_counter() - r.wall0, rebuild_model=False)
+    except FloatingPointError as err:  # the heat equation failed after the mechanics committed
         r.status, r.message = "failed", str(err)
         r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
     finally:
@@ -421,3 +529,49 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
               + (f"; results in {out}" if out is not None else ""))
     hist = {c: np.array([row.get(c, np.nan) for row in r.rows], dtype=float) for c in r.columns}
     return Result(hist, summary, out, r.rows)
+
+
+#: the tables a restart may change (step control, solver settings, output) besides the title
+RESTART_MAY_CHANGE = ("title", "time", "solver", "output", "study")
+
+
+def restart_scene_check(scene: Scene, saved: dict) -> None:
+    """Refuse a restart whose scene differs from the checkpoint's outside :data:`RESTART_MAY_CHANGE`
+    (a :class:`~pfemx.scene.SceneError` naming the first key that differs)."""
+    from .scene import SceneError
+
+    def diff(a, b, path=""):
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b)):
+                if not path and k in RESTART_MAY_CHANGE:
+                    continue
+                found = diff(a.get(k), b.get(k), f"{path}.{k}" if path else k)
+                if found:
+                    return found
+            return None
+        return path if a != b else None
+
+    key = diff(scene.raw, saved)
+    if key is not None:
+        raise SceneError(key, "differs from the checkpoint's scene; a restart may change only "
+                              + ", ".join(f"[{t}]" for t in RESTART_MAY_CHANGE[1:]) + " and the title")
+
+
+def _read_restart(scene: Scene, out: Path | None, comm):
+    """(cloud on rank 0, state on every rank) of the last checkpoint in ``out``."""
+    from .io.checkpoint import read_checkpoint
+    from .scene import SceneError
+
+    if out is None:
+        raise SceneError("restart", "needs the output folder of the run to continue")
+    cloud, state, error = None, None, None
+    if comm.rank == 0:
+        try:
+            cloud, state = read_checkpoint(out)
+            restart_scene_check(scene, state.pop("scene"))
+        except (OSError, ValueError, SceneError) as err:
+            error = err
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        raise error
+    return cloud, comm.bcast(state, root=0)

@@ -47,6 +47,13 @@ class FieldSeries:
             self._write_pvd()
         self.comm.Barrier()
 
+    def resume(self, entries: list[tuple[float, str]]) -> None:
+        """Continue a series from a checkpoint: its entries (later snapshots are dropped)."""
+        self.entries = list(entries)
+        if self.comm.rank == 0:
+            self._write_pvd()
+        self.comm.Barrier()
+
     def _write_pvtu(self, stem, point_data, cell_data):
         def arrays(data):
             return "".join(

@@ -285,12 +285,14 @@ class Solver:
 
 @dataclass(frozen=True)
 class Output:
-    """What is written: fields every ``interval`` steps (0: last only), probes, reactions."""
+    """What is written: fields every ``interval`` steps (0: last only), probes, reactions, and a
+    checkpoint every ``checkpoint`` steps (0: only at the end of the run, also a failed one)."""
 
     interval: int = 1
     fields: bool = True
     probes: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     reactions: tuple[str, ...] = ()
+    checkpoint: int = 0
 
 
 @dataclass(frozen=True)
@@ -711,7 +713,7 @@ def _continuation(r: _Reader, d: dict, key: str) -> tuple:
 
 def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
     key = "output"
-    r.table(d, key, {"interval", "fields", "probes", "reactions"})
+    r.table(d, key, {"interval", "fields", "probes", "reactions", "checkpoint"})
     fields = d.get("fields", True)
     if not isinstance(fields, bool):
         r.fail(f"{key}.fields", f"expected true or false, got {fields!r}")
@@ -724,7 +726,8 @@ def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
     for name in reactions:
         if not isinstance(name, str) or name not in regions:
             r.fail(f"{key}.reactions", f"unknown region {name!r}; defined regions: {sorted(regions)}")
-    return Output(r.number(d, key, "interval", 1, nonneg=True, integer=True), fields, pr, tuple(reactions))
+    return Output(r.number(d, key, "interval", 1, nonneg=True, integer=True), fields, pr, tuple(reactions),
+                  r.number(d, key, "checkpoint", 0, nonneg=True, integer=True))
 
 
 def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
