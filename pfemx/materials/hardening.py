@@ -1,28 +1,103 @@
-"""Isotropic hardening laws σ_y(ēᵖ, ε̇ᵖ, θ) [MPa] on numpy arrays (seed eqs. 33–35).
+"""Isotropic hardening laws σ_y(ēᵖ, ε̇ᵖ, θ) [MPa] on numpy arrays (seed eqs. 33–35), and their registry.
 
 Each law is evaluated at the end of a step, ēᵖ = ēᵖₙ + Δē, ε̇ᵖ = Δē/Δt, and returns
 ``(sigma_y, dsigma_y_dDe)``: the flow stress and its total derivative with respect to the
 plastic-strain increment Δē (strain hardening plus, for rate-dependent laws, 1/Δt times the
 rate sensitivity). The return map needs nothing else.
+
+:data:`LAWS` maps the ``plasticity.hardening`` name of a scene to a :class:`HardeningLaw`: the
+kernel and its scene keys, each with its default, unit, rule and one-line meaning. The scene
+schema validates ``[plasticity]`` from it and docs/scenes.md's tables are checked against it.
+The built-in kernels are dataclasses whose fields made with :func:`param` are their keys;
+:func:`register_hardening` adds a law written as a plain function of (ēᵖ, ε̇ᵖ, θ)
+(docs/hardening.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["JohnsonCook", "LinearHardening", "Voce", "hardening_law"]
+__all__ = ["LAWS", "THETA_REF", "FunctionLaw", "HardeningLaw", "JohnsonCook", "LinearHardening", "Param", "Voce",
+           "hardening_law", "param", "register_hardening"]
+
+#: reference (room) temperature [K]: the default ``theta_ref`` of every law, and the θ of a scene without [thermal]
+THETA_REF = 293.15
+
+#: rules a parameter's value must obey (checked when a scene is read)
+RULES = ("any", "> 0", ">= 0")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One scene key of a hardening law: ``default`` (None: required), ``unit`` ("-": none),
+    ``rule`` (one of :data:`RULES`) and a one-line meaning."""
+
+    name: str
+    default: float | None = None
+    unit: str = "-"
+    rule: str = "any"
+    doc: str = ""
+
+    def __post_init__(self):
+        if self.rule not in RULES:
+            raise ValueError(f"hardening parameter '{self.name}': rule must be one of {list(RULES)}, got {self.rule!r}")
+
+
+def param(default=dataclasses.MISSING, *, unit: str = "-", rule: str = "any", doc: str = ""):
+    """A dataclass field that is a scene key of the law (its default is the key's default)."""
+    return dataclasses.field(default=default, metadata={"unit": unit, "rule": rule, "doc": doc})
+
+
+def _theta_ref_param() -> Param:
+    return Param("theta_ref", THETA_REF, "K", "> 0", "reference temperature: θ of a scene without [thermal]")
+
+
+@dataclass(frozen=True)
+class HardeningLaw:
+    """A registered law: ``build(**params)`` gives the kernel ``law(ep_n, dep, dt, theta)``.
+
+    ``check(params)`` returns ``(key, message)`` for a fault between parameters (None: fine);
+    ``formula`` is the law in one line for the docs.
+    """
+
+    name: str
+    build: Callable
+    params: tuple[Param, ...]
+    formula: str = ""
+    check: Callable[[dict], tuple[str, str] | None] | None = None
+
+    @property
+    def required(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params if p.default is None)
+
+    @property
+    def defaults(self) -> dict[str, float]:
+        return {p.name: p.default for p in self.params if p.default is not None}
+
+
+def _params_of(cls) -> tuple[Param, ...]:
+    """The scene keys of a kernel dataclass: its fields made with :func:`param`, in order."""
+    out = []
+    for f in dataclasses.fields(cls):
+        if "unit" in f.metadata:
+            default = None if f.default is dataclasses.MISSING else f.default
+            out.append(Param(f.name, default, f.metadata["unit"], f.metadata["rule"], f.metadata["doc"]))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
 class LinearHardening:
     """σ_y = σ_y0 (1 − w0 (θ − θ_ref)) + H ēᵖ   [MPa]; ``w0`` [1/K] softens the initial yield."""
 
-    sigma_y: float
-    H: float = 0.0
-    w0: float = 0.0
-    theta_ref: float = 293.15
+    sigma_y: float = param(unit="MPa", rule="> 0", doc="initial yield stress σ_y0")
+    H: float = param(0.0, unit="MPa", doc="linear hardening modulus (any sign; 0: perfect plasticity)")
+    w0: float = param(0.0, unit="1/K", rule=">= 0", doc="thermal softening of the initial yield stress")
+    theta_ref: float = param(THETA_REF, unit="K", rule="> 0", doc="reference temperature of the softening")
 
     def __call__(self, ep_n, dep, dt, theta):
         soft = 1.0 - self.w0 * (theta - self.theta_ref)
@@ -40,13 +115,13 @@ class Voce:
     Simo & Miehe soften the hardening part with their own ``wh``. Stresses in MPa, w in 1/K.
     """
 
-    sigma_y: float
-    K_inf: float
-    delta: float
-    H: float = 0.0
-    w0: float = 0.0
-    wh: float = 0.0
-    theta_ref: float = 293.15
+    sigma_y: float = param(unit="MPa", rule="> 0", doc="initial yield stress σ_y0")
+    K_inf: float = param(unit="MPa", rule="> 0", doc="saturation stress K∞, ≥ sigma_y")
+    delta: float = param(rule=">= 0", doc="saturation exponent δ")
+    H: float = param(0.0, unit="MPa", doc="linear hardening modulus (any sign)")
+    w0: float = param(0.0, unit="1/K", rule=">= 0", doc="thermal softening of the initial yield stress")
+    wh: float = param(0.0, unit="1/K", rule=">= 0", doc="thermal softening of the hardening part")
+    theta_ref: float = param(THETA_REF, unit="K", rule="> 0", doc="reference temperature of the softening")
 
     def __call__(self, ep_n, dep, dt, theta):
         d_theta = theta - self.theta_ref
@@ -69,15 +144,15 @@ class JohnsonCook:
     with ē_floor = 1e-8, a regularization far below any strain the model resolves.
     """
 
-    A: float
-    B: float
-    n: float
-    C: float = 0.0
-    m: float = 1.0
-    eps_dot_0: float = 1.0
-    theta_melt: float = 1e30
-    theta_ref: float = 293.15
-    ep_floor: float = 1e-8
+    A: float = param(unit="MPa", rule="> 0", doc="initial yield stress")
+    B: float = param(unit="MPa", rule=">= 0", doc="strain-hardening modulus")
+    n: float = param(rule="> 0", doc="strain-hardening exponent")
+    C: float = param(0.0, rule=">= 0", doc="strain-rate sensitivity")
+    m: float = param(1.0, rule="> 0", doc="thermal-softening exponent")
+    eps_dot_0: float = param(1.0, unit="1/s", rule="> 0", doc="reference plastic strain rate ε̇₀")
+    theta_melt: float = param(1e30, unit="K", rule="> 0", doc="melting temperature, > theta_ref (the default: no softening)")
+    theta_ref: float = param(THETA_REF, unit="K", rule="> 0", doc="reference (room) temperature")
+    ep_floor: float = 1e-8  # not a scene key: the regularization of the slope at ē = 0
 
     def __call__(self, ep_n, dep, dt, theta):
         ep = np.maximum(ep_n + dep, self.ep_floor)
@@ -93,9 +168,85 @@ class JohnsonCook:
         return strain * rate * therm, (dstrain * rate + strain * drate) * therm
 
 
-_LAWS = {"linear": LinearHardening, "voce": Voce, "johnson_cook": JohnsonCook}
+def _voce_check(p: dict):
+    if p["K_inf"] < p["sigma_y"]:
+        return "K_inf", f"the saturation stress must be >= sigma_y ({p['sigma_y']}), got {p['K_inf']}"
+    return None
+
+
+def _johnson_cook_check(p: dict):
+    if p["theta_melt"] <= p["theta_ref"]:
+        return "theta_melt", f"must exceed theta_ref ({p['theta_ref']}) [K], got {p['theta_melt']}"
+    return None
+
+
+#: scene name → law, in the order the scene's error messages list them
+LAWS: dict[str, HardeningLaw] = {
+    "linear": HardeningLaw("linear", LinearHardening, _params_of(LinearHardening),
+                           "σ_y = σ_y0 (1 − w0 (θ − θ_ref)) + H ēᵖ"),
+    "voce": HardeningLaw("voce", Voce, _params_of(Voce),
+                         "σ_y = σ_y0 (1 − w0 Δθ) + [(K∞ − σ_y0)(1 − e^(−δ ēᵖ)) + H ēᵖ] (1 − wh Δθ)", _voce_check),
+    "johnson_cook": HardeningLaw("johnson_cook", JohnsonCook, _params_of(JohnsonCook),
+                                 "σ_y = (A + B ēⁿ)(1 + C ln ε̇*)(1 − θ*ᵐ)", _johnson_cook_check),
+}
 
 
 def hardening_law(name: str, **params):
-    """Build a law by its scene name (``linear``, ``voce``, ``johnson_cook``)."""
-    return _LAWS[name](**params)
+    """Build a law by its scene name (``linear``, ``voce``, ``johnson_cook`` or a registered one)."""
+    return LAWS[name].build(**params)
+
+
+# ---------------------------------------------------------------------------------------- user laws
+@dataclass(frozen=True)
+class FunctionLaw:
+    """A law given as ``fn(ep, ep_rate, theta, **params) -> (σ_y, ∂σ_y/∂ēᵖ, ∂σ_y/∂ε̇ᵖ)``, adapted to
+    the return map's ``law(ep_n, dep, dt, theta) -> (σ_y, dσ_y/dΔē)``: with ēᵖ = ēᵖₙ + Δē and
+    ε̇ᵖ = Δē/Δt, dσ_y/dΔē = ∂σ_y/∂ēᵖ + (1/Δt) ∂σ_y/∂ε̇ᵖ."""
+
+    fn: Callable
+    params: dict
+
+    def __call__(self, ep_n, dep, dt, theta):
+        dep = np.asarray(dep, float)
+        ep = np.asarray(ep_n, float) + dep
+        out = self.fn(ep, dep / dt, theta, **self.params)
+        if not isinstance(out, tuple) or len(out) != 3:
+            raise ValueError(f"hardening function {self.fn.__name__} must return (sigma_y, dsigma_y/dep, "
+                             f"dsigma_y/dep_rate), got {type(out).__name__}")
+        sy, d_ep, d_rate = (np.broadcast_to(np.asarray(v, float), ep.shape) for v in out)
+        return sy.copy(), d_ep + d_rate / dt
+
+
+def register_hardening(name: str, fn: Callable | None = None, *, params=(), formula: str = "",
+                       check: Callable[[dict], tuple[str, str] | None] | None = None, replace: bool = False):
+    """Register ``fn(ep, ep_rate, theta, **params) -> (σ_y, ∂σ_y/∂ēᵖ, ∂σ_y/∂ε̇ᵖ)`` as the law
+    ``plasticity.hardening = name`` (usable as a decorator: ``@register_hardening("swift", params=...)``).
+
+    ``params``: the law's scene keys as :class:`Param` (MPa, 1/K, K, 1/s); ``theta_ref`` [K] is
+    added with the default :data:`THETA_REF` unless listed (a scene without [thermal] evaluates the
+    law at θ = theta_ref) and is passed to ``fn`` only if ``fn`` takes it. Arguments are numpy
+    arrays over the Gauss points (θ in K, ε̇ᵖ in 1/s); the results may be arrays or scalars.
+    ``check(values)`` may return ``(key, message)`` to refuse a combination of values. Returns ``fn``.
+    """
+    if fn is None:
+        return lambda f: register_hardening(name, f, params=params, formula=formula, check=check, replace=replace)
+    if name in LAWS and not replace:
+        raise ValueError(f"a hardening law '{name}' is registered already (replace=True overrides it)")
+    params = tuple(params)
+    names = [p.name for p in params]
+    if len(set(names)) != len(names) or "hardening" in names:
+        raise ValueError(f"hardening law '{name}': parameter names must be distinct and not 'hardening', got {names}")
+    sig = inspect.signature(fn).parameters
+    takes_all = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.values())
+    missing = [n for n in names if n not in sig and not takes_all]
+    if missing:
+        raise ValueError(f"hardening law '{name}': {fn.__name__} does not take the parameters {missing}")
+    if "theta_ref" not in names:
+        params += (_theta_ref_param(),)
+    passed = {p.name for p in params if p.name in sig or takes_all}
+
+    def build(**values):
+        return FunctionLaw(fn, {k: v for k, v in values.items() if k in passed})
+
+    LAWS[name] = HardeningLaw(name, build, params, formula, check)
+    return fn

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..materials.hardening import LAWS
 from .errors import SceneError, locate_key
 from .expressions import ScalarFunction, first_nonfinite, parse_scalar_function
 
@@ -33,13 +34,6 @@ PLANNED_SECTIONS: dict[str, str] = {}
 TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output",
             "plasticity", "thermal", "dynamics", "contact", "remesh", "study"}
 
-#: hardening law → (required keys, optional keys with defaults); units in docs/scenes.md
-HARDENING = {
-    "linear": ({"sigma_y"}, {"H": 0.0, "w0": 0.0, "theta_ref": 293.15}),
-    "voce": ({"sigma_y", "K_inf", "delta"}, {"H": 0.0, "w0": 0.0, "wh": 0.0, "theta_ref": 293.15}),
-    "johnson_cook": ({"A", "B", "n"}, {"C": 0.0, "m": 1.0, "eps_dot_0": 1.0, "theta_melt": 1e30,
-                                       "theta_ref": 293.15}),
-}
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
@@ -728,28 +722,24 @@ def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
 
 
 def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
+    """``[plasticity]``: the keys, defaults and rules of the law come from :data:`pfemx.materials.hardening.LAWS`."""
     key = "plasticity"
     if not isinstance(d, dict):
         r.fail(key, f"expected a table, got {type(d).__name__}")
-    law = r.choice(d, key, "hardening", tuple(HARDENING))
-    required, optional = HARDENING[law]
-    r.table(d, key, {"hardening"} | required | set(optional), required | {"hardening"})
+    law = LAWS[r.choice(d, key, "hardening", tuple(LAWS))]
+    required = set(law.required)
+    r.table(d, key, {"hardening"} | {p.name for p in law.params}, required | {"hardening"})
     if formulation.kinematics != "finite":
         r.fail(f"{key}.hardening", "J2 plasticity is implemented for formulation.kinematics = 'finite' only")
-    p = {k: r.number(d, key, k) for k in required}
-    p |= {k: r.number(d, key, k, v) for k, v in optional.items()}
-    positive = {"sigma_y", "K_inf", "A", "eps_dot_0", "theta_melt", "m", "n", "theta_ref"}
-    for k in positive & set(p):
-        if p[k] <= 0:
-            r.fail(f"{key}.{k}", f"must be > 0, got {p[k]}")
-    for k in {"delta", "B", "C", "w0", "wh"} & set(p):
-        if p[k] < 0:
-            r.fail(f"{key}.{k}", f"must be >= 0, got {p[k]}")
-    if law == "voce" and p["K_inf"] < p["sigma_y"]:
-        r.fail(f"{key}.K_inf", f"the saturation stress must be >= sigma_y ({p['sigma_y']}), got {p['K_inf']}")
-    if law == "johnson_cook" and p["theta_melt"] <= p["theta_ref"]:
-        r.fail(f"{key}.theta_melt", f"must exceed theta_ref ({p['theta_ref']}) [K], got {p['theta_melt']}")
-    return Plasticity(law, p)
+    p = {q.name: r.number(d, key, q.name, q.default) for q in law.params}
+    for rule, message, bad in (("> 0", "must be > 0", lambda v: v <= 0), (">= 0", "must be >= 0", lambda v: v < 0)):
+        for q in law.params:
+            if q.rule == rule and bad(p[q.name]):
+                r.fail(f"{key}.{q.name}", f"{message}, got {p[q.name]}")
+    fault = law.check(p) if law.check is not None else None
+    if fault is not None:
+        r.fail(f"{key}.{fault[0]}", fault[1])
+    return Plasticity(law.name, p)
 
 
 def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material,
