@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import Scene, SceneError, load_scene, scene_from_dict
+from .scene import Scene, SceneError, load_scene, register_section, scene_from_dict
 
 __all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "check_link", "expand_sweep", "pareto_front", "parse_study_table",
            "parse_vary_option", "quantity_kind", "resolve_runs", "scene_hash", "study", "to_toml"]
@@ -365,6 +365,9 @@ def parse_study_table(d, *, fail=_raise) -> StudySpec:
         if vary and k not in vary:
             fail(f"{key}.lines", f"'{k}' is not a key of [study.vary]; varied: {sorted(vary)}")
     return StudySpec(vary, quantities, lines, link)
+
+
+register_section("study", parse_study_table)  # [study] of a scene: Scene.study
 
 
 def split_values(text: str) -> list[str]:

@@ -6,9 +6,9 @@ import tomllib
 from pathlib import Path
 
 from .errors import SceneError
-from .schema import Scene, scene_from_dict
+from .schema import Scene, register_section, scene_from_dict
 
-__all__ = ["Scene", "SceneError", "load_scene", "scene_from_dict", "scene_from_text"]
+__all__ = ["Scene", "SceneError", "load_scene", "register_section", "scene_from_dict", "scene_from_text"]
 
 
 def scene_from_text(text: str, *, source: str | None = None, base_dir: str = ".") -> Scene:

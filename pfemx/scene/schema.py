@@ -15,6 +15,7 @@ import copy
 import itertools
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,14 +26,27 @@ from .errors import SceneError, locate_key
 from .expressions import ScalarFunction, first_nonfinite, parse_scalar_function
 
 __all__ = [
-    "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Remesh", "Scene",
-    "SizeEstimate", "Solver", "TimeStepping", "Tool", "Wall", "estimate_size", "physical_memory", "scene_from_dict",
+    "SECTIONS", "BoundaryCondition", "Formulation", "Geometry", "Material", "Output", "Region", "Remesh", "Scene",
+    "SizeEstimate", "Solver", "TimeStepping", "Tool", "Wall", "estimate_size", "physical_memory", "register_section",
+    "scene_from_dict",
 ]
 
 #: sections a later version fills in; a scene naming one gets a clear error, not silence
 PLANNED_SECTIONS: dict[str, str] = {}
+#: the sections this module reads; SECTIONS adds those registered by other modules
 TOP_KEYS = {"title", "geometry", "regions", "material", "formulation", "bc", "time", "solver", "output",
-            "plasticity", "thermal", "dynamics", "contact", "remesh", "study"}
+            "plasticity", "thermal", "dynamics", "contact", "remesh"}
+#: extra top-level tables without physics: name → ``parse(table, fail=...)``, whose value is
+#: ``Scene.sections[name]``. pfemx.study registers ``[study]``; the schema imports none of them.
+SECTIONS: dict[str, Callable] = {}
+
+
+def register_section(name: str, parse: Callable) -> None:
+    """Let scenes hold the top-level table ``[name]``, read by ``parse(table, fail=fail)``;
+    ``fail(key, message)`` raises the :class:`SceneError` with the file and line of the key."""
+    if name in TOP_KEYS:
+        raise ValueError(f"[{name}] is a section of the scene schema itself")
+    SECTIONS[name] = parse
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -306,10 +320,15 @@ class Scene:
     walls: tuple[Wall, ...] = ()
     remesh: Remesh | None = None
     tools: tuple[Tool, ...] = ()
-    study: object | None = None  # pfemx.study.StudySpec; read by `pfemx study`, ignored by the solver
+    sections: dict = field(default_factory=dict)  # registered sections (SECTIONS), ignored by the solver
     raw: dict = field(compare=False, repr=False, default_factory=dict)
     source: str | None = field(compare=False, default=None)
     base_dir: str = field(compare=False, default=".")
+
+    @property
+    def study(self):
+        """The ``[study]`` section (a :class:`pfemx.study.StudySpec`, read by ``pfemx study``) or ``None``."""
+        return self.sections.get("study")
 
     @property
     def effects(self) -> tuple[str, ...]:
@@ -945,8 +964,8 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     for k in raw:
         if k in PLANNED_SECTIONS:
             r.fail(k, f"declares {PLANNED_SECTIONS[k]}, which this version of pfemx does not provide yet")
-        if k not in TOP_KEYS:
-            r.fail(k, f"unknown section; expected one of {sorted(TOP_KEYS)}")
+        if k not in TOP_KEYS and k not in SECTIONS:
+            r.fail(k, f"unknown section; expected one of {sorted(TOP_KEYS | set(SECTIONS))}")
     for k in ("geometry", "material", "formulation", "time"):
         if k not in raw:
             r.fail(k, "section is required but missing")
@@ -975,14 +994,10 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
     walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
     remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
-    study = None
-    if "study" in raw:  # a parameter study of this scene (pfemx/study.py); no physics
-        from ..study import parse_study_table
-
-        study = parse_study_table(raw["study"], fail=r.fail)
+    sections = {name: parse(raw[name], fail=r.fail) for name, parse in SECTIONS.items() if name in raw}
     _check_functions(r, geometry, time)
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
-                 plasticity, thermal, dynamics, walls, remesh, tools=tools, study=study, raw=copy.deepcopy(raw),
+                 plasticity, thermal, dynamics, walls, remesh, tools=tools, sections=sections, raw=copy.deepcopy(raw),
                  source=source, base_dir=base_dir)
 
 
