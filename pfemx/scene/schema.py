@@ -12,16 +12,18 @@ from __future__ import annotations
 
 import ast
 import copy
+import dataclasses
 import itertools
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from ..materials.hardening import LAWS
+from ..materials.hardening import LAWS, THETA_REF
 from .errors import SceneError, locate_key
 from .expressions import ScalarFunction, first_nonfinite, parse_scalar_function
 
@@ -147,10 +149,10 @@ class Thermal:
 
     conductivity: float
     capacity: float
-    expansion: float
-    taylor_quinney: float
-    initial_temperature: float
-    reference_temperature: float
+    expansion: float = 0.0
+    taylor_quinney: float = 0.9
+    initial_temperature: float = THETA_REF
+    reference_temperature: float | None = None  # None: initial_temperature (a read scene always has a number)
     bcs: tuple[ThermalBC, ...] = ()
     lumped_capacity: bool = False  # vertex-rule (lumped) ρc θ̇ and source: no over/undershoot
     # volume change of the thermoelastic source −3ακθ Δln J: "element" (det F of each element) or
@@ -404,11 +406,12 @@ class _Reader:
                 self.fail(f"{key}.{k}" if key else k, "is required but missing")
         return d
 
-    def number(self, d: dict, key: str, name: str, default=None, *, positive=False, nonneg=False,
+    def number(self, d: dict, key: str, name: str, default=MISSING, *, positive=False, nonneg=False,
                integer=False):
+        """``d[name]`` as a float (int if ``integer``); ``default`` when absent (``MISSING``: required)."""
         full = f"{key}.{name}"
         if name not in d:
-            if default is None:
+            if default is MISSING:
                 self.fail(full, "is required but missing")
             return default
         v = d[name]
@@ -424,15 +427,22 @@ class _Reader:
             self.fail(full, f"must be >= 0, got {v!r}")
         return int(v) if integer else float(v)
 
-    def choice(self, d: dict, key: str, name: str, options: tuple[str, ...], default=None) -> str:
+    def choice(self, d: dict, key: str, name: str, options: tuple[str, ...], default=MISSING) -> str:
         full = f"{key}.{name}"
         if name not in d:
-            if default is None:
+            if default is MISSING:
                 self.fail(full, f"is required but missing; expected one of {list(options)}")
             return default
         v = d[name]
         if not isinstance(v, str) or v not in options:
             self.fail(full, f"expected one of {list(options)}, got {v!r}")
+        return v
+
+    def flag(self, d: dict, key: str, name: str, default: bool) -> bool:
+        """``d[name]`` as ``true`` / ``false``; ``default`` when absent."""
+        v = d.get(name, default)
+        if not isinstance(v, bool):
+            self.fail(f"{key}.{name}", f"expected true or false, got {v!r}")
         return v
 
     def vector(self, v, full: str, n: int = 3, *, integer=False, positive=False) -> tuple:
@@ -476,11 +486,20 @@ def _show(v) -> str:
     return repr(v)
 
 
+def _keys(cls, **renamed: str) -> set[str]:
+    """The scene keys of a section: the fields of its dataclass (``renamed``: field → scene key)."""
+    return {renamed.get(f.name, f.name) for f in dataclasses.fields(cls)}
+
+
+def _defaults(cls) -> SimpleNamespace:
+    """The defaults of a section, by field name: the dataclass's own (MISSING where it has none)."""
+    return SimpleNamespace(**{f.name: f.default if f.default_factory is MISSING else f.default_factory()
+                              for f in dataclasses.fields(cls)})
+
+
 def _geometry(r: _Reader, d: dict) -> Geometry:
     key = "geometry"
-    kind = r.choice(r.table(d, key, {"type", "lower", "upper", "divisions", "corners", "radius",
-                                     "length", "axis", "size", "sector", "file", "transform"}, {"type"}),
-                    key, "type", ("box", "mapped_box", "cylinder", "gmsh"))
+    kind = r.choice(r.table(d, key, _keys(Geometry), {"type"}), key, "type", ("box", "mapped_box", "cylinder", "gmsh"))
     g = _geometry_kind(r, d, key, kind)
     if "transform" in d:
         t = d["transform"]
@@ -507,18 +526,19 @@ def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
         corners = tuple(r.vector(p, f"{key}.corners") for p in c)
         _check_hexahedron(r, f"{key}.corners", np.array(corners))
         return Geometry(kind, divisions=divisions, corners=corners)
+    D = _defaults(Geometry)
     if kind == "cylinder":
-        sector = r.number(d, key, "sector", 360.0, positive=True)
+        sector = r.number(d, key, "sector", D.sector, positive=True)
         if sector > 360.0:
             r.fail(f"{key}.sector", f"the angle of the cylinder sector is at most 360 degrees, got {sector}")
         return Geometry(kind, radius=r.number(d, key, "radius", positive=True),
                         length=r.number(d, key, "length", positive=True),
-                        axis=r.choice(d, key, "axis", tuple(AXES), "z"),
+                        axis=r.choice(d, key, "axis", tuple(AXES), D.axis),
                         size=r.number(d, key, "size", positive=True), sector=sector)
     f = d.get("file")
     if not isinstance(f, str) or not f.endswith((".geo", ".msh")):
         r.fail(f"{key}.file", f"expected a path to a .geo or .msh file, got {f!r}")
-    size = r.number(d, key, "size", 0.0, nonneg=True)
+    size = r.number(d, key, "size", D.size, nonneg=True)
     return Geometry(kind, file=f, size=size)
 
 
@@ -549,7 +569,7 @@ def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
     kinds = [k for k in ("plane", "box", "physical", "point", "all") if k in d]
     if len(kinds) != 1:
         r.fail(key, f"give exactly one selector of plane, box, physical, point, all; got {kinds or 'none'}")
-    tol = r.number(d, key, "tol", 1e-8, positive=True)
+    tol = r.number(d, key, "tol", _defaults(Region).tol, positive=True)
     kind = kinds[0]
     v = d[kind]
     if kind == "plane":
@@ -575,28 +595,29 @@ def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
 
 def _material(r: _Reader, d: dict) -> Material:
     key = "material"
-    r.table(d, key, {"law", "E", "nu", "density"}, {"law", "E", "nu"})
+    r.table(d, key, _keys(Material), {"law", "E", "nu"})
     law = r.choice(d, key, "law", ("neo_hookean", "linear_elastic"))
     E = r.number(d, key, "E", positive=True)
     nu = r.number(d, key, "nu")
     if not -1.0 < nu < 0.5:
         r.fail(f"{key}.nu", f"Poisson's ratio must lie in (-1, 0.5) for the compressible law "
                f"'{law}' (use a mixed formulation with nu close to 0.5 for near-incompressibility), got {nu}")
-    density = r.number(d, key, "density", -1.0)
-    if "density" in d and density <= 0:
+    density = r.number(d, key, "density", _defaults(Material).density)
+    if density is not None and density <= 0:
         r.fail(f"{key}.density", f"must be > 0 [N s^2/mm^4], got {density}")
-    return Material(law, E, nu, None if density < 0 else density)
+    return Material(law, E, nu, density)
 
 
 def _formulation(r: _Reader, d: dict, material: Material) -> Formulation:
     key = "formulation"
-    r.table(d, key, {"type", "kinematics", "stabilization"}, {"type"})
-    kind = r.choice(d, key, "type", ("u", "u-p", "u-phi"))
-    kin = r.choice(d, key, "kinematics", ("finite", "linear"), "finite")
+    r.table(d, key, _keys(Formulation), {"type"})
+    D = _defaults(Formulation)
+    kind = r.choice(d, key, "type", ("u", "u-p", "u-phi"))  # required: the dataclass default is for Python use
+    kin = r.choice(d, key, "kinematics", ("finite", "linear"), D.kinematics)
     if kin == "finite" and material.law == "linear_elastic":
         r.fail(f"{key}.kinematics", "the law 'linear_elastic' is the small-strain limit: "
                "use kinematics = 'linear', or material.law = 'neo_hookean' for finite strain")
-    alpha = r.number(d, key, "stabilization", 1.0, nonneg=True)
+    alpha = r.number(d, key, "stabilization", D.stabilization, nonneg=True)
     return Formulation(kind, kin, alpha)
 
 
@@ -647,22 +668,22 @@ def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCond
 
 def _time(r: _Reader, d: dict) -> TimeStepping:
     key = "time"
-    r.table(d, key, {"start", "end", "dt", "dt_min", "dt_max", "max_cutbacks", "growth",
-                     "easy_iterations"}, {"end", "dt"})
-    start = r.number(d, key, "start", 0.0)
+    r.table(d, key, _keys(TimeStepping), {"end", "dt"})
+    D = _defaults(TimeStepping)
+    start = r.number(d, key, "start", D.start)
     end = r.number(d, key, "end")
     if end <= start:
         r.fail(f"{key}.end", f"must be > time.start ({start}), got {end}")
     dt = r.number(d, key, "dt", positive=True)
-    max_cut = r.number(d, key, "max_cutbacks", 6, nonneg=True, integer=True)
+    max_cut = r.number(d, key, "max_cutbacks", D.max_cutbacks, nonneg=True, integer=True)
     dt_min = r.number(d, key, "dt_min", dt * 0.5 ** max_cut, positive=True)
     dt_max = r.number(d, key, "dt_max", dt, positive=True)
     if not dt_min <= dt <= dt_max:
         r.fail(f"{key}.dt", f"must satisfy dt_min <= dt <= dt_max, got {dt_min} <= {dt} <= {dt_max}")
-    growth = r.number(d, key, "growth", 1.5)
+    growth = r.number(d, key, "growth", D.growth)
     if growth < 1.0:
         r.fail(f"{key}.growth", f"must be >= 1, got {growth}")
-    easy = r.number(d, key, "easy_iterations", 5, positive=True, integer=True)
+    easy = r.number(d, key, "easy_iterations", D.easy_iterations, positive=True, integer=True)
     ulps = dt_perturbation()
     if ulps:  # the same shift of every step bound keeps dt_min <= dt <= dt_max
         dt, dt_min, dt_max = (v + ulps * math.ulp(v) for v in (dt, dt_min, dt_max))
@@ -691,29 +712,29 @@ def dt_perturbation() -> int:
 
 def _solver(r: _Reader, d: dict) -> Solver:
     key = "solver"
-    r.table(d, key, {"rtol", "atol", "stol", "max_it", "linesearch", "linear", "predictor", "petsc", "max_step",
-                     "penalty_continuation"})
-    petsc = d.get("petsc", {})
+    r.table(d, key, _keys(Solver))
+    D = _defaults(Solver)
+    petsc = d.get("petsc", D.petsc)
     if not isinstance(petsc, dict):
         r.fail(f"{key}.petsc", f"expected a table of PETSc options, got {type(petsc).__name__}")
     for k, v in petsc.items():
         if isinstance(v, (dict, list)):
             r.fail(f"{key}.petsc.{k}", f"a PETSc option takes a scalar value, got {v!r}")
     return Solver(
-        rtol=r.number(d, key, "rtol", 1e-8, positive=True), atol=r.number(d, key, "atol", 1e-8, positive=True),
-        stol=r.number(d, key, "stol", 0.0, nonneg=True),
-        max_it=r.number(d, key, "max_it", 25, positive=True, integer=True),
-        linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), "basic"),
-        linear=r.choice(d, key, "linear", ("mumps", "gamg", "fieldsplit", "custom"), "mumps"),
-        predictor=r.choice(d, key, "predictor", ("previous", "zero"), "previous"),
+        rtol=r.number(d, key, "rtol", D.rtol, positive=True), atol=r.number(d, key, "atol", D.atol, positive=True),
+        stol=r.number(d, key, "stol", D.stol, nonneg=True),
+        max_it=r.number(d, key, "max_it", D.max_it, positive=True, integer=True),
+        linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), D.linesearch),
+        linear=r.choice(d, key, "linear", ("mumps", "gamg", "fieldsplit", "custom"), D.linear),
+        predictor=r.choice(d, key, "predictor", ("previous", "zero"), D.predictor),
         petsc={str(k): v for k, v in petsc.items()},
-        max_step=r.number(d, key, "max_step", None, positive=True) if "max_step" in d else None,
-        penalty_continuation=_continuation(r, d, key))
+        max_step=r.number(d, key, "max_step", D.max_step, positive=True),
+        penalty_continuation=_continuation(r, d, key, D.penalty_continuation))
 
 
-def _continuation(r: _Reader, d: dict, key: str) -> tuple:
+def _continuation(r: _Reader, d: dict, key: str, default: tuple) -> tuple:
     """``penalty_continuation``: increasing factors in (0, 1) on the contact penalties."""
-    v = d.get("penalty_continuation", [])
+    v = d.get("penalty_continuation", list(default))
     full = f"{key}.penalty_continuation"
     if not isinstance(v, list) or not all(isinstance(f, (int, float)) and not isinstance(f, bool) for f in v):
         r.fail(full, f"expected a list of numbers in (0, 1), e.g. [0.01, 0.1], got {v!r}")
@@ -724,20 +745,19 @@ def _continuation(r: _Reader, d: dict, key: str) -> tuple:
 
 def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
     key = "output"
-    r.table(d, key, {"interval", "fields", "probes", "reactions"})
-    fields = d.get("fields", True)
-    if not isinstance(fields, bool):
-        r.fail(f"{key}.fields", f"expected true or false, got {fields!r}")
-    probes = d.get("probes", {})
+    r.table(d, key, _keys(Output))
+    D = _defaults(Output)
+    fields = r.flag(d, key, "fields", D.fields)
+    probes = d.get("probes", D.probes)
     r.table(probes, f"{key}.probes", set(probes) if isinstance(probes, dict) else set())
     pr = {n: r.vector(p, f"{key}.probes.{n}") for n, p in probes.items()}
-    reactions = d.get("reactions", [])
+    reactions = d.get("reactions", list(D.reactions))
     if not isinstance(reactions, list):
         r.fail(f"{key}.reactions", f"expected a list of region names, got {reactions!r}")
     for name in reactions:
         if not isinstance(name, str) or name not in regions:
             r.fail(f"{key}.reactions", f"unknown region {name!r}; defined regions: {sorted(regions)}")
-    return Output(r.number(d, key, "interval", 1, nonneg=True, integer=True), fields, pr, tuple(reactions))
+    return Output(r.number(d, key, "interval", D.interval, nonneg=True, integer=True), fields, pr, tuple(reactions))
 
 
 def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
@@ -764,21 +784,20 @@ def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
 def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material,
              formulation: Formulation) -> Thermal:
     key = "thermal"
-    r.table(d, key, {"conductivity", "capacity", "expansion", "taylor_quinney", "initial_temperature",
-                     "reference_temperature", "bc", "lumped_capacity", "thermoelastic_volume"},
-            {"conductivity", "capacity"})
+    r.table(d, key, _keys(Thermal, bcs="bc"), {"conductivity", "capacity"})
+    D = _defaults(Thermal)
     if material.density is None:
         r.fail("material.density", "is required when [thermal] is declared (the heat capacity term ρc θ̇)")
     if formulation.kinematics != "finite":
         r.fail(f"{key}", "thermal coupling is implemented for formulation.kinematics = 'finite' only")
     k = r.number(d, key, "conductivity", nonneg=True)
     c = r.number(d, key, "capacity", positive=True)
-    alpha = r.number(d, key, "expansion", 0.0)
-    chi = r.number(d, key, "taylor_quinney", 0.9, nonneg=True)
+    alpha = r.number(d, key, "expansion", D.expansion)
+    chi = r.number(d, key, "taylor_quinney", D.taylor_quinney, nonneg=True)
     if chi > 1:
         r.fail(f"{key}.taylor_quinney", f"the fraction of plastic work turned into heat is <= 1, got {chi}")
-    t0 = r.number(d, key, "initial_temperature", 293.15, positive=True)
-    tref = r.number(d, key, "reference_temperature", t0, positive=True)
+    t0 = r.number(d, key, "initial_temperature", D.initial_temperature, positive=True)
+    tref = r.number(d, key, "reference_temperature", t0, positive=True)  # the field's None: no thermal stress at θ₀
     bcs_raw = d.get("bc", [])
     if not isinstance(bcs_raw, list):
         r.fail(f"{key}.bc", "expected an array of tables [[thermal.bc]]")
@@ -792,10 +811,8 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
             r.fail(f"{bkey}.region", f"a thermal condition acts on a surface; region '{b['region']}' is a point")
         kind = r.choice(b, bkey, "type", ("temperature", "flux"))
         bcs.append(ThermalBC(b["region"], kind, r.function(b["value"], f"{bkey}.value", allow_space=False)))
-    lumped = d.get("lumped_capacity", False)
-    if not isinstance(lumped, bool):
-        r.fail(f"{key}.lumped_capacity", f"expected true or false, got {lumped!r}")
-    volume = r.choice(d, key, "thermoelastic_volume", ("element", "mixed"), default="element")
+    lumped = r.flag(d, key, "lumped_capacity", D.lumped_capacity)
+    volume = r.choice(d, key, "thermoelastic_volume", ("element", "mixed"), D.thermoelastic_volume)
     if volume == "mixed" and formulation.type not in ("u-p", "u-phi"):
         r.fail(f"{key}.thermoelastic_volume", f"'mixed' needs a mixed formulation (u-p or u-phi), "
                                               f"not formulation.type = {formulation.type!r}")
@@ -804,15 +821,16 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
 
 def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
     key = "dynamics"
-    r.table(d, key, {"beta", "gamma", "initial_velocity"})
+    r.table(d, key, _keys(Dynamics))
     if material.density is None:
         r.fail("material.density", "is required when [dynamics] is declared (the mass matrix)")
-    beta = r.number(d, key, "beta", 0.25, positive=True)
-    gamma = r.number(d, key, "gamma", 0.5, positive=True)
+    D = _defaults(Dynamics)
+    beta = r.number(d, key, "beta", D.beta, positive=True)
+    gamma = r.number(d, key, "gamma", D.gamma, positive=True)
     if gamma < 0.5 or beta < 0.25 * (0.5 + gamma) ** 2 - 1e-12:
         r.fail(f"{key}.beta", f"Newmark with beta = {beta}, gamma = {gamma} is not unconditionally stable: "
                "need gamma >= 0.5 and beta >= (0.5 + gamma)^2 / 4")
-    v0 = None
+    v0 = D.initial_velocity
     if "initial_velocity" in d:
         v = d["initial_velocity"]
         if not isinstance(v, list) or len(v) != 3:
@@ -852,30 +870,30 @@ def _contact_region(r: _Reader, wkey: str, w: dict, regions: dict[str, Region]) 
     return region
 
 
-def _contact_penalty(r: _Reader, wkey: str, w: dict) -> tuple[float | None, float]:
-    penalty = r.number(w, wkey, "penalty", -1.0)
-    if "penalty" in w and penalty <= 0:
+def _contact_penalty(r: _Reader, wkey: str, w: dict, cls) -> tuple[float | None, float]:
+    """``penalty`` (None: from ``penalty_factor``) and ``penalty_factor`` of a wall or tool (``cls``)."""
+    D = _defaults(cls)
+    penalty = r.number(w, wkey, "penalty", D.penalty)
+    if penalty is not None and penalty <= 0:
         r.fail(f"{wkey}.penalty", f"must be > 0 [N/mm^3], got {penalty}")
-    return (penalty if penalty > 0 else None), r.number(w, wkey, "penalty_factor", 1000.0, positive=True)
+    return penalty, r.number(w, wkey, "penalty_factor", D.penalty_factor, positive=True)
 
 
 def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Wall:
-    r.table(w, wkey, {"name", "point", "normal", "penalty", "penalty_factor", "region"}, {"point", "normal"})
+    r.table(w, wkey, _keys(Wall), {"point", "normal"})
     name = _contact_name(r, wkey, w, f"wall{i}")
     normal = r.vector(w["normal"], f"{wkey}.normal")
     if sum(c * c for c in normal) < 1e-24:
         r.fail(f"{wkey}.normal", "must not be the zero vector")
     region = _contact_region(r, wkey, w, regions)
-    penalty, factor = _contact_penalty(r, wkey, w)
+    penalty, factor = _contact_penalty(r, wkey, w, Wall)
     return Wall(name, r.vector(w["point"], f"{wkey}.point"), normal, penalty, factor, region)
 
 
 def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
     """One ``[[contact.tool]]``: the rules of :class:`pfemx.tools.CuttingTool`, checked key by key."""
-    r.table(w, wkey, {"name", "radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction",
-                      "width", "inclination", "velocity", "penalty", "penalty_factor", "region", "friction",
-                      "tangential_penalty", "heat_partition"},
-            {"radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction"})
+    r.table(w, wkey, _keys(Tool), {"radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction"})
+    D = _defaults(Tool)
     name = _contact_name(r, wkey, w, f"tool{i}")
     radius = r.number(w, wkey, "radius", positive=True)
     angles = {}
@@ -895,66 +913,61 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
     cos_cf = sum(a * b for a, b in zip(c, f)) / (math.hypot(*c) * math.hypot(*f))
     if abs(cos_cf) > 1e-9:
         r.fail(f"{wkey}.feed_direction", f"must be orthogonal to cutting_direction (cosine of the angle {cos_cf:.3g})")
-    width = r.number(w, wkey, "width", -1.0)
-    if "width" in w and width <= 0:
+    width = r.number(w, wkey, "width", D.width)
+    if width is not None and width <= 0:
         r.fail(f"{wkey}.width", f"must be > 0 [mm] (omit it for a tool of infinite width), got {width}")
-    inclination = r.number(w, wkey, "inclination", 0.0)
+    inclination = r.number(w, wkey, "inclination", D.inclination)
     if not -90.0 < inclination < 90.0:
         r.fail(f"{wkey}.inclination", f"must lie in (-90, 90) degrees, got {inclination}")
-    velocity = r.vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else (0.0, 0.0, 0.0)
+    velocity = r.vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else D.velocity
     region = _contact_region(r, wkey, w, regions)
-    penalty, factor = _contact_penalty(r, wkey, w)
-    mu = r.number(w, wkey, "friction", 0.0, nonneg=True)
-    eps_t = r.number(w, wkey, "tangential_penalty", -1.0)
-    if "tangential_penalty" in w and eps_t <= 0:
+    penalty, factor = _contact_penalty(r, wkey, w, Tool)
+    mu = r.number(w, wkey, "friction", D.friction, nonneg=True)
+    eps_t = r.number(w, wkey, "tangential_penalty", D.tangential_penalty)
+    if eps_t is not None and eps_t <= 0:
         r.fail(f"{wkey}.tangential_penalty", f"must be > 0 [N/mm^3] (omit it for the normal penalty), got {eps_t}")
-    share = r.number(w, wkey, "heat_partition", 1.0)
+    share = r.number(w, wkey, "heat_partition", D.heat_partition)
     if not 0.0 <= share <= 1.0:
         r.fail(f"{wkey}.heat_partition", f"the fraction of the frictional power that heats the workpiece must lie "
                                          f"in [0, 1], got {share}")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], r.vector(w["tip"], f"{wkey}.tip"), c, f,
-                width if width > 0 else None, inclination, velocity, penalty, factor, region, mu,
-                eps_t if eps_t > 0 else None, share)
+                width, inclination, velocity, penalty, factor, region, mu, eps_t, share)
 
 
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     key = "remesh"
-    r.table(d, key, {"every", "h_max", "h_factor", "plastic_work", "remove_fraction", "smooth_threshold",
-                     "min_quality", "reconnect", "refine_boundary", "alpha", "transfer", "h_min"})
+    r.table(d, key, _keys(Remesh))
     if formulation.kinematics != "finite":
         r.fail(key, "remeshing moves particles with the body: it needs formulation.kinematics = 'finite'")
-    reconnect = d.get("reconnect", True)
-    if not isinstance(reconnect, bool):
-        r.fail(f"{key}.reconnect", f"expected true or false, got {reconnect!r}")
-    alpha = r.number(d, key, "alpha", -1.0)
-    if "alpha" in d and not 0.8 < alpha < 10.0:
+    D = _defaults(Remesh)
+    reconnect = r.flag(d, key, "reconnect", D.reconnect)
+    alpha = r.number(d, key, "alpha", D.alpha)
+    if alpha is not None and not 0.8 < alpha < 10.0:
         r.fail(f"{key}.alpha", f"expected a number in (0.8, 10) (R_e < alpha h; a cubic grid needs > 0.87), got {alpha}")
-    alpha = alpha if "alpha" in d else None
-    refine_boundary = d.get("refine_boundary", False)
-    if not isinstance(refine_boundary, bool):
-        r.fail(f"{key}.refine_boundary", f"expected true or false, got {refine_boundary!r}")
-    h_max = r.number(d, key, "h_max", -1.0)
-    if "h_max" in d and h_max <= 0:
+    refine_boundary = r.flag(d, key, "refine_boundary", D.refine_boundary)
+    h_max = r.number(d, key, "h_max", D.h_max)
+    if h_max is not None and h_max <= 0:
         r.fail(f"{key}.h_max", f"must be > 0 [mm], got {h_max}")
-    work = r.number(d, key, "plastic_work", -1.0)
-    if "plastic_work" in d and work <= 0:
+    work = r.number(d, key, "plastic_work", D.plastic_work)
+    if work is not None and work <= 0:
         r.fail(f"{key}.plastic_work", f"must be > 0 [MPa], got {work}")
-    h_min = r.number(d, key, "h_min", -1.0)
-    if "h_min" in d and h_min <= 0:
+    h_min = r.number(d, key, "h_min", D.h_min)
+    if h_min is not None and h_min <= 0:
         r.fail(f"{key}.h_min", f"must be > 0 [mm], got {h_min}")
-    if "h_min" in d and "h_max" in d and h_min >= h_max:
+    if h_min is not None and h_max is not None and h_min >= h_max:
         r.fail(f"{key}.h_min", f"must be below h_max = {h_max} [mm], got {h_min}")
-    frac = r.number(d, key, "remove_fraction", 0.3, nonneg=True)
+    frac = r.number(d, key, "remove_fraction", D.remove_fraction, nonneg=True)
     if frac >= 1.0:
         r.fail(f"{key}.remove_fraction", f"must be in [0, 1), got {frac}")
-    q = r.number(d, key, "min_quality", 0.05, nonneg=True)
+    q = r.number(d, key, "min_quality", D.min_quality, nonneg=True)
     if q >= 1.0:
         r.fail(f"{key}.min_quality", f"a radius ratio is at most 1; got {q}")
-    return Remesh(r.number(d, key, "every", 1, positive=True, integer=True), h_max if h_max > 0 else None,
-                  r.number(d, key, "h_factor", 1.5, positive=True), work if work > 0 else None, frac,
-                  r.number(d, key, "smooth_threshold", 0.5, nonneg=True), q, reconnect, refine_boundary,
-                  alpha, r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), "sampled"),
-                  h_min if h_min > 0 else None)
+    return Remesh(every=r.number(d, key, "every", D.every, positive=True, integer=True), h_max=h_max,
+                  h_factor=r.number(d, key, "h_factor", D.h_factor, positive=True), plastic_work=work,
+                  remove_fraction=frac, smooth_threshold=r.number(d, key, "smooth_threshold", D.smooth_threshold,
+                                                                  nonneg=True),
+                  min_quality=q, reconnect=reconnect, refine_boundary=refine_boundary, alpha=alpha,
+                  transfer=r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), D.transfer), h_min=h_min)
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
