@@ -14,8 +14,9 @@ Use from Python::
 
 __version__ = "0.1.0"
 
+from .materials.hardening import register_hardening
 from .scene import Scene, SceneError, load_scene, scene_from_dict, scene_from_text
-from .study import study  # the function shadows the module name: use `from pfemx.study import ...` for the rest
+from .study import study  # registers [study]; the function shadows the module name: `from pfemx.study import ...`
 
 
 def run(scene, out=None, **kwargs):
@@ -32,5 +33,5 @@ def plot_history(*args, **kwargs):
     return _plot(*args, **kwargs)
 
 
-__all__ = ["Scene", "SceneError", "__version__", "load_scene", "plot_history", "run", "scene_from_dict",
-           "scene_from_text", "study"]
+__all__ = ["Scene", "SceneError", "__version__", "load_scene", "plot_history", "register_hardening", "run",
+           "scene_from_dict", "scene_from_text", "study"]
