@@ -6,6 +6,11 @@ DOLFINx, so a bad scene fails in milliseconds, before any computation.
 The scene declares its physics by its sections: ``[material]`` and ``[formulation]`` give
 the mechanics; later effects (``[thermal]``, ``[plasticity]``, ``[dynamics]``,
 ``[contact]``, ``[remesh]``) enter the same way and the driver builds only those present.
+
+Each section's keys and defaults are written once, on the fields of its dataclass (``None``:
+not given, the run derives the value); the readers take them from ``dataclasses.fields``.
+``[plasticity]`` is read from the hardening registry (:mod:`pfemx.materials.hardening`), and
+tables without physics (``[study]``) from the parsers other modules register (SECTIONS).
 """
 
 from __future__ import annotations
