@@ -16,7 +16,8 @@ from pfemx.materials.hardening import LAWS
 from pfemx.scene import SceneError
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILT_IN = ("linear", "voce", "johnson_cook")
+#: the laws of pfemx/materials/hardening.py (a registered function's kernel is built by a closure, not a class)
+BUILT_IN = tuple(name for name, law in LAWS.items() if isinstance(law.build, type))
 
 
 def _sections() -> dict[str, list[str]]:
@@ -199,7 +200,7 @@ def test_every_built_in_hardening_law_has_its_table():
     (choice,) = [r for _, r in _tables(_sections()["plasticity"]) if r and _key(r[0]) == "hardening"]
     assert tuple(re.findall(r'"(\w+)"', choice[0]["Allowed values"])) == BUILT_IN
     assert tuple(_hardening_tables()) == BUILT_IN
-    assert tuple(name for name in LAWS if name in BUILT_IN) == BUILT_IN
+    assert BUILT_IN[:3] == ("linear", "voce", "johnson_cook")
 
 
 RULE = {"> 0": "> 0", "≥ 0": ">= 0"}
