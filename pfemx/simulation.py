@@ -221,6 +221,11 @@ def _steady_forces(rows: list[dict], columns: list[str]) -> dict | None:
     return out
 
 
+def _plain(row: dict | None) -> dict | None:
+    """A history row without its arrays (JSON-able)."""
+    return None if row is None else {k: v for k, v in row.items() if k != "residual_history"}
+
+
 class _Run:
     """One run's bookkeeping around the model of the current mesh: step control, counters, the model
     before the last regeneration (until a step converges on the new one), history and fields."""
@@ -298,6 +303,8 @@ class _Run:
                 self.history.write(row)
         if self.series is not None:
             self.series.resume([tuple(e) for e in st["fields"]])
+        if st["pending"] is not None:  # the checkpointed step's regeneration and row
+            self.finish(st["pending"], dict(self.timers), time.perf_counter())
 
     def _checkpoint_state(self, wall: float) -> dict:
         c = self.control
@@ -306,14 +313,15 @@ class _Run:
             "fixed_ids": self.fixed_ids, "probes": self.probes.items, "h_min": self.model.h_min,
             "memo": self.model.memo(), "force_scale": self.model.solver.force_scale,
             "control": {"t": c.t, "dt": c.dt, "consecutive": c.consecutive_cutbacks, "total": c.total_cutbacks},
-            "rows": [{k: v for k, v in r.items() if k != "residual_history"} for r in self.rows],
+            "rows": [_plain(r) for r in self.rows],
             "fields": self.series.entries if self.series is not None else [], "timers": self.timers,
             "wall_time": self.wall_before + wall}
 
-    def checkpoint(self, wall: float, *, rebuild_model: bool) -> None:
+    def checkpoint(self, wall: float, *, rebuild_model: bool, pending: dict | None = None) -> None:
         """Write the checkpoint of the converged state (collective). With ``rebuild_model`` the run
         continues on the model rebuilt from the cloud just written, as a restart from it would:
-        the continued and a resumed run take the same path to the last bit."""
+        the continued and a resumed run take the same path to the last bit. ``pending``: the
+        history row of the step just committed, which the regeneration still has to complete."""
         from .io.checkpoint import write_checkpoint
 
         model, comm = self.model, self.comm
@@ -322,7 +330,7 @@ class _Run:
         error = None
         if comm.rank == 0:
             try:
-                write_checkpoint(self.out, cloud, self._checkpoint_state(wall))
+                write_checkpoint(self.out, cloud, self._checkpoint_state(wall) | {"pending": _plain(pending)})
             except OSError as err:
                 error = f"{type(err).__name__}: {err}"
         error = comm.bcast(error, root=0)
@@ -333,11 +341,10 @@ class _Run:
             self.model = rebuild(model, cloud)
 
     def checkpoint_due(self) -> bool:
-        """Every ``output.checkpoint`` steps, at a step boundary where the mesh has carried a step
-        (no model kept for a rollback)."""
+        """Every ``output.checkpoint`` steps, after the step's commit and before its regeneration."""
         every = self.scene.output.checkpoint
         return (self.out is not None and every > 0 and self.step - self.last_checkpoint >= every
-                and self.fallback is None)
+                and not self.control.finished)
 
     def log(self, text: str, level=logging.INFO):
         if self.progress and self.comm.rank == 0:
@@ -364,8 +371,6 @@ class _Run:
     def advance(self) -> None:
         """One attempt at the next step: accepted (committed, measured, written, the domain
         regenerated when due) or rejected and cut back."""
-        if self.checkpoint_due():
-            self.checkpoint(time.perf_counter() - self.wall0, rebuild_model=True)
         model, control, timers = self.model, self.control, self.timers
         step_t0, before = time.perf_counter(), dict(timers)
         dt = control.propose()
@@ -400,15 +405,21 @@ class _Run:
         interval = self.scene.output.interval
         if self.series is not None and ((interval > 0 and self.step % interval == 0) or control.finished):
             model.write_fields(self.series, self.step, t_new, S, vm)
+        if self.checkpoint_due():  # before the regeneration: the mesh just carried the step
+            self.checkpoint(time.perf_counter() - self.wall0, rebuild_model=True, pending=row)
+        self.finish(row, before, step_t0)
+
+    def finish(self, row: dict, before: dict, step_t0: float) -> None:
+        """The rest of an accepted step: the regeneration when due, wall times, the history row."""
         if self.scene.remesh is not None:
             row.update(self.regenerate_if_due())
-        row.update({f"t_{p}": timers[p] - before[p] for p in self.phases}, t_step=time.perf_counter() - step_t0)
+        row.update({f"t_{p}": self.timers[p] - before[p] for p in self.phases}, t_step=time.perf_counter() - step_t0)
         self.rows.append(row)
         if self.history is not None:
             self.history.write(row)
         extra = f"  particles {row['particles']}" if self.scene.remesh is not None else ""
-        self.log(f"step {self.step:4d}  t = {t_new:.6g}  dt = {dt:.3g}  newton {res.iterations:2d}  "
-                 f"|R| = {row['residual']:.2e}{extra}")
+        self.log(f"step {self.step:4d}  t = {row['time']:.6g}  dt = {row['dt']:.3g}  newton "
+                 f"{row['newton_iterations']:2d}  |R| = {row['residual']:.2e}{extra}")
 
     def reject(self, dt: float, why: str) -> None:
         """Cut the step back; when no cutback is left on a freshly regenerated mesh, go back to the
@@ -569,8 +580,10 @@ def _read_restart(scene: Scene, out: Path | None, comm):
         try:
             cloud, state = read_checkpoint(out)
             restart_scene_check(scene, state.pop("scene"))
-        except (OSError, ValueError, SceneError) as err:
+        except SceneError as err:
             error = err
+        except (OSError, ValueError) as err:  # no or an unreadable checkpoint
+            error = SceneError("restart", str(err))
     error = comm.bcast(error, root=0)
     if error is not None:
         raise error
