@@ -17,6 +17,11 @@ def _run_args(p):
     p.add_argument("--quiet", action="store_true", help="no progress line per step")
 
 
+def _overwrite_arg(p):
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace another run's results in the output folder (only pfemx's own files)")
+
+
 def _overrides(items):
     import tomllib
 
@@ -34,12 +39,25 @@ def _overrides(items):
 
 def _cmd_run(a) -> int:
     from . import load_scene, run
+    from .io.rundir import check_out_path
 
+    check_out_path(a.out)  # before any computation: an empty --out or a file is a user error
     scene = load_scene(a.scene)
     if a.set:
         scene = scene.replace(**_overrides(a.set))
-    result = run(scene, a.out, progress=not a.quiet)
-    return 0 if result.completed else 3
+    result = run(scene, a.out, progress=not a.quiet, overwrite=a.overwrite)
+    return exit_code(result.summary)
+
+
+def exit_code(summary: dict) -> int:
+    """Exit status of a finished run from its summary (see :func:`main`)."""
+    import signal
+
+    if summary["status"] == "completed":
+        return 0
+    if summary["status"] == "interrupted":
+        return 128 + int(signal.Signals[summary.get("signal", "SIGINT")])
+    return 3
 
 
 def _cmd_study(a) -> int:
@@ -98,14 +116,32 @@ def _cmd_plot(a) -> int:
     return 0
 
 
+def _say(message: str) -> None:
+    """One line on stderr, from rank 0 only under MPI (every rank has the same error)."""
+    rank = 0
+    if "mpi4py.MPI" in sys.modules:
+        rank = sys.modules["mpi4py.MPI"].COMM_WORLD.rank
+    if rank == 0:
+        from .scene.errors import printable
+
+        print(f"pfemx: {printable(message)}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``pfemx`` command; returns the exit status (2: bad scene, 3: failed run)."""
+    """Entry point of the ``pfemx`` command; returns the exit status.
+
+    0 completed; 2 user error (bad scene, option or output folder); 3 failed run (no step size
+    converged); 4 environment (an OSError while writing, e.g. a full disk); 130 and 143 stopped by
+    SIGINT and SIGTERM after a whole step (``summary.json`` says "interrupted").
+    """
+    from .io.rundir import OutputError
     from .scene import SceneError
 
     parser = argparse.ArgumentParser(prog="pfemx", description="PFEM solver for large-deformation solids")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a scene")
     _run_args(p)
+    _overwrite_arg(p)
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="validate a scene without computing")
     p.add_argument("scene")
@@ -133,6 +169,16 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as err:
         print(f"pfemx: {err}", file=sys.stderr)
         return 2
+    except OutputError as err:
+        _say(str(err))
+        return 2
+    except OSError as err:
+        what = err.strerror or str(err)
+        _say(f"{what}: {err.filename}" if err.filename else what)
+        return 4
+    except KeyboardInterrupt:  # Ctrl-C before the run's own handlers were installed
+        _say("interrupted")
+        return 130
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ converged step.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import platform
 import time
@@ -31,11 +30,15 @@ from .effects.thermal import Thermal
 from .effects.tools import Tools
 from .forms.kinematics import volumetric_kirchhoff
 from .geometry import Body, create_body
+from .interrupt import Interrupted, StopOnSignal
 from .io import FieldSeries, HistoryWriter
+from .io.rundir import RunFolder
+from .parallel import collective
 from .remesh import RemeshCriteria, RemeshError, remesh_with_fallbacks
 from .remesh.adapter import distribute_cloud, gather_cloud
 from .remesh.pipeline import FALLBACK_HOW
 from .scene import Scene
+from .scene.errors import printable
 from .solver import StepControl, StepFailure, StepSolver
 from .solver.snes import reason_name
 
@@ -457,6 +460,24 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
     return new_model, report
 
 
+def _signal_name(signum: int) -> str:
+    import signal
+
+    return signal.Signals(signum).name
+
+
+def _write_last_fields(model: _Model, series: FieldSeries | None, step: int, t: float) -> None:
+    """A run that stops early writes the fields of its last converged step if the output
+    interval skipped them: the state the history ends with must be viewable."""
+    if series is None or step == 0 or series.last_step == step:
+        return
+    try:
+        S = model.cell_stress()
+        model.write_fields(series, step, t, S, model.stress_measures(S)[1])
+    except FloatingPointError as err:  # a NaN field is not written; the run's own message stays
+        log.warning(f"pfemx: last fields not written: {err}")
+
+
 def _steady_forces(rows: list[dict], columns: list[str]) -> dict | None:
     """Steady-state mean, standard deviation and 95 % interval of each force column over its
     MSER window, steps weighted by Δt (:func:`pfemx.stats.steady_stats`); a history too short or
@@ -476,27 +497,50 @@ def _steady_forces(rows: list[dict], columns: list[str]) -> dict | None:
     return out
 
 
-def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True) -> Result:
+def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True,
+        overwrite: bool = False) -> Result:
     """Run a scene; write results to ``out`` (none written when ``out`` is None).
 
     Args:
         scene: a validated scene (:func:`pfemx.load_scene`, or ``scene.replace(...)``).
-        out: output folder; it receives ``history.csv``, ``summary.json`` and ``fields.pvd``.
+        out: output folder; it receives ``history.csv``, ``summary.json``, ``fields.pvd``, the
+            resolved ``scene.toml`` and ``run.json`` (:mod:`pfemx.io.rundir`); it is locked
+            while the run lasts.
         comm: MPI communicator (``MPI.COMM_WORLD`` by default).
         progress: log one line per step on rank 0.
+        overwrite: replace another run's results in ``out`` (refused otherwise).
 
     Returns:
         :class:`Result` with the history as arrays. A run that fails after every cutback
-        returns with ``summary["status"] == "failed"`` and the reason in ``summary["message"]``.
+        returns with ``summary["status"] == "failed"`` and the reason in ``summary["message"]``;
+        one stopped by SIGINT/SIGTERM after a whole step with ``"interrupted"`` (and
+        ``summary["signal"]``).
+
+    Raises:
+        pfemx.io.rundir.OutputError: the output folder cannot be used (on every rank).
+        OSError: writing failed (on every rank; ``summary.json`` says "failed" if still writable).
     """
     comm = MPI.COMM_WORLD if comm is None else comm
+    # run-folder guard: everything the loop does sits between open() and close(); a crash on
+    # any rank leaves a "failed" summary, never the "running" one or a previous run's
+    folder = RunFolder(out, comm, overwrite=overwrite)
+    folder.open(scene)  # collective
+    try:
+        with StopOnSignal() as stop:
+            return _run(scene, folder, comm, progress, stop)
+    except BaseException as err:
+        folder.write_failure(f"{type(err).__name__}: {err}".splitlines()[0])
+        raise
+    finally:
+        folder.close()
+
+
+def _run(scene: Scene, folder: RunFolder, comm, progress: bool, stop: StopOnSignal) -> Result:
+    """The body of :func:`run` inside its open output folder and signal handlers."""
     if progress and comm.rank == 0:
         _ensure_progress_handler()
     wall0 = time.perf_counter()
-    out = Path(out) if out is not None else None
-    if out is not None and comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    comm.Barrier()
+    out = folder.out
 
     timers = dict.fromkeys(PHASES + ("thermal", "remesh"), 0.0)
     model = _Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
@@ -534,13 +578,13 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     columns += ["penetration_max"] if model.h_min is not None else []
     columns += ["particles", "cells", "inserted", "removed"] if scene.remesh is not None else []
     columns += [f"t_{p}" for p in phases] + ["t_step"]
-    history = HistoryWriter(out / "history.csv", columns, comm.rank) if out is not None else None
+    history = collective(comm, HistoryWriter, out / "history.csv", columns, comm.rank) if out is not None else None
     series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
 
     initial_volume = model.integral(model.volume_form)
     rows: list[dict] = []
     control = StepControl(scene.time)
-    status, message = "completed", ""
+    status, message, signum = "completed", "", 0
     step, dt_prev, total_newton = 0, None, 0
     plastic_work = 0.0
     remesh_failures = remesh_rollbacks = remesh_fallbacks = 0
@@ -552,11 +596,12 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         model.write_fields(series, 0, control.t, S0, model.stress_measures(S0)[1])
     last = {}
     if progress and comm.rank == 0:
-        log.info(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
+        log.info(f"pfemx {printable(scene.title)}: {scene.formulation.type} ({scene.formulation.kinematics}), "
                  f"{initial['cells']} tets, {initial['particles']} particles, {initial['dofs']} dofs, "
                  f"{comm.size} rank(s), effects: {', '.join(scene.effects)}")
     try:
         while not control.finished:
+            stop.check(comm)  # a signal stops the run here, after the last step's writes (all ranks)
             mech, solver = model.mech, model.solver
             step_t0 = time.perf_counter()
             before = dict(timers)
@@ -663,15 +708,19 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             rows.append(row)
             last = row
             if history is not None:
-                history.write(row)
+                collective(comm, history.write, row)  # a full disk on rank 0 must not hang the others
             if progress and comm.rank == 0:
                 extra = f"  particles {row['particles']}" if scene.remesh is not None else ""
                 log.info(f"step {step:4d}  t = {t_new:.6g}  dt = {dt:.3g}  newton {res.iterations:2d}  "
                          f"|R| = {row['residual']:.2e}{extra}")
-    except (StepFailure, FloatingPointError) as err:  # FloatingPointError: the heat equation failed
-        status, message = "failed", str(err)
+    except (StepFailure, FloatingPointError, Interrupted) as err:  # FloatingPointError: the heat equation failed
+        status, message = ("interrupted" if isinstance(err, Interrupted) else "failed"), str(err)
         if progress and comm.rank == 0:
             log.error(f"pfemx: run stopped: {message}")
+        if isinstance(err, Interrupted):
+            signum = err.signum
+        if not isinstance(err, FloatingPointError):  # the model holds the last converged state
+            _write_last_fields(model, series, step, control.t)
     finally:
         if history is not None:
             history.close()
@@ -680,7 +729,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
             fallback.destroy()
 
     wall = time.perf_counter() - wall0
-    summary = {
+    summary = {**({"signal": _signal_name(signum)} if status == "interrupted" else {}),
         "pfemx": __version__, "title": scene.title, "source": scene.source, "status": status,
         "message": message, "time_reached": control.t, "end_time": scene.time.end, "steps": step,
         "cutbacks": control.total_cutbacks, "newton_iterations": total_newton,
@@ -702,10 +751,7 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
         "initial_kinetic_energy": initial["initial_kinetic_energy"], "h_min": initial["h_min"],
         "steady": _steady_forces(rows, [f"F{c}_{t.name}" for t in scene.tools for c in ("c", "f")]),
     }
-    if out is not None and comm.rank == 0:
-        tmp = out / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, default=float))
-        tmp.replace(out / "summary.json")
+    folder.write_summary(summary)
     if progress and comm.rank == 0 and status == "completed":
         log.info(f"pfemx: done, {step} steps, {total_newton} Newton iterations, {control.total_cutbacks} "
                  f"cutbacks, {wall:.2f} s (assembly {timers['assembly']:.2f} s, solve {timers['solve']:.2f} s)"

@@ -549,7 +549,8 @@ def _worker(run_dir: str, base_dir: str) -> int:
 
     path = Path(run_dir) / "scene.toml"
     scene = scene_from_text(path.read_text(), source=str(path), base_dir=base_dir)
-    return 0 if run(scene, run_dir, progress=True).completed else 3
+    # the study cleared this entry and wrote its scene.toml: replacing a crashed attempt is intended
+    return 0 if run(scene, run_dir, progress=True, overwrite=True).completed else 3
 
 
 def _worker_env(jobs: int) -> dict:

@@ -13,6 +13,8 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from ..parallel import collective, on_root
+
 __all__ = ["FieldSeries", "read_last_snapshot"]
 
 
@@ -22,30 +24,35 @@ class FieldSeries:
     def __init__(self, out: Path, comm):
         self.out, self.comm = Path(out), comm
         self.dir = self.out / "fields"
-        if comm.rank == 0:
-            self.dir.mkdir(parents=True, exist_ok=True)
-        comm.Barrier()
+        on_root(comm, self.dir.mkdir, parents=True, exist_ok=True)
         self.entries: list[tuple[float, str]] = []
+        self.last_step: int | None = None  # step of the last snapshot written (every rank)
 
     def write(self, step: int, t: float, points: np.ndarray, tets: np.ndarray,
               point_data: dict[str, np.ndarray], cell_data: dict[str, np.ndarray]) -> None:
         """Write one snapshot; every array must be finite (a NaN field is never written)."""
-        for name, a in {**point_data, **cell_data}.items():
-            if not np.all(np.isfinite(a)):
-                raise FloatingPointError(f"field '{name}' holds NaN/Inf at step {step}: not written")
+        def finite():
+            for name, a in {**point_data, **cell_data}.items():
+                if not np.all(np.isfinite(a)):
+                    raise FloatingPointError(f"field '{name}' holds NaN/Inf at step {step}: not written")
+
+        collective(self.comm, finite)  # on every rank, also when one rank's part holds the NaN
         stem = f"step_{step:06d}"
         piece = f"{stem}_r{self.comm.rank}.vtu"
-        meshio.write(self.dir / piece, meshio.Mesh(
+        # every rank's piece, then rank 0's index files; an error on any rank (a full disk) is
+        # raised on all of them instead of leaving the others waiting
+        collective(self.comm, meshio.write, self.dir / piece, meshio.Mesh(
             points.astype(np.float64), [("tetra", tets.astype(np.int64))],
             point_data={k: np.ascontiguousarray(v, dtype=np.float64) for k, v in point_data.items()},
             cell_data={k: [np.ascontiguousarray(v, dtype=np.float64)] for k, v in cell_data.items()}),
             binary=True)
-        self.comm.Barrier()
-        if self.comm.rank == 0:
-            self._write_pvtu(stem, point_data, cell_data)
-            self.entries.append((t, f"fields/{stem}.pvtu"))
-            self._write_pvd()
-        self.comm.Barrier()
+        on_root(self.comm, self._write_index, stem, t, point_data, cell_data)
+        self.last_step = step
+
+    def _write_index(self, stem, t, point_data, cell_data):
+        self._write_pvtu(stem, point_data, cell_data)
+        self.entries.append((t, f"fields/{stem}.pvtu"))
+        self._write_pvd()
 
     def _write_pvtu(self, stem, point_data, cell_data):
         def arrays(data):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["SceneError", "locate_key"]
+__all__ = ["SceneError", "locate_key", "printable"]
 
 
 class SceneError(ValueError):
@@ -88,3 +88,9 @@ def locate_key(text: str | None, key: str) -> int | None:
             return found + 1 if found is not None else None
         found, (line, pos) = hit[0], hit
     return found + 1 if found is not None else None
+
+
+def printable(text) -> str:
+    """``text`` with control characters (a terminal's escape sequences, newlines) written as
+    escapes, so a scene's title cannot move the cursor or recolour the terminal it is printed to."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
