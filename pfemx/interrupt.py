@@ -12,7 +12,6 @@ from __future__ import annotations
 import signal
 import threading
 
-from mpi4py import MPI
 
 __all__ = ["EXIT_CODES", "Interrupted", "StopOnSignal"]
 
@@ -72,6 +71,8 @@ class StopOnSignal:
         Collective when ``comm`` has more than one rank."""
         if comm is None or comm.size == 1:
             return self.signum
+        from mpi4py import MPI
+
         return int(comm.allreduce(self.signum, op=MPI.MAX))
 
     def check(self, comm=None) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import pickle
 
-from mpi4py import MPI
 
 __all__ = ["RemoteError", "collective", "on_root"]
 
@@ -42,6 +41,8 @@ def collective(comm, fn, *args, **kwargs):
         value = fn(*args, **kwargs)
     except Exception as e:  # noqa: BLE001 - every error must reach the other ranks
         err = e
+    from mpi4py import MPI  # here: importing pfemx must not start MPI
+
     first = comm.allreduce(comm.rank if err is not None else comm.size, op=MPI.MIN)
     if first == comm.size:
         return value

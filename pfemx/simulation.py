@@ -37,7 +37,7 @@ from .parallel import collective
 from .remesh import RemeshCriteria, RemeshError, remesh_with_fallbacks
 from .remesh.adapter import distribute_cloud, gather_cloud
 from .remesh.pipeline import FALLBACK_HOW
-from .scene import Scene
+from .scene import Scene, SceneError
 from .scene.errors import printable
 from .solver import StepControl, StepFailure, StepSolver
 from .solver.snes import reason_name
@@ -82,20 +82,35 @@ def _ensure_progress_handler():
         log.setLevel(logging.INFO)
 
 
+def _mean_cell_size(msh) -> float:
+    """Mean cell diameter (longest edge of a tetrahedron) over the whole mesh [mm]."""
+    n = msh.topology.index_map(3).size_local
+    x = msh.geometry.x[msh.geometry.dofmaps[0][:n, :4]]  # (cells, 4 vertices, 3)
+    i, j = np.triu_indices(4, 1)
+    h = np.linalg.norm(x[:, i] - x[:, j], axis=2).max(axis=1) if n else np.zeros(0)
+    total, count = msh.comm.allreduce(np.array([float(h.sum()), float(n)]), op=MPI.SUM)
+    return total / max(count, 1.0)
+
+
 class _Probes:
     """Particles nearest to given points at t = 0, followed through the run by their persistent
     id (particles are the nodes; a regeneration keeps them: they are marked fixed)."""
 
-    def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]]):
+    def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]], source: str | None = None):
         comm = mech.mesh.comm
         x = mech.mesh.geometry.x
         n_owned = mech.mesh.geometry.index_map().size_local
+        h_mean = _mean_cell_size(mech.mesh) if probes else 0.0
         self.items = []
         for name, p in probes.items():
             d = np.linalg.norm(x[:n_owned] - np.asarray(p), axis=1)
             i = int(np.argmin(d)) if n_owned else -1
             dist = float(d[i]) if n_owned else np.inf
             best, owner = comm.allreduce((dist, comm.rank), op=MPI.MINLOC)
+            if best > h_mean:  # the same on every rank (both allreduced): all raise together
+                raise SceneError(f"output.probes.{name}", f"the point {list(p)} is {best:.4g} mm from the nearest "
+                                 f"particle, farther than the mean element size {h_mean:.4g} mm: it is not on the "
+                                 "body", source=source)
             pid = comm.bcast(int(mech.node_ids[i]) if comm.rank == owner else None, root=owner)
             self.items.append((name, pid, best))
 
@@ -546,7 +561,7 @@ def _run(scene: Scene, folder: RunFolder, comm, progress: bool, stop: StopOnSign
     model = _Model(scene, create_body(comm, scene.geometry, scene.base_dir), timers)
     phases = model.phases + (("remesh",) if scene.remesh is not None else ())
     timers = model.timers
-    probes = _Probes(model.mech, scene.output.probes)
+    probes = _Probes(model.mech, scene.output.probes, scene.source)
     initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
                "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
                "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),

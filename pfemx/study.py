@@ -40,6 +40,7 @@ import subprocess
 import sys
 import time
 import tomllib
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -669,7 +670,13 @@ def study(scene: Scene | str | Path, vary: dict | None = None, out: str | Path =
     for r in runs:
         d = out / "runs" / r.hash
         if cache and (d / "summary.json").is_file():
-            continue
+            from .io.rundir import check_results
+
+            why = check_results(d)
+            if why is None:
+                continue
+            # a corrupt entry (killed mid-write, a half-copied folder) is computed again
+            warnings.warn(f"pfemx study: cached run {r.hash} is not whole ({why}): running it again", stacklevel=2)
         text = to_toml(r.scene.raw)
         if tomllib.loads(text) != r.scene.raw:  # the worker must run exactly what is hashed
             raise RuntimeError(f"run {r.hash}: the scene does not survive the TOML round trip")

@@ -23,7 +23,8 @@ from pathlib import Path
 
 from ..parallel import on_root
 
-__all__ = ["LOCK_NAME", "OWN_OUTPUTS", "RESULTS", "OutputError", "RunFolder", "RunLock", "check_out_path"]
+__all__ = ["FINISHED", "LOCK_NAME", "OWN_OUTPUTS", "RESULTS", "OutputError", "RunFolder", "RunLock", "check_out_path",
+           "check_results"]
 
 #: files and folders a run writes; ``overwrite`` deletes exactly these
 OWN_OUTPUTS = ("summary.json", "summary.json.tmp", "history.csv", "fields.pvd", "fields.pvd.tmp", "fields",
@@ -31,6 +32,8 @@ OWN_OUTPUTS = ("summary.json", "summary.json.tmp", "history.csv", "fields.pvd", 
 #: what makes a folder hold a run's results (a second run into it is refused without overwrite)
 RESULTS = ("summary.json", "history.csv", "fields.pvd", "fields")
 LOCK_NAME = ".pfemx.lock"
+#: summary statuses of a run that ended by itself (a cache may reuse it)
+FINISHED = ("completed", "failed")
 
 # the OSErrors of setting up a folder that are the user's choice of path, not the machine's state
 _USER_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EEXIST, errno.EISDIR,
@@ -217,3 +220,44 @@ class RunFolder:
         """Release the lock (rank 0)."""
         if self.lock is not None and self.rank == 0:
             self.lock.release()
+
+
+def check_results(folder) -> str | None:
+    """Why the results in ``folder`` cannot be reused, or None when they are whole.
+
+    Whole: ``summary.json`` parses to a table whose status is a finished one (:data:`FINISHED`;
+    "running" is a run killed on its way, "interrupted" one stopped early), and ``history.csv``
+    has its header and only whole rows (as many numbers as columns, the last line ended).
+    """
+    import csv
+    import math
+
+    folder = Path(folder)
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except FileNotFoundError:
+        return "no summary.json"
+    except (OSError, ValueError) as err:
+        return f"summary.json unreadable ({type(err).__name__})"
+    status = summary.get("status") if isinstance(summary, dict) else None
+    if status not in FINISHED:
+        return f"summary.json status {status!r}, not one of {', '.join(FINISHED)}"
+    try:
+        text = (folder / "history.csv").read_text()
+    except FileNotFoundError:
+        return "no history.csv"
+    except (OSError, ValueError) as err:
+        return f"history.csv unreadable ({type(err).__name__})"
+    if not text.endswith("\n"):
+        return "history.csv ends inside a row"
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or not rows[0] or rows[0][0] != "step":
+        return "history.csv has no header"
+    for k, row in enumerate(rows[1:], start=2):
+        if len(row) != len(rows[0]):
+            return f"history.csv line {k} has {len(row)} of {len(rows[0])} columns"
+        try:
+            [math.isnan(float(v)) for v in row if v != ""]
+        except ValueError:
+            return f"history.csv line {k} holds a value that is not a number"
+    return None
