@@ -20,12 +20,12 @@ if "petsc4py.PETSc" not in sys.modules:
     # default, the command line is not given to PETSc (PETSC_OPTIONS still is).
     petsc4py.init(["-no_signal_handler"])
 
-import dolfinx  # noqa: E402 - after PETSc's initialization arguments
-import dolfinx.jit  # noqa: E402
-from dolfinx import fem, io, mesh  # noqa: E402
-from dolfinx.fem import petsc  # noqa: E402
-from mpi4py import MPI  # noqa: E402
-from petsc4py import PETSc  # noqa: E402
+import dolfinx
+import dolfinx.jit
+from dolfinx import fem, io, mesh
+from dolfinx.fem import petsc
+from mpi4py import MPI
+from petsc4py import PETSc
 
 #: seconds a process waits for another one compiling the same form (FFCx's JIT cache) before it
 #: gives up; DOLFINx's 10 s is shorter than one compile of a plastic u–p form on a loaded 2-core

@@ -134,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     converged); 4 environment (an OSError while writing, e.g. a full disk); 130 and 143 stopped by
     SIGINT and SIGTERM after a whole step (``summary.json`` says "interrupted").
     """
+    from .interrupt import Interrupted
     from .io.rundir import OutputError
     from .scene import SceneError
 
@@ -176,6 +177,9 @@ def main(argv: list[str] | None = None) -> int:
         what = err.strerror or str(err)
         _say(f"{what}: {err.filename}" if err.filename else what)
         return 4
+    except Interrupted as err:  # a second Ctrl-C inside a step
+        _say(str(err))
+        return err.exit_code
     except KeyboardInterrupt:  # Ctrl-C before the run's own handlers were installed
         _say("interrupted")
         return 130

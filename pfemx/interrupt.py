@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import signal
 import threading
-
+from typing import Self
 
 __all__ = ["EXIT_CODES", "Interrupted", "StopOnSignal"]
 
@@ -35,7 +35,9 @@ class Interrupted(Exception):
 class StopOnSignal:
     """Context manager: while active, SIGINT and SIGTERM set :attr:`signum` instead of killing.
 
-    The previous handlers are restored on exit. A signal the parent process set to be ignored
+    A second signal raises :class:`Interrupted` at once (wherever Python code runs: the step's
+    files may then miss its last row, never hold half a row). The previous handlers are
+    restored on exit. A signal the parent process set to be ignored
     (a background job ignores SIGINT) stays ignored. Outside the main thread (where Python
     cannot install handlers) it does nothing and :meth:`check` only sees other ranks' signals.
     """
@@ -47,10 +49,11 @@ class StopOnSignal:
         self._old: dict[int, object] = {}
 
     def _handler(self, signum, _frame):
-        if not self.signum:  # the first signal decides the exit status
-            self.signum = signum
+        if self.signum:  # a second signal: the user will not wait for the step to end
+            raise Interrupted(self.signum)
+        self.signum = signum  # the first signal decides the exit status
 
-    def __enter__(self) -> StopOnSignal:
+    def __enter__(self) -> Self:
         if threading.current_thread() is threading.main_thread():
             for s in self.SIGNALS:
                 old = signal.getsignal(s)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import pickle
 
-
 __all__ = ["RemoteError", "collective", "on_root"]
 
 
@@ -23,7 +22,7 @@ def _portable(err: BaseException) -> BaseException:
     try:
         pickle.loads(pickle.dumps(err))
         return err
-    except Exception:
+    except Exception:  # noqa: BLE001 - whatever pickling raises, the text still goes
         return RemoteError(f"{type(err).__name__}: {err}")
 
 

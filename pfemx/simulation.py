@@ -543,6 +543,9 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     try:
         with StopOnSignal() as stop:
             return _run(scene, folder, comm, progress, stop)
+    except Interrupted as err:  # a second signal: stopped inside a step
+        folder.write_failure(str(err), status="interrupted")
+        raise
     except BaseException as err:
         folder.write_failure(f"{type(err).__name__}: {err}".splitlines()[0])
         raise

@@ -119,10 +119,12 @@ def test_signals_set_a_flag_inside_the_block_and_handlers_are_restored():
     with StopOnSignal() as stop:
         stop.check()  # nothing yet
         os.kill(os.getpid(), signal.SIGTERM)  # would end the test process outside the block
-        os.kill(os.getpid(), signal.SIGINT)  # the first signal decides
         with pytest.raises(Interrupted, match="SIGTERM") as e:
             stop.check()
         assert e.value.exit_code == 143 and stop.requested() == signal.SIGTERM
+        with pytest.raises(Interrupted, match="SIGTERM"):  # a second signal: at once; the first decides
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
     assert Interrupted(signal.SIGINT).exit_code == 130
 
@@ -355,7 +357,7 @@ def test_an_error_on_one_rank_is_raised_on_every_rank(tmp_path):
     script = tmp_path / "c.py"
     script.write_text(COLLECTIVE)
     p = subprocess.run([*mpiexec(), "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
-                       timeout=120, env=ENV)
+                       timeout=120, env=ENV, check=False)
     assert p.returncode == 0, p.stdout + p.stderr
     assert sorted(p.stdout.split("\n")[:2]) == [f"rank {r}: OSError 28 piece_r1.vtu" for r in (0, 1)]
 
@@ -369,7 +371,8 @@ def test_a_folder_refused_on_rank_0_stops_both_ranks(tmp_path):
     try:
         (out / LOCK_NAME).write_text(f"{holder.pid} {socket.gethostname()}\n")
         p = subprocess.run([*mpiexec(), "-n", "2", sys.executable, "-m", "pfemx.cli", "run", str(_bar(tmp_path)),
-                            "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120, env=ENV)
+                            "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120, env=ENV,
+                           check=False)
     finally:
         holder.kill()
         holder.wait()
@@ -378,10 +381,14 @@ def test_a_folder_refused_on_rank_0_stops_both_ranks(tmp_path):
 
 
 @pytest.mark.mpi
-def test_sigterm_under_mpiexec_stops_every_rank_after_the_same_step(tmp_path):
-    rc, text, out = _signal_run(tmp_path, signal.SIGTERM, ranks=2)
-    assert rc == 143, text
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_under_mpiexec_stops_every_rank_after_the_same_step(tmp_path, sig, code):
+    rc, text, out = _signal_run(tmp_path, sig, ranks=2)
+    assert rc == code, text
     assert "Traceback" not in text and "PETSC ERROR" not in text
     s = _summary(out)
     rows = _whole_rows(out / "history.csv")
     assert s["status"] == "interrupted" and s["ranks"] == 2 and s["steps"] == len(rows) - 1 >= 2
+    # both ranks wrote their piece of the last step's fields, and none of a later one
+    last = sorted(p.name for p in (out / "fields").glob("step_*_r*.vtu"))[-2:]
+    assert last == [f"step_{s['steps']:06d}_r{r}.vtu" for r in (0, 1)]

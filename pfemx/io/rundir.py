@@ -195,8 +195,14 @@ class RunFolder:
         from ..study import to_toml
 
         raw = getattr(scene, "raw", None)
-        if raw:
-            (self.out / "scene.toml").write_text(to_toml(raw))
+        if not raw:
+            return
+        try:  # a scene built in code may hold tuples and NumPy numbers: as JSON they are lists and floats
+            text = to_toml(json.loads(json.dumps(raw, default=float)))
+        except (TypeError, ValueError) as err:  # no TOML for it (a None): the run goes on without the copy
+            self.started["scene_toml"] = f"not written: {err}"
+            return
+        (self.out / "scene.toml").write_text(text)
 
     # ------------------------------------------------------------------ end
     def write_summary(self, summary: dict) -> None:
