@@ -118,9 +118,13 @@ def _cmd_plot(a) -> int:
 
 def _say(message: str) -> None:
     """One line on stderr, from rank 0 only under MPI (every rank has the same error)."""
-    rank = 0
+    import os
+
     if "mpi4py.MPI" in sys.modules:
         rank = sys.modules["mpi4py.MPI"].COMM_WORLD.rank
+    else:  # an error found before MPI started: the launcher's variables say which process this is
+        rank = int(next((os.environ[k] for k in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK")
+                         if os.environ.get(k, "").isdigit()), 0))
     if rank == 0:
         from .scene.errors import printable
 

@@ -252,6 +252,19 @@ def test_a_write_error_exits_4_with_one_line_and_a_failed_summary(tmp_path, caps
     assert s["status"] == "failed" and "No space left" in s["message"] and not (out / LOCK_NAME).exists()
 
 
+def test_a_folder_without_write_permission_exits_2(tmp_path, capsys, monkeypatch):
+    # the mapping of the OSError (root may write anywhere: the chmod test below skips then)
+    def denied(self):
+        raise PermissionError(errno.EACCES, "Permission denied", str(self.path))
+
+    monkeypatch.setattr(RunLock, "acquire", denied)
+    out = tmp_path / "d"
+    assert main(["run", str(_bar(tmp_path)), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"pfemx: cannot use output folder '{out}': Permission denied ({out / LOCK_NAME})"
+    assert sorted(p.name for p in out.iterdir()) == []
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_an_unwritable_out_exits_2(tmp_path, capsys):
     ro = tmp_path / "ro"
@@ -363,8 +376,20 @@ def test_an_error_on_one_rank_is_raised_on_every_rank(tmp_path):
 
 
 @pytest.mark.mpi
+def test_an_out_that_is_a_file_stops_both_ranks(tmp_path):
+    # before: rank 0 raised in mkdir while rank 1 waited at a barrier forever
+    (tmp_path / "f").write_text("x\n")
+    p = subprocess.run([*mpiexec(), "-n", "2", sys.executable, "-m", "pfemx.cli", "run", str(_bar(tmp_path)),
+                        "--out", str(tmp_path / "f"), "--quiet"], capture_output=True, text=True, timeout=120,
+                       env=ENV, check=False)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr.count("is a file") == 1 and "Traceback" not in p.stderr
+    assert (tmp_path / "f").read_text() == "x\n"
+
+
+@pytest.mark.mpi
 def test_a_folder_refused_on_rank_0_stops_both_ranks(tmp_path):
-    # only rank 0 reads the lock: before, rank 1 waited at a barrier forever
+    # only rank 0 reads the lock: the other rank must not wait for it at a barrier
     out = tmp_path / "d"
     out.mkdir()
     holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
