@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import platform
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -476,8 +477,6 @@ def regenerate(model: _Model, criteria: RemeshCriteria | None, fixed_ids: np.nda
 
 
 def _signal_name(signum: int) -> str:
-    import signal
-
     return signal.Signals(signum).name
 
 
@@ -543,8 +542,10 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     try:
         with StopOnSignal() as stop:
             return _run(scene, folder, comm, progress, stop)
-    except Interrupted as err:  # a second signal: stopped inside a step
-        folder.write_failure(str(err), status="interrupted")
+    except (Interrupted, KeyboardInterrupt) as err:  # a second signal: stopped inside a step
+        signum = getattr(err, "signum", int(signal.SIGINT))  # KeyboardInterrupt: Python's own SIGINT handler
+        folder.write_failure(f"interrupted by {_signal_name(signum)}", status="interrupted",
+                             signal=_signal_name(signum))
         raise
     except BaseException as err:
         folder.write_failure(f"{type(err).__name__}: {err}".splitlines()[0])

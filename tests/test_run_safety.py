@@ -310,8 +310,9 @@ def test_control_characters_of_a_title_are_not_printed(tmp_path, capsys):
 LONG = BAR_TOML.replace("dt = 0.25", "dt = 0.0005")  # 2000 steps: still running when the signal comes
 
 
-def _signal_run(tmp_path: Path, sig: int, ranks: int = 1) -> tuple[int, str, Path]:
-    """Start the long bar, send ``sig`` once it has written two history rows; (exit code, output, out)."""
+def _signal_run(tmp_path: Path, sig: int, ranks: int = 1, times: int = 1) -> tuple[int, str, Path]:
+    """Start the long bar, send ``sig`` (``times`` times) once it has written two history rows;
+    (exit code, output, out)."""
     out = tmp_path / "d"
     cmd = [sys.executable, "-m", "pfemx.cli", "run", str(_bar(tmp_path, LONG)), "--out", str(out), "--quiet"]
     if ranks > 1:
@@ -325,7 +326,8 @@ def _signal_run(tmp_path: Path, sig: int, ranks: int = 1) -> tuple[int, str, Pat
                 break
             assert p.poll() is None, p.stdout.read()
             time.sleep(0.1)
-        p.send_signal(sig)
+        for _ in range(times):
+            p.send_signal(sig)
         text, _ = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
@@ -344,6 +346,15 @@ def test_a_signal_stops_after_a_whole_step(tmp_path, sig, code):
     assert s["status"] == "interrupted" and s["signal"] == signal.Signals(sig).name
     assert 2 <= s["steps"] == len(rows) - 1 < 2000 and int(rows[-1][0]) == s["steps"]
     assert not (out / LOCK_NAME).exists()
+
+
+def test_a_second_signal_stops_at_once_and_the_files_stay_whole(tmp_path):
+    rc, text, out = _signal_run(tmp_path, signal.SIGINT, times=2)
+    assert rc == 130, text
+    assert "Traceback" not in text and "PETSC ERROR" not in text
+    s = _summary(out)
+    assert s["status"] == "interrupted" and s["signal"] == "SIGINT"
+    assert len(_whole_rows(out / "history.csv")) >= 3 and not (out / LOCK_NAME).exists()
 
 
 # ---------------------------------------------------------------------------- MPI

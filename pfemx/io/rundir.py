@@ -211,13 +211,15 @@ class RunFolder:
             return
         on_root(self.comm, _atomic_json, self.out / "summary.json", summary)
 
-    def write_failure(self, message: str, status: str = "failed") -> bool:
-        """After a crash: the start summary with ``status`` and ``message``, if it can still be
-        written (rank 0 only, never raises: the original error matters). True when written."""
+    def write_failure(self, message: str, status: str = "failed", **extra) -> bool:
+        """After a crash: the start summary with ``status``, ``message`` and ``extra`` keys, if it
+        can still be written (rank 0 only, never raises: the original error matters). True when
+        written."""
         if self.out is None or self.rank != 0 or not self.lock.held:
             return False
         try:
-            _atomic_json(self.out / "summary.json", {**self.started, "status": status, "message": message})
+            _atomic_json(self.out / "summary.json",
+                         {**self.started, "status": status, "message": message, **extra})
             return True
         except OSError:
             return False
