@@ -209,7 +209,7 @@ def worker(args) -> None:
     sim._Model = TracedModel
 
     out = Path(args.work) / f"{args.tag}"
-    res = pfemx.run(scene, out, comm=comm, progress=args.progress)
+    res = pfemx.run(scene, out, comm=comm, progress=args.progress, overwrite=True)  # re-profiling a tag replaces it
     sim.regenerate, sim._Model = regenerate, Model
     summary, rows = res.summary, res.rows
     n = len(rows)

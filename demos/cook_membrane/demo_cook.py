@@ -49,7 +49,7 @@ def run_demo(out: Path | None = None, levels=(4, 8, 16, 32), fields_level: int |
             scene = cook_scene(n, f, fields=(out is not None and n == fields_level))
             t0 = time.perf_counter()
             run_out = out / f"{f}_n{n}" if (out is not None and n == fields_level) else None
-            r = pfemx.run(scene, run_out, progress=False)
+            r = pfemx.run(scene, run_out, progress=False, overwrite=True)  # a re-run replaces its results
             wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
             tip = float(r.history["tip_uy"][-1])
             rows.append({"formulation": f, "n": n, "dofs": r.summary["dofs"], "tip_uy": tip,

@@ -118,7 +118,7 @@ def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: 
         if same:
             return _measures(case, scene, s, read_history(out / "history.csv"), s["wall_time"], out, kw)
     t0 = time.perf_counter()
-    r = pfemx.run(scene, out, progress=progress)
+    r = pfemx.run(scene, out, progress=progress, overwrite=True)  # a script re-run replaces its own results
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     return _measures(case, scene, r.summary, r.history, wall, out, kw)
 

@@ -54,7 +54,7 @@ def run_case(formulation: str, divisions=(10, 4, 50), out: Path | None = None, p
         "output.fields": out is not None,
         "geometry.transform": [f"x*(1 - {imperfection / 2!r}*(1 + cos(pi*z/26)))", "y", "z"]})
     t0 = time.perf_counter()
-    r = pfemx.run(scene, out, progress=progress)
+    r = pfemx.run(scene, out, progress=progress, overwrite=True)  # a script re-run replaces its own results
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     h = r.history
     width0 = 8.0 * (1 - imperfection)  # initial half width at mid-length [mm]

@@ -82,7 +82,7 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
     changes.update(extra)
     scene = pfemx.load_scene(HERE / "taylor.toml").replace(**changes)
     t0 = time.perf_counter()
-    r = pfemx.run(scene, out, progress=progress)
+    r = pfemx.run(scene, out, progress=progress, overwrite=True)  # a script re-run replaces its own results
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     h = r.history
     energy = 4 * (h["kinetic_energy"] + h["strain_energy"] + h["plastic_work"])  # full bar [N·mm]
