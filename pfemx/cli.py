@@ -138,7 +138,6 @@ def main(argv: list[str] | None = None) -> int:
     converged); 4 environment (an OSError while writing, e.g. a full disk); 130 and 143 stopped by
     SIGINT and SIGTERM after a whole step (``summary.json`` says "interrupted").
     """
-    from .interrupt import Interrupted
     from .io.rundir import OutputError
     from .scene import SceneError
 
@@ -181,12 +180,9 @@ def main(argv: list[str] | None = None) -> int:
         what = err.strerror or str(err)
         _say(f"{what}: {err.filename}" if err.filename else what)
         return 4
-    except Interrupted as err:  # a second Ctrl-C inside a step
-        _say(str(err))
-        return err.exit_code
-    except KeyboardInterrupt:  # Ctrl-C before the run's own handlers were installed
-        _say("interrupted")
-        return 130
+    except KeyboardInterrupt as err:  # a second signal inside a step, or Ctrl-C before the run's handlers
+        _say(str(err) or "interrupted by SIGINT")
+        return getattr(err, "exit_code", 130)
 
 
 if __name__ == "__main__":

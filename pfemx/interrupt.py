@@ -13,7 +13,7 @@ import signal
 import threading
 from typing import Self
 
-__all__ = ["EXIT_CODES", "Interrupted", "StopOnSignal"]
+__all__ = ["EXIT_CODES", "Interrupted", "InterruptedNow", "StopOnSignal"]
 
 #: exit status of a run stopped by a signal: 128 + the signal number, as a shell reports it
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -32,10 +32,24 @@ class Interrupted(Exception):
         return 128 + self.signum
 
 
+class InterruptedNow(KeyboardInterrupt):
+    """A second signal: raised at once, wherever Python code runs. A KeyboardInterrupt, not an
+    Exception, so that no ``except Exception`` on the way (solver fallbacks) swallows it."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
+
+    @property
+    def exit_code(self) -> int:
+        """Shell exit status for this signal (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
+
+
 class StopOnSignal:
     """Context manager: while active, SIGINT and SIGTERM set :attr:`signum` instead of killing.
 
-    A second signal raises :class:`Interrupted` at once (wherever Python code runs: the step's
+    A second signal raises :class:`InterruptedNow` at once (wherever Python code runs: the step's
     files may then miss its last row, never hold half a row). The previous handlers are
     restored on exit. A signal the parent process set to be ignored
     (a background job ignores SIGINT) stays ignored. Outside the main thread (where Python
@@ -50,7 +64,7 @@ class StopOnSignal:
 
     def _handler(self, signum, _frame):
         if self.signum:  # a second signal: the user will not wait for the step to end
-            raise Interrupted(self.signum)
+            raise InterruptedNow(self.signum)
         self.signum = signum  # the first signal decides the exit status
 
     def __enter__(self) -> Self:

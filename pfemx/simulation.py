@@ -542,8 +542,8 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
     try:
         with StopOnSignal() as stop:
             return _run(scene, folder, comm, progress, stop)
-    except (Interrupted, KeyboardInterrupt) as err:  # a second signal: stopped inside a step
-        signum = getattr(err, "signum", int(signal.SIGINT))  # KeyboardInterrupt: Python's own SIGINT handler
+    except KeyboardInterrupt as err:  # InterruptedNow (a second signal), or Python's own SIGINT handler
+        signum = getattr(err, "signum", int(signal.SIGINT))
         folder.write_failure(f"interrupted by {_signal_name(signum)}", status="interrupted",
                              signal=_signal_name(signum))
         raise

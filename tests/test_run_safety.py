@@ -23,7 +23,7 @@ from launch import mpiexec
 from scenes import BAR_TOML
 
 from pfemx.cli import main
-from pfemx.interrupt import Interrupted, StopOnSignal
+from pfemx.interrupt import Interrupted, InterruptedNow, StopOnSignal
 from pfemx.io.rundir import LOCK_NAME, OutputError, RunLock, check_out_path, check_results
 from pfemx.parallel import collective
 from pfemx.scene import scene_from_text
@@ -122,7 +122,7 @@ def test_signals_set_a_flag_inside_the_block_and_handlers_are_restored():
         with pytest.raises(Interrupted, match="SIGTERM") as e:
             stop.check()
         assert e.value.exit_code == 143 and stop.requested() == signal.SIGTERM
-        with pytest.raises(Interrupted, match="SIGTERM"):  # a second signal: at once; the first decides
+        with pytest.raises(InterruptedNow, match="SIGTERM"):  # a second signal: at once; the first decides
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(5)
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
