@@ -10,6 +10,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -383,7 +384,9 @@ def test_an_error_on_one_rank_is_raised_on_every_rank(tmp_path):
     p = subprocess.run([*mpiexec(), "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        timeout=120, env=ENV, check=False)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert sorted(p.stdout.split("\n")[:2]) == [f"rank {r}: OSError 28 piece_r1.vtu" for r in (0, 1)]
+    # the launcher may interleave the ranks' lines: find them anywhere in the output
+    assert sorted(re.findall(r"rank \d: \w+ \d+ piece_r\d\.vtu", p.stdout)) == [
+        f"rank {r}: OSError 28 piece_r1.vtu" for r in (0, 1)], repr(p.stdout)
 
 
 @pytest.mark.mpi
