@@ -189,6 +189,14 @@ def test_a_second_run_into_results_is_refused_and_overwrite_replaces_them(tmp_pa
     assert tomllib.loads((out / "scene.toml").read_text())["bc"][1]["ux"] == "-12.0*t"
 
 
+def test_a_scene_file_in_the_output_folder_is_never_replaced(tmp_path):
+    here = _bar(tmp_path, "# my notes\n" + BAR_TOML, "scene.toml")
+    assert main(["run", str(here), "--out", str(tmp_path), "--quiet", "--set", "material.E=70.0"]) == 0
+    assert here.read_text() == "# my notes\n" + BAR_TOML
+    assert main(["run", str(here), "--out", str(tmp_path), "--quiet", "--overwrite"]) == 0
+    assert here.read_text() == "# my notes\n" + BAR_TOML and _summary(tmp_path)["status"] == "completed"
+
+
 def test_a_crash_leaves_a_failed_summary_not_the_old_one(tmp_path, monkeypatch):
     import pfemx
     import pfemx.simulation as sim

@@ -19,6 +19,7 @@ import platform
 import shutil
 import socket
 import sys
+import tomllib
 from pathlib import Path
 
 from ..parallel import on_root
@@ -129,6 +130,20 @@ def environment(comm_size: int) -> dict:
     return info
 
 
+def _wrote_scene_toml(out: Path) -> bool:
+    try:
+        return json.loads((out / "run.json").read_text()).get("scene_toml") == "written"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _same_file(path: Path, source) -> bool:
+    try:
+        return source is not None and path.exists() and path.samefile(source)
+    except OSError:
+        return False
+
+
 class RunFolder:
     """One run's output folder (see the module text). ``out=None``: no files, every call a no-op."""
 
@@ -170,15 +185,20 @@ class RunFolder:
             if present and not self.overwrite:
                 raise OutputError(f"output folder '{out}' holds another run's results ({', '.join(present)}); "
                                   "use --overwrite (overwrite=True) to replace them, or another folder")
+            # a scene.toml is pfemx's own only if the previous run.json says it wrote it; else it
+            # may be the user's scene itself (`pfemx run scene.toml --out .`)
+            ours = _wrote_scene_toml(out) and not _same_file(out / "scene.toml", scene.source)
             for name in OWN_OUTPUTS:  # only pfemx's own files: a user's notes in the folder stay
                 p = out / name
+                if name == "scene.toml" and not ours:
+                    continue
                 if p.is_dir() and not p.is_symlink():
                     shutil.rmtree(p)
                 else:
                     p.unlink(missing_ok=True)
             _atomic_json(out / "summary.json", self.started)
-            self._write_scene(scene)
-            _atomic_json(out / "run.json", environment(size))
+            self._write_scene(scene)  # after the clearing: a scene.toml still there is not pfemx's
+            _atomic_json(out / "run.json", {**environment(size), "scene_toml": self.started.get("scene_toml", "written")})
         except BaseException as err:
             self.lock.release()
             if isinstance(err, OSError) and err.errno in _USER_ERRNOS:
@@ -198,11 +218,21 @@ class RunFolder:
         if not raw:
             return
         try:  # a scene built in code may hold tuples and NumPy numbers: as JSON they are lists and floats
-            text = to_toml(json.loads(json.dumps(raw, default=float)))
+            plain = json.loads(json.dumps(raw, default=float))
+            text = to_toml(plain)
         except (TypeError, ValueError) as err:  # no TOML for it (a None): the run goes on without the copy
             self.started["scene_toml"] = f"not written: {err}"
             return
-        (self.out / "scene.toml").write_text(text)
+        path = self.out / "scene.toml"
+        if path.exists():
+            try:
+                same = tomllib.loads(path.read_text()) == plain  # a study's copy, or the scene's own file
+            except (OSError, ValueError):
+                same = False
+            if not same:  # never replace a user's file
+                self.started["scene_toml"] = "not written: the folder holds another scene.toml"
+            return
+        path.write_text(text)
 
     # ------------------------------------------------------------------ end
     def write_summary(self, summary: dict) -> None:
