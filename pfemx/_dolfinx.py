@@ -10,6 +10,16 @@ try:  # PyPI wheel route
 except ImportError:  # Debian python3-dolfinx route
     pass
 
+import sys
+
+import petsc4py
+
+if "petsc4py.PETSc" not in sys.modules:
+    # PETSc's own SIGINT/SIGTERM handlers abort the process at once with an error dump on every
+    # rank; pfemx stops at the next step boundary instead (pfemx.interrupt). As with petsc4py's
+    # default, the command line is not given to PETSc (PETSC_OPTIONS still is).
+    petsc4py.init(["-no_signal_handler"])
+
 import dolfinx
 import dolfinx.jit
 from dolfinx import fem, io, mesh

@@ -23,6 +23,11 @@ def _restart_arg(p):
                         "[output] may change)")
 
 
+def _overwrite_arg(p):
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace another run's results in the output folder (only pfemx's own files)")
+
+
 def _overrides(items):
     import tomllib
 
@@ -40,12 +45,25 @@ def _overrides(items):
 
 def _cmd_run(a) -> int:
     from . import load_scene, run
+    from .io.rundir import check_out_path
 
+    check_out_path(a.out)  # before any computation: an empty --out or a file is a user error
     scene = load_scene(a.scene)
     if a.set:
         scene = scene.replace(**_overrides(a.set))
-    result = run(scene, a.out, progress=not a.quiet, restart=a.restart)
-    return 0 if result.completed else 3
+    result = run(scene, a.out, progress=not a.quiet, overwrite=a.overwrite, restart=a.restart)
+    return exit_code(result.summary)
+
+
+def exit_code(summary: dict) -> int:
+    """Exit status of a finished run from its summary (see :func:`main`)."""
+    import signal
+
+    if summary["status"] == "completed":
+        return 0
+    if summary["status"] == "interrupted":
+        return 128 + int(signal.Signals[summary.get("signal", "SIGINT")])
+    return 3
 
 
 def _cmd_study(a) -> int:
@@ -104,8 +122,29 @@ def _cmd_plot(a) -> int:
     return 0
 
 
+def _say(message: str) -> None:
+    """One line on stderr, from rank 0 only under MPI (every rank has the same error)."""
+    import os
+
+    if "mpi4py.MPI" in sys.modules:
+        rank = sys.modules["mpi4py.MPI"].COMM_WORLD.rank
+    else:  # an error found before MPI started: the launcher's variables say which process this is
+        rank = int(next((os.environ[k] for k in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK")
+                         if os.environ.get(k, "").isdigit()), 0))
+    if rank == 0:
+        from .scene.errors import printable
+
+        print(f"pfemx: {printable(message)}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``pfemx`` command; returns the exit status (2: bad scene, 3: failed run)."""
+    """Entry point of the ``pfemx`` command; returns the exit status.
+
+    0 completed; 2 user error (bad scene, option or output folder); 3 failed run (no step size
+    converged); 4 environment (an OSError while writing, e.g. a full disk); 130 and 143 stopped by
+    SIGINT and SIGTERM after a whole step (``summary.json`` says "interrupted").
+    """
+    from .io.rundir import OutputError
     from .scene import SceneError
 
     parser = argparse.ArgumentParser(prog="pfemx", description="PFEM solver for large-deformation solids")
@@ -113,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("run", help="run a scene")
     _run_args(p)
     _restart_arg(p)
+    _overwrite_arg(p)
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="validate a scene without computing")
     p.add_argument("scene")
@@ -140,6 +180,16 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as err:
         print(f"pfemx: {err}", file=sys.stderr)
         return 2
+    except OutputError as err:
+        _say(str(err))
+        return 2
+    except OSError as err:
+        what = err.strerror or str(err)
+        _say(f"{what}: {err.filename}" if err.filename else what)
+        return 4
+    except KeyboardInterrupt as err:  # a second signal inside a step, or Ctrl-C before the run's handlers
+        _say(str(err) or "interrupted by SIGINT")
+        return getattr(err, "exit_code", 130)
 
 
 if __name__ == "__main__":

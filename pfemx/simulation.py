@@ -11,9 +11,9 @@ converged step.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import platform
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,12 +24,16 @@ from . import __version__
 from ._dolfinx import MPI
 from .effects import Mechanics
 from .geometry import Body, create_body
+from .interrupt import Interrupted, StopOnSignal
 from .io import FieldSeries, HistoryWriter
+from .io.rundir import RunFolder
 from .model import PHASES, Model, von_mises
+from .parallel import collective
 from .remesh import RemeshCriteria, RemeshError, remesh_with_fallbacks
 from .remesh.adapter import distribute_cloud, gather_cloud
 from .remesh.pipeline import FALLBACK_HOW
-from .scene import Scene
+from .scene import Scene, SceneError
+from .scene.errors import printable
 from .solver import StepControl, StepFailure
 from .solver.snes import reason_name
 
@@ -73,17 +77,29 @@ def _ensure_progress_handler():
         log.setLevel(logging.INFO)
 
 
+def _mean_cell_size(msh) -> float:
+    """Mean cell diameter (longest edge of a tetrahedron) over the whole mesh [mm]."""
+    n = msh.topology.index_map(3).size_local
+    x = msh.geometry.x[msh.geometry.dofmaps[0][:n, :4]]  # (cells, 4 vertices, 3)
+    i, j = np.triu_indices(4, 1)
+    h = np.linalg.norm(x[:, i] - x[:, j], axis=2).max(axis=1) if n else np.zeros(0)
+    total, count = msh.comm.allreduce(np.array([float(h.sum()), float(n)]), op=MPI.SUM)
+    return total / max(count, 1.0)
+
+
 class _Probes:
     """Particles nearest to given points at t = 0, followed through the run by their persistent
     id (particles are the nodes; a regeneration keeps them: they are marked fixed)."""
 
-    def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]], items=None):
+    def __init__(self, mech: Mechanics, probes: dict[str, tuple[float, float, float]], source: str | None = None,
+                 items=None):
         if items is not None:  # a restart: the particles chosen at t = 0
             self.items = [(name, int(pid), float(dist)) for name, pid, dist in items]
             return
         comm = mech.mesh.comm
         x = mech.mesh.geometry.x
         n_owned = mech.mesh.geometry.index_map().size_local
+        h_mean = _mean_cell_size(mech.mesh) if probes else 0.0
         self.items = []
         for name, p in probes.items():
             d = np.linalg.norm(x[:n_owned] - np.asarray(p), axis=1)
@@ -91,6 +107,10 @@ class _Probes:
             dist = float(d[i]) if n_owned else np.inf
             best, owner = comm.allreduce((dist, comm.rank), op=MPI.MINLOC)
             pid = comm.bcast(int(mech.node_ids[i]) if comm.rank == owner else None, root=owner)
+            if best > h_mean:  # the same on every rank (both allreduced): all raise together
+                raise SceneError(f"output.probes.{name}", f"the point {list(p)} is {best:.4g} mm from the nearest "
+                                 f"particle, farther than the mean element size {h_mean:.4g} mm: it is not on the "
+                                 "body", source=source)
             self.items.append((name, pid, best))
 
     @property
@@ -245,7 +265,7 @@ class _Run:
         self.model = model
         timers.update({p: 0.0 for p in model.phases if p not in timers})
         self.phases = model.phases + (("remesh",) if scene.remesh is not None else ())
-        self.probes = _Probes(model.mech, scene.output.probes, items=st and st["probes"])
+        self.probes = _Probes(model.mech, scene.output.probes, scene.source, items=st and st["probes"])
         if st is None:
             self.initial = {"cells": model.n_cells, "particles": model.n_particles, "dofs": model.n_dofs,
                             "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
@@ -265,7 +285,8 @@ class _Run:
                                                                   "von_mises_max"] + model.columns()
                         + (["particles", "cells", "inserted", "removed"] if scene.remesh is not None else [])
                         + [f"t_{p}" for p in self.phases] + ["t_step"])
-        self.history = HistoryWriter(out / "history.csv", self.columns, comm.rank) if out is not None else None
+        self.history = (collective(comm, HistoryWriter, out / "history.csv", self.columns, comm.rank)
+                        if out is not None else None)
         self.series = FieldSeries(out, comm) if (out is not None and scene.output.fields) else None
         self.rows: list[dict] = []
         self.control = StepControl(scene.time)
@@ -280,7 +301,7 @@ class _Run:
         elif self.series is not None:
             S0 = model.cell_stress()
             model.write_fields(self.series, 0, self.control.t, S0, von_mises(S0))
-        self.log(f"pfemx {scene.title}: {scene.formulation.type} ({scene.formulation.kinematics}), "
+        self.log(f"pfemx {printable(scene.title)}: {scene.formulation.type} ({scene.formulation.kinematics}), "
                  f"{self.initial['cells']} tets, {self.initial['particles']} particles, {self.initial['dofs']} "
                  f"dofs, {comm.size} rank(s), effects: {', '.join(scene.effects)}"
                  + (f"; resumed at step {self.step}, t = {self.control.t:.6g}" if st is not None else ""))
@@ -415,11 +436,23 @@ class _Run:
             row.update(self.regenerate_if_due())
         row.update({f"t_{p}": self.timers[p] - before[p] for p in self.phases}, t_step=time.perf_counter() - step_t0)
         self.rows.append(row)
-        if self.history is not None:
-            self.history.write(row)
+        if self.history is not None:  # a full disk on rank 0 must not hang the others
+            collective(self.comm, self.history.write, row)
         extra = f"  particles {row['particles']}" if self.scene.remesh is not None else ""
         self.log(f"step {self.step:4d}  t = {row['time']:.6g}  dt = {row['dt']:.3g}  newton "
                  f"{row['newton_iterations']:2d}  |R| = {row['residual']:.2e}{extra}")
+
+    def write_last_fields(self) -> None:
+        """A run that stops early writes the fields of its last converged step if the output
+        interval skipped them: the state the history ends with must be viewable."""
+        series = self.series
+        if series is None or self.step == 0 or series.last_step == self.step:
+            return
+        try:
+            S = self.model.cell_stress()
+            self.model.write_fields(series, self.step, self.control.t, S, von_mises(S))
+        except FloatingPointError as err:  # a NaN field is not written; the run's own message stays
+            log.warning(f"pfemx: last fields not written: {err}")
 
     def reject(self, dt: float, why: str) -> None:
         """Cut the step back; when no cutback is left on a freshly regenerated mesh, go back to the
@@ -488,51 +521,78 @@ class _Run:
 
 
 def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: bool = True,
-        restart: bool = False) -> Result:
+        overwrite: bool = False, restart: bool = False) -> Result:
     """Run a scene; write results to ``out`` (none written when ``out`` is None).
 
     Args:
         scene: a validated scene (:func:`pfemx.load_scene`, or ``scene.replace(...)``).
-        out: output folder; it receives ``history.csv``, ``summary.json``, ``fields.pvd`` and
-            ``checkpoint/`` (every ``output.checkpoint`` steps and at the end).
+        out: output folder; it receives ``history.csv``, ``summary.json``, ``fields.pvd``,
+            ``checkpoint/`` (every ``output.checkpoint`` steps and at the end), the resolved
+            ``scene.toml`` and ``run.json`` (:mod:`pfemx.io.rundir`); it is locked while the run lasts.
         comm: MPI communicator (``MPI.COMM_WORLD`` by default).
         progress: log one line per step on rank 0.
+        overwrite: replace another run's results in ``out`` (refused otherwise).
         restart: continue from the last checkpoint in ``out`` (on any number of ranks); the scene
             may differ from the checkpoint's only in ``[time]``, ``[solver]``, ``[output]`` and the
             title (:func:`restart_scene_check`).
 
     Returns:
         :class:`Result` with the history as arrays. A run that fails after every cutback
-        returns with ``summary["status"] == "failed"`` and the reason in ``summary["message"]``.
+        returns with ``summary["status"] == "failed"`` and the reason in ``summary["message"]``;
+        one stopped by SIGINT/SIGTERM after a whole step with ``"interrupted"`` (and
+        ``summary["signal"]``).
+
+    Raises:
+        pfemx.io.rundir.OutputError: the output folder cannot be used (on every rank).
+        OSError: writing failed (on every rank; ``summary.json`` says "failed" if still writable).
     """
     comm = MPI.COMM_WORLD if comm is None else comm
     if progress and comm.rank == 0:
         _ensure_progress_handler()
+    # everything the run does sits between open() and close(): a crash on any rank leaves a
+    # "failed" summary, never the "running" one or a previous run's
+    folder = RunFolder(out, comm, overwrite=overwrite, resume=restart)
+    folder.open(scene)  # collective
+    try:
+        with StopOnSignal() as stop:
+            return _run(scene, folder, comm, progress, stop, restart)
+    except KeyboardInterrupt as err:  # InterruptedNow (a second signal), or Python's own SIGINT handler
+        name = signal.Signals(getattr(err, "signum", int(signal.SIGINT))).name
+        folder.write_failure(f"interrupted by {name}", status="interrupted", signal=name)
+        raise
+    except BaseException as err:
+        folder.write_failure(f"{type(err).__name__}: {err}".splitlines()[0])
+        raise
+    finally:
+        folder.close()
+
+
+def _run(scene: Scene, folder: RunFolder, comm, progress: bool, stop: StopOnSignal, restart: bool) -> Result:
+    """The body of :func:`run` inside its open output folder and signal handlers."""
     wall0 = time.perf_counter()
-    out = Path(out) if out is not None else None
-    if out is not None and comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    comm.Barrier()
+    out = folder.out
     r = _Run(scene, out, comm, progress, resume=_read_restart(scene, out, comm) if restart else None)
+    signum = 0
     try:
         try:
             while not r.control.finished:
+                stop.check(comm)  # a signal stops the run here, after the last step's writes (all ranks)
                 r.advance()
-        except StepFailure as err:  # the state is the last converged one: a checkpoint can resume it
-            r.status, r.message = "failed", str(err)
+        except (StepFailure, Interrupted) as err:  # the model holds the last converged state
+            r.status = "interrupted" if isinstance(err, Interrupted) else "failed"
+            r.message, signum = str(err), getattr(err, "signum", 0)
             r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
-        if out is not None:
+            r.write_last_fields()
+        if out is not None:  # resumable: at the end, after a failure, after an interrupt
             r.checkpoint(time.perf_counter() - r.wall0, rebuild_model=False)
     except FloatingPointError as err:  # the heat equation failed after the mechanics committed
         r.status, r.message = "failed", str(err)
         r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
     finally:
         r.close()
-    summary = r.summary(time.perf_counter() - wall0)
-    if out is not None and comm.rank == 0:
-        tmp = out / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, default=float))
-        tmp.replace(out / "summary.json")
+    summary = ({"signal": signal.Signals(signum).name} if r.status == "interrupted" else {}) | r.summary(
+        time.perf_counter() - wall0)
+    folder.write_summary(summary)
     if r.status == "completed":
         t = r.timers
         r.log(f"pfemx: done, {r.step} steps, {r.newton} Newton iterations, {r.control.total_cutbacks} cutbacks, "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["SceneError", "locate_key"]
+__all__ = ["SceneError", "locate_key", "printable"]
 
 
 class SceneError(ValueError):
@@ -14,10 +14,18 @@ class SceneError(ValueError):
         self.key = key
         self.source = source
         self.line = line
+        self.message = message
         where = ""
         if source is not None:
             where = f" ({source}" + (f", line {line}" if line is not None else "") + ")"
         super().__init__(f"scene key '{key}'{where}: {message}")
+
+    def __reduce__(self):  # picklable: an error found on one rank is raised on every rank
+        return _scene_error, (type(self), self.key, self.message, self.source, self.line)
+
+
+def _scene_error(cls, key, message, source, line):
+    return cls(key, message, source=source, line=line)
 
 
 # a table header names keys (letters first), so a row of a multi-line array "[1, 2, 3]" is none
@@ -88,3 +96,9 @@ def locate_key(text: str | None, key: str) -> int | None:
             return found + 1 if found is not None else None
         found, (line, pos) = hit[0], hit
     return found + 1 if found is not None else None
+
+
+def printable(text) -> str:
+    """``text`` with control characters (a terminal's escape sequences, newlines) written as
+    escapes, so a scene's title cannot move the cursor or recolour the terminal it is printed to."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
