@@ -206,7 +206,7 @@ def test_a_crash_leaves_a_failed_summary_not_the_old_one(tmp_path, monkeypatch):
     assert pfemx.run(s, out, progress=False).completed
     seen = {}
 
-    def crash(scene, folder, comm, progress, stop):
+    def crash(scene, folder, comm, progress, stop, restart):
         seen["summary"] = _summary(folder.out)
         seen["files"] = sorted(p.name for p in folder.out.iterdir())
         raise RuntimeError("boom")

@@ -184,6 +184,11 @@ class RunFolder:
         try:
             present = [n for n in RESULTS if (out / n).exists()]
             if self.resume:  # the run continues here: its results stay, pfemx's scene copy is renewed
+                from .checkpoint import checkpoint_path
+
+                if checkpoint_path(out) is None:
+                    raise OutputError(f"no checkpoint in '{out}' to restart from (a run writes one at its end "
+                                      "and every output.checkpoint steps)")
                 if _wrote_scene_toml(out) and not _same_file(out / "scene.toml", scene.source):
                     (out / "scene.toml").unlink(missing_ok=True)
                 _atomic_json(out / "summary.json", self.started)
