@@ -190,6 +190,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as err:  # a second signal inside a step, or Ctrl-C before the run's handlers
         _say(str(err) or "interrupted by SIGINT")
         return getattr(err, "exit_code", 130)
+    except Exception:  # a bug or an error no check foresaw: with other ranks, never leave them waiting
+        _abort_other_ranks()
+        raise
+
+
+def _abort_other_ranks() -> None:
+    """Under ``mpiexec`` an exception on one rank would leave the others blocked in a collective
+    call (and MPI_Finalize) for ever: print it and abort the whole job."""
+    import traceback
+
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return
+    if MPI.Is_initialized() and not MPI.Is_finalized() and MPI.COMM_WORLD.size > 1:
+        traceback.print_exc()
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(1)
 
 
 if __name__ == "__main__":

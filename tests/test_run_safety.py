@@ -357,6 +357,23 @@ def test_a_signal_stops_after_a_whole_step(tmp_path, sig, code):
     assert not (out / LOCK_NAME).exists()
 
 
+def test_an_interrupted_run_leaves_a_checkpoint_that_resumes(tmp_path):
+    """SIGTERM writes a checkpoint of the last whole step; --restart continues from it (to a nearer
+    end time: [time] may change at a restart) with every step once in the history."""
+    rc, text, out = _signal_run(tmp_path, signal.SIGTERM)
+    assert rc == 143, text
+    steps, t = _summary(out)["steps"], _summary(out)["time_reached"]
+    end = t + 3 * 0.0005
+    p = subprocess.run([sys.executable, "-m", "pfemx.cli", "run", str(tmp_path / "bar.toml"), "--out", str(out),
+                        "--quiet", "--restart", "--set", f"time.end={end!r}"], capture_output=True, text=True,
+                       env=ENV, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    rows = _whole_rows(out / "history.csv")[1:]
+    assert [int(r[0]) for r in rows] == list(range(1, steps + 4))
+    s = _summary(out)
+    assert s["status"] == "completed" and s["steps"] == steps + 3 and s["time_reached"] == pytest.approx(end)
+
+
 def test_a_second_signal_stops_at_once_and_the_files_stay_whole(tmp_path):
     rc, text, out = _signal_run(tmp_path, signal.SIGINT, times=2)
     assert rc == 130, text
