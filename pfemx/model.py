@@ -228,6 +228,10 @@ class Model:
                 const.value = kappa
         return dataclasses.replace(res, iterations=iterations), True
 
+    def judge(self, dt: float) -> str | None:
+        """Why the converged step is too large for an effect's accuracy bound, or None."""
+        return next((why for e in self.effects if (why := e.judge(dt)) is not None), None)
+
     def commit(self, t_new: float, dt: float) -> dict[str, float]:
         """Accept the converged step: reactions and the effects' converged measures, their commits
         at the converged iterate, the particles' move, then what lives on the new configuration.

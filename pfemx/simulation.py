@@ -403,10 +403,12 @@ class _Run:
         res, used = model.solve(soft_first)
         self.continued += used and res.converged
         self.soft_left = max(self.soft_left - 1, 0) if soft_first else (SOFT_STEPS if used else 0)
-        if not res.converged:
+        why = None if res.converged else f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
+        why = why or model.judge(dt)  # a converged step may still be too large for accuracy
+        if why is not None:
             model.mech.w.x.array[:] = backup
             model.mech.w.x.scatter_forward()
-            self.reject(dt, f"SNES {reason_name(res.reason)} after {res.iterations} iterations")
+            self.reject(dt, why)
             return
         if self.fallback is not None:  # the regenerated mesh carried a step: the old one is not needed
             self.fallback.destroy()

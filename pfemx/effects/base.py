@@ -12,7 +12,8 @@ residual is the sum of the effects' :meth:`Effect.residual` terms, and its Jacob
 1. :meth:`Effect.begin_step` — prescribed values at the end of the step (t_new, Δt), and
    :meth:`Effect.predictor` — a guess of Δu;
 2. :meth:`Effect.iterate` — before every assembly (return map, contact kernels);
-3. after convergence :meth:`Effect.converged` — measures of the converged iterate (forces),
+3. after convergence :meth:`Effect.judge` — a step too large for accuracy is cut back —, then
+   :meth:`Effect.converged` — measures of the converged iterate (forces),
    then :meth:`Effect.commit` — history at the converged iterate, before the particles move;
 4. the mechanics moves the particles, then :meth:`Effect.after_move` — what lives on the
    configuration reached (the heat equation of the isothermal split);
@@ -82,6 +83,10 @@ class Effect:
 
     def iterate(self) -> None:
         """Hook before every assembly of the step's Newton iterations."""
+
+    def judge(self, dt: float) -> str | None:
+        """After convergence: why the step is too large for this effect's accuracy (a cutback), or None."""
+        return None
 
     def converged(self) -> dict[str, float]:
         """Measures of the converged iterate, before anything is committed (e.g. contact forces)."""

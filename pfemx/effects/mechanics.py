@@ -280,6 +280,24 @@ class Mechanics(Effect):
     def begin_step(self, t_new: float, dt: float) -> None:
         self.update_bcs(t_new, dt)
 
+    def judge(self, dt: float) -> str | None:
+        """Cut back when the step's f = I + ∇Δu of an element departs from I by more than
+        ``time.max_strain_increment`` (spectral norm: the largest stretch or rotation of the step)."""
+        bound = self.scene.time.max_strain_increment
+        if bound is None:
+            return None
+        if not hasattr(self, "_grad_du"):  # compiled once per mesh
+            du, _ = self.split(self.w)
+            Q = fem.functionspace(self.mesh, ("DG", 0, (3, 3)))
+            self._grad_du = fem.Expression(ufl.grad(du), Q.element.interpolation_points)
+        ncell = self.mesh.topology.index_map(3).size_local
+        g = self._grad_du.eval(self.mesh, np.arange(ncell, dtype=np.int32)).reshape(-1, 3, 3)
+        norm = np.linalg.norm(g, ord=2, axis=(1, 2)) if ncell else np.zeros(0)
+        worst = self.mesh.comm.allreduce(float(norm.max()) if norm.size else 0.0, op=MPI.MAX)
+        if worst > bound:
+            return f"strain increment {worst:.3g} > time.max_strain_increment = {bound:.3g}"
+        return None
+
     def measure(self) -> dict[str, float]:
         """J_min: every element positively oriented, J > 0 (promise 2)."""
         if self.J_n is None:

@@ -71,6 +71,18 @@ class J2Plasticity(Effect):
     def iterate(self) -> None:
         self.update()
 
+    def judge(self, dt: float) -> str | None:
+        """Cut back when ēᵖ of an element grows by more than ``time.max_plastic_increment`` in the step."""
+        bound = self.mech.scene.time.max_plastic_increment
+        if bound is None:
+            return None
+        rm = self._return_map()
+        growth = rm.ep - self.f["ep_n"].x.array[self.cell_dofs]
+        worst = self.mech.mesh.comm.allreduce(float(growth.max()) if growth.size else 0.0, op=MPI.MAX)
+        if worst > bound:
+            return f"plastic strain increment {worst:.3g} > time.max_plastic_increment = {bound:.3g}"
+        return None
+
     def measure(self) -> dict[str, float]:
         """ēᵖ_max and the plastic work since the start [N·mm] (call once per committed step)."""
         ep = self.ep_cells()

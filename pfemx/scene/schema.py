@@ -269,7 +269,13 @@ class BoundaryCondition:
 
 @dataclass(frozen=True)
 class TimeStepping:
-    """Pseudo-time or time [s]: ``end``, first ``dt``, bounds and cutback control."""
+    """Pseudo-time or time [s]: ``end``, first ``dt``, bounds and cutback control.
+
+    A converged step is also judged by its size in the solution: it is cut back when an element's
+    equivalent plastic strain grows by more than ``max_plastic_increment`` [-] or its step
+    deformation gradient f = I + ∇Δu departs from I by more than ``max_strain_increment`` [-]
+    (‖f − I‖₂, the largest stretch or rotation of the step); None: no bound.
+    """
 
     end: float
     dt: float
@@ -279,6 +285,8 @@ class TimeStepping:
     growth: float = 1.5
     easy_iterations: int = 5
     start: float = 0.0
+    max_plastic_increment: float | None = None
+    max_strain_increment: float | None = None
 
 
 @dataclass(frozen=True)
@@ -691,10 +699,12 @@ def _time(r: _Reader, d: dict) -> TimeStepping:
     if growth < 1.0:
         r.fail(f"{key}.growth", f"must be >= 1, got {growth}")
     easy = r.number(d, key, "easy_iterations", D.easy_iterations, positive=True, integer=True)
+    bounds = [r.number(d, key, k, getattr(D, k), positive=True)
+              for k in ("max_plastic_increment", "max_strain_increment")]
     ulps = dt_perturbation()
     if ulps:  # the same shift of every step bound keeps dt_min <= dt <= dt_max
         dt, dt_min, dt_max = (v + ulps * math.ulp(v) for v in (dt, dt_min, dt_max))
-    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start)
+    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start, *bounds)
 
 
 #: environment variable: shift every scene's time-step values by this many units in the last place
