@@ -1,10 +1,16 @@
-"""Small scenes shared by the tests (built as dicts, validated like files)."""
+"""Small scenes shared by the tests (built as dicts, validated like files).
+
+Each base scene is written once, here; a test derives its variant by editing a deep copy. The
+tests of the text reader (key lines, text edits) and of the command line take the TOML text of a
+dict from :func:`toml`, so that their scenes are written once too.
+"""
 
 from __future__ import annotations
 
 import copy
 
 from pfemx.scene import scene_from_dict
+from pfemx.study import to_toml
 
 BLOCK = {
     "title": "block",
@@ -37,6 +43,26 @@ def uniaxial(formulation: str, stretch: float = 2.0, *, dt: float = 0.25, nu: fl
 def scene(d: dict):
     """Validate a scene dict."""
     return scene_from_dict(copy.deepcopy(d))
+
+
+def toml(d: dict) -> str:
+    """The TOML text of a scene dict (``tomllib.loads(toml(d)) == d``)."""
+    return to_toml(d)
+
+
+def cube(divisions=(1, 1, 1), **sections) -> dict:
+    """The unit cube of :data:`BLOCK` cut into ``divisions`` boxes, with only its geometry, material,
+    formulation and time sections (no title, regions or output); ``sections`` add or replace whole
+    top-level sections."""
+    d = {k: copy.deepcopy(BLOCK[k]) for k in ("geometry", "material", "formulation", "time")}
+    d["geometry"]["divisions"] = list(divisions)
+    d.update(copy.deepcopy(sections))
+    return d
+
+
+#: a rigid cutting tool above the unit cube (tip at z = 1), moving along +x; see docs/contact.md
+CUTTER = {"name": "cutter", "radius": 0.05, "rake_angle": 8.0, "flank_angle": 6.0, "tip": [0.0, 0.0, 1.0],
+          "cutting_direction": [1.0, 0.0, 0.0], "feed_direction": [0.0, 0.0, 1.0], "velocity": [1000.0, 0.0, 0.0]}
 
 
 #: a 10 × 1 × 1 mm bar of 10 hexahedra (u–p), clamped by symmetry at x = 0 and stretched at x = 10, as TOML

@@ -5,7 +5,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from scenes import scene, uniaxial
+from scenes import BLOCK, cube, scene, toml, uniaxial
 
 import pfemx
 from pfemx.io import read_history
@@ -53,39 +53,15 @@ def test_impossible_step_stops_cleanly_with_readable_files(tmp_path):
 def test_cli_exit_code_for_a_failed_run(tmp_path):
     from pfemx.cli import main
 
-    toml = tmp_path / "bad_step.toml"
-    toml.write_text("""
-[geometry]
-type = "box"
-lower = [0, 0, 0]
-upper = [1, 1, 1]
-divisions = [1, 1, 1]
-[regions.x0]
-plane = { axis = "x", value = 0 }
-[regions.x1]
-plane = { axis = "x", value = 1 }
-[material]
-law = "neo_hookean"
-E = 100.0
-nu = 0.3
-[formulation]
-type = "u"
-[[bc]]
-region = "x0"
-type = "displacement"
-ux = 0
-uy = 0
-uz = 0
-[[bc]]
-region = "x1"
-type = "displacement"
-ux = "-2.0*t"
-[time]
-end = 1.0
-dt = 1.0
-max_cutbacks = 2
-""")
-    assert main(["run", str(toml), "--out", str(tmp_path / "o"), "--quiet"]) == 3
+    # one box of the softer material, clamped at x = 0 and pressed through itself at x = 1
+    d = cube(material={"law": "neo_hookean", "E": 100.0, "nu": 0.3}, formulation={"type": "u"},
+             regions={r: BLOCK["regions"][r] for r in ("x0", "x1")},
+             bc=[{"region": "x0", "type": "displacement", "ux": 0, "uy": 0, "uz": 0},
+                 {"region": "x1", "type": "displacement", "ux": "-2.0*t"}],
+             time={"end": 1.0, "dt": 1.0, "max_cutbacks": 2})
+    path = tmp_path / "bad_step.toml"
+    path.write_text(toml(d))
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 3
 
 
 def test_step_control_policy():

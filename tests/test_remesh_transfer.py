@@ -6,11 +6,12 @@ refinement), keep bᵉ admissible (SPD, det bᵉ = J²) without raising the isoc
 (Jensen), and carry the state bit for bit wherever the mesh did not change.
 """
 
+import copy
 import re
-import tomllib
 
 import numpy as np
 import pytest
+from scenes import cube
 from scipy.spatial import Delaunay
 
 from pfemx.remesh.transfer import (TRANSFER_RULES, locate, mix_history, recover_nodal, red_refinement,
@@ -228,29 +229,14 @@ def test_bad_rule_is_refused():
         transfer_cells(x, cells, {"J": -np.ones(len(cells))}, x + 0.01, cells, "sampled")
 
 
-SCENE = """\
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [1.0, 1.0, 1.0]
-divisions = [1, 1, 1]
-[material]
-law = "neo_hookean"
-E = 100.0
-nu = 0.3
-[formulation]
-type = "u-p"
-[time]
-end = 1.0
-dt = 1.0
-[remesh]
-"""
+#: one box of the softer material, one step, an empty [remesh] section (its defaults)
+SCENE = cube(material={"law": "neo_hookean", "E": 100.0, "nu": 0.3}, time={"end": 1.0, "dt": 1.0}, remesh={})
 
 
 def test_scene_key_remesh_transfer():
     from pfemx.scene import SceneError, scene_from_dict
 
-    raw = tomllib.loads(SCENE)
+    raw = copy.deepcopy(SCENE)
     default = scene_from_dict(raw).remesh.transfer
     assert default in TRANSFER_RULES
     for rule in TRANSFER_RULES:

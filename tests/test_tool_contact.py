@@ -12,7 +12,7 @@ import tomllib
 import numpy as np
 import pytest
 import ufl
-from scenes import BLOCK, scene
+from scenes import BLOCK, CUTTER, cube, scene, toml
 
 import pfemx
 from pfemx._dolfinx import MPI, PETSc, fem, petsc
@@ -39,41 +39,12 @@ def _tip_up(gamma: float, alpha: float):
 
 
 # ------------------------------------------------------------------------------ scene validation
-TOOL = """
-[contact]
-[[contact.tool]]
-name = "cutter"
-radius = 0.05
-rake_angle = 8.0
-flank_angle = 6.0
-tip = [0.0, 0.0, 1.0]
-cutting_direction = [1.0, 0.0, 0.0]
-feed_direction = [0.0, 0.0, 1.0]
-velocity = [1000.0, 0.0, 0.0]
-"""
+#: the cutter as a [contact] section alone: appended to a scene, it declares a second tool
+TOOL = toml({"contact": {"tool": [CUTTER]}})
 
-BASE = """\
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [1.0, 1.0, 1.0]
-divisions = [2, 2, 2]
-
-[regions]
-bottom = { plane = { axis = "z", value = 0.0 } }
-
-[material]
-law = "neo_hookean"
-E = 1000.0
-nu = 0.3
-
-[formulation]
-type = "u-p"
-
-[time]
-end = 1.0
-dt = 0.5
-""" + TOOL
+#: a 2 × 2 × 2 cube with the cutter (the last section: the text edits below append to it)
+BASE = toml(cube((2, 2, 2), regions={"bottom": {"plane": {"axis": "z", "value": 0.0}}},
+                 time={"end": 1.0, "dt": 0.5}, contact={"tool": [CUTTER]}))
 
 
 def test_tool_section_parsed_with_defaults():

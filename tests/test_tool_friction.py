@@ -11,7 +11,7 @@ import re
 import numpy as np
 import pytest
 import ufl
-from scenes import BLOCK, scene
+from scenes import BLOCK, CUTTER, cube, scene, toml
 
 import pfemx
 from pfemx._dolfinx import MPI, PETSc, fem, petsc
@@ -328,35 +328,9 @@ def test_newton_converges_quadratically_while_sliding():
 
 
 # ------------------------------------------------------------------------------ scene and registry
-TOOL = """
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [1.0, 1.0, 1.0]
-divisions = [1, 1, 1]
-
-[material]
-law = "neo_hookean"
-E = 1000.0
-nu = 0.3
-
-[formulation]
-type = "u-p"
-
-[time]
-end = 1.0
-dt = 0.5
-
-[contact]
-[[contact.tool]]
-radius = 0.05
-rake_angle = 8.0
-flank_angle = 6.0
-tip = [0.0, 0.0, 1.0]
-cutting_direction = [1.0, 0.0, 0.0]
-feed_direction = [0.0, 0.0, 1.0]
-friction = 0.4
-"""
+#: one box with a frictional, unnamed and fixed cutter (friction the last key: tests append keys to the tool table)
+_TOOL = {k: v for k, v in CUTTER.items() if k not in ("name", "velocity")} | {"friction": 0.4}
+TOOL = toml(cube(time={"end": 1.0, "dt": 0.5}, contact={"tool": [_TOOL]}))
 
 
 def test_friction_keys_parsed_with_defaults():
