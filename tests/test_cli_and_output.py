@@ -79,6 +79,7 @@ def test_iterative_solver_options_give_the_direct_answer():
     assert pfemx.run(raw, progress=False).history["tip_uy"][-1] == pytest.approx(direct, rel=1e-7)
 
 
+@pytest.mark.unit
 def test_replace_reaches_array_entries():
     s = scene(uniaxial("u", 2.0))
     s2 = s.replace(**{"bc.3.ux": "0.5*t"})

@@ -9,6 +9,9 @@ from scenes import BLOCK, scene
 
 import pfemx
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 P = 10.0  # MPa
 
 

@@ -10,6 +10,9 @@ import pytest
 import pfemx
 from pfemx.benchmarks import COOK_REFERENCE, cook_scene
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 LEVELS = (16, 32, 64)
 
 

@@ -64,6 +64,7 @@ def test_cli_exit_code_for_a_failed_run(tmp_path):
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 3
 
 
+@pytest.mark.unit
 def test_step_control_policy():
     ts = TimeStepping(end=1.0, dt=0.4, dt_min=0.01, dt_max=0.5, max_cutbacks=2, growth=2.0)
     c = StepControl(ts)

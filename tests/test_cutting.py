@@ -32,6 +32,7 @@ TOOL = CuttingTool(radius=0.05, rake_angle=0.0, flank_angle=7.0, tip=(1.0, 0.3, 
 
 
 # ------------------------------------------------------------------------------ kernels
+@pytest.mark.unit
 def test_points_inside_a_tool_are_moved_onto_its_surface():
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(0.85, 1.1, 400), rng.uniform(0.2, 0.5, 400), rng.uniform(-1, 1, 400)])
@@ -45,6 +46,7 @@ def test_points_inside_a_tool_are_moved_onto_its_surface():
     np.testing.assert_allclose(np.linalg.norm(out - pts, axis=1)[g0 < 0], -g0[g0 < 0], rtol=1e-9)
 
 
+@pytest.mark.unit
 def test_a_boundary_midpoint_on_the_tip_chord_is_put_back_on_the_tip():
     """Two particles on the tip cylinder: the midpoint of their chord lies inside by R(1 − cos θ/2)."""
     R, c = TOOL.radius, np.array(TOOL.tip)
@@ -68,6 +70,7 @@ def test_max_step_bounds_the_updates_and_keeps_the_answer():
     assert limited.history["newton_iterations"][0] >= 10 > free.history["newton_iterations"][0]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("value, message", [(0.0, "must be > 0"), (-1.0, "must be > 0"),
                                             ("big", "expected a number")])
 def test_max_step_must_be_a_positive_length(value, message):
@@ -129,6 +132,7 @@ def test_lumped_capacity_keeps_the_maximum_principle():
     assert lumped["heat_content"][-1] > 0.0
 
 
+@pytest.mark.unit
 def test_lumped_capacity_must_be_a_boolean():
     d = _heated_block(True)
     d["thermal"]["lumped_capacity"] = "yes"
@@ -229,6 +233,7 @@ def test_cut_heats_the_shear_zones(coarse_cut):
     assert coarse_cut["history"]["theta_min"].min() >= 293.15 - 0.5
 
 
+@pytest.mark.unit
 def test_cut_scene_in_code_matches_the_file():
     s = cut_scene("2d")
     assert s.tools[0].velocity[0] == pytest.approx(-V_CUT)
@@ -310,6 +315,7 @@ def test_penalty_continuation_keeps_the_converged_answer(monkeypatch):
         np.testing.assert_allclose(cont.history[k], direct.history[k], rtol=1e-8)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("value, message", [(0.5, "expected a list"), ([0.1, 0.01], "increase"),
                                             ([0.0, 0.5], r"\(0, 1\)"), ([0.5, 1.0], r"\(0, 1\)"),
                                             (["a"], "expected a list")])

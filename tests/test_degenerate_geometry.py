@@ -16,6 +16,9 @@ from pfemx.remesh.particles import circumcenters, sliver_repair_points
 from pfemx.remesh.quality import min_dihedral_deg, radius_ratio, volumes
 from pfemx.remesh.transfer import barycentric, interpolate_nodal, inverse_maps, locate, walk_locate
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 DATA = Path(__file__).parent / "data"
 
 # a proper tetrahedron 0-1-2-3 and, sharing its face 1-2-3, a flat one whose fourth vertex 4

@@ -81,6 +81,7 @@ def test_quasi_static_builds_no_mass_and_dynamic_does():
     assert "kinetic_energy" not in qs.history
 
 
+@pytest.mark.unit
 def test_unstable_newmark_parameters_are_refused():
     d, *_ = _bar()
     d["dynamics"]["gamma"] = 0.4

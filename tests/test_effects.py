@@ -33,6 +33,7 @@ def test_no_output_folder_writes_nothing(tmp_path, monkeypatch):
     assert r.out is None and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.unit
 def test_replace_changes_a_value_and_revalidates():
     s = scene(uniaxial("u", 1.1))
     s2 = s.replace(**{"material.E": 70.0})

@@ -73,6 +73,7 @@ def test_solver_options_are_removed_with_the_solver():
     assert not left, sorted(left)
 
 
+@pytest.mark.unit
 def test_fieldsplit_needs_the_u_p_formulation():
     with pytest.raises(SceneError, match="fieldsplit"):
         scene_from_dict(block("fieldsplit", formulation="u"))

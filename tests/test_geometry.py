@@ -14,6 +14,9 @@ from scenes import BLOCK, scene
 import pfemx
 from pfemx.materials.hyperelastic import uniaxial_stress_neo_hookean
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 E, NU = 1000.0, 0.3
 MU, KAPPA = E / (2 * (1 + NU)), E / (3 * (1 - 2 * NU))
 

@@ -13,6 +13,9 @@ from scenes import BLOCK, scene
 
 import pfemx
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 F = np.array([[1.2, 0.1, 0.05], [0.02, 0.9, 0.1], [0.03, -0.05, 1.1]])
 G = 1e-3 * np.array([[1.0, 2.0, -0.5], [0.3, -1.5, 0.7], [0.2, 0.1, 0.8]])
 E, NU = 1000.0, 0.3

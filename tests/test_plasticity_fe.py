@@ -13,6 +13,9 @@ from pfemx.effects.plasticity import J2Plasticity
 from pfemx.geometry import create_body
 from pfemx.materials.hardening import hardening_law
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 STEEL = {"law": "neo_hookean", "E": 206.9e3, "nu": 0.29}
 LAWS = {
     "linear": {"hardening": "linear", "sigma_y": 450.0, "H": 1290.0},

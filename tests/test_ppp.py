@@ -11,6 +11,9 @@ from pfemx.forms.ppp import projection_term
 
 from pfemx._dolfinx import MPI, fem, mesh
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 
 def test_projection_term_matches_closed_form():
     m = mesh.create_box(MPI.COMM_SELF, [[0, 0, 0], [1, 2, 1]], [3, 2, 2], mesh.CellType.tetrahedron)

@@ -19,6 +19,9 @@ from pfemx.remesh.adapter import distribute_cloud
 from pfemx.remesh.quality import boundary_faces
 from pfemx.simulation import PHASES, _Model, regenerate
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 
 def _scene(formulation="u-p", dynamic=True):
     d = copy.deepcopy(BLOCK)

@@ -10,6 +10,9 @@ from pfemx.remesh.particles import boundary_particles
 from pfemx.remesh.quality import boundary_faces, min_dihedral_deg, radius_ratio, volumes
 from pfemx.remesh.transfer import interpolate_nodal
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
 
 

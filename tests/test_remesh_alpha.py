@@ -7,6 +7,9 @@ from pfemx.remesh import Cloud, RemeshCriteria, remesh, tetrahedralize
 from pfemx.remesh.alpha_shape import alpha_tessellation, components
 from pfemx.remesh.quality import boundary_faces, volumes
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 
 def _bar(rng, n=4, height=2):
     """Jittered grid of [0, 1]² × [0, height] (n per mm), constrained-Delaunay tessellated."""

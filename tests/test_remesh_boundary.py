@@ -11,6 +11,9 @@ from pfemx.remesh.boundary import long_edges, refine_surface, surface_edges
 from pfemx.remesh.particles import boundary_particles
 from pfemx.remesh.quality import boundary_faces, volumes
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 SPHERE_VOLUME = 4.0 * np.pi / 3.0
 
 

@@ -19,6 +19,9 @@ from pfemx.remesh.cavity import bowyer_watson_cavities, retessellate_region
 from pfemx.remesh.particles import boundary_particles, circumcenters
 from pfemx.remesh.quality import boundary_faces, radius_ratio, volumes
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
 
 

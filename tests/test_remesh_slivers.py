@@ -18,6 +18,9 @@ from pfemx.remesh.particles import boundary_particles, cavity_quality, circumcen
 from pfemx.remesh.quality import boundary_faces, radius_ratio, volumes
 from pfemx.remesh.transfer import face_neighbours
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
 SPACING = 0.1  # mm, in-plane
 NX, NY = 9, 4  # cells: 10 × 5 particles on each face

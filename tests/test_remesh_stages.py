@@ -24,6 +24,9 @@ from pfemx.remesh import (
 from pfemx.remesh.particles import boundary_particles
 from pfemx.remesh.quality import boundary_faces, radius_ratio, volumes
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 A = np.array([[1.0, -2.0, 0.5], [0.3, 0.1, -0.7], [2.0, 0.0, 1.0]])  # a linear field u = x Aᵀ
 
 

@@ -8,6 +8,9 @@ from scipy.optimize import brentq
 from pfemx.materials.hardening import JohnsonCook, LinearHardening, Voce
 from pfemx.materials.j2 import SQ23, deviator_norm, radial_return
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 E, NU = 206.9e3, 0.29
 MU, KAPPA = E / (2 * (1 + NU)), E / (3 * (1 - 2 * NU))
 LAWS = {

@@ -22,13 +22,15 @@ from pfemx.cli import main
 from pfemx.scene import SceneError, load_scene, scene_from_dict, scene_from_text
 from pfemx.scene.schema import (
     BASE_BYTES,
-    DT_ULPS_ENV,
     ITERATIVE_BYTES,
     LU_BYTES,
     MEMORY_ENV,
     estimate_size,
     physical_memory,
 )
+
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -105,11 +107,10 @@ def test_a_function_of_time_only_names_no_point():
     assert "(x, y, z)" not in str(err)
 
 
-def test_sampled_over_the_run_interval_only(monkeypatch):
+def test_sampled_over_the_run_interval_only(unshifted):
     """Sampled at 65 times in [time.start, time.end], ends included, and on the step grid start + k dt / 2
     (t = 2 with dt = 0.25 is a step; not one of the 65 in [0, 3]): a pole after the end is harmless.
     The step grid is the one written (pytest --dt-ulps moves it off t = 2, and the run too)."""
-    monkeypatch.delenv(DT_ULPS_ENV, raising=False)
     text = sub('ux = "1.0*t"', 'ux = "1/(t-2)"')
     scene_from_text(text, source="ok.toml")  # t in [0, 1]
     refused(sub("end = 1.0", "end = 3.0", text), "bc[1].ux", r"not finite at t = 2 s")

@@ -19,6 +19,9 @@ from pfemx.scene import Scene, SceneError, scene_from_dict, scene_from_text
 from pfemx.scene.expressions import ScalarFunction, parse_scalar_function
 from pfemx.scene.schema import DT_ULPS_ENV
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 BASE = BAR_TOML + """
 [output]
 reactions = ["left"]
@@ -462,13 +465,6 @@ def test_formula_that_is_not_a_number_is_refused(formula):
 
 
 # ------------------------------------------------------------------------------ valid scenes
-@pytest.fixture
-def unshifted(monkeypatch):
-    """The scene reader without the time-step shift of ``pytest --dt-ulps`` (tests/conftest.py):
-    the tests that take it check that a value is read as written, to the bit."""
-    monkeypatch.delenv(DT_ULPS_ENV, raising=False)
-
-
 def test_base_scene_is_valid():
     s = scene_from_text(BASE, source="bar.toml")
     assert isinstance(s, Scene)

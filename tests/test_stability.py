@@ -87,6 +87,7 @@ def pressure_jump_ratio(tets: np.ndarray, p_cell: np.ndarray) -> float:
     return float(np.sqrt(np.mean((p_cell[a] - p_cell[b]) ** 2)) / np.mean(np.abs(p_cell)))
 
 
+@pytest.mark.unit
 def test_pressure_jump_ratio_of_a_linear_field_and_a_checkerboard():
     """The indicator itself: ≈ h-small for a linear pressure, ≥ 1 for an alternating one."""
     ratios = []
@@ -381,6 +382,7 @@ def _check_regeneration(cloud, new, rep, q_min, volume):
         np.testing.assert_array_equal(pos[pid], x)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("amplitude", [1e-4, 1e-2])
 def test_nearly_cospherical_grid_loses_its_slivers(amplitude):
     """Interior particles of a cubic grid moved by 1e-4 / 1e-2 of the spacing: the 8 corners of
@@ -398,6 +400,7 @@ def test_nearly_cospherical_grid_loses_its_slivers(amplitude):
     assert rep.removed > 0
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("divisions, thickness", [((4, 4, 1), 0.25), ((6, 6, 1), 1 / 6)])
 def test_slab_of_boundary_particles_loses_its_slivers(divisions, thickness):
     """A one-cell-thick slab whose particles slide in the face planes by 1e-3 of the spacing:
@@ -418,6 +421,7 @@ def test_slab_of_boundary_particles_loses_its_slivers(divisions, thickness):
     assert rep.inserted > 0
 
 
+@pytest.mark.unit
 def test_regeneration_of_the_sheared_block_leaves_no_sliver():
     """Regression cloud: the simple-shear block (4 × 4 × 2, u–φ, 'closest' transfer) at γ = 0.8,
     the regeneration after which the next step fails with NaN whatever its size."""

@@ -24,6 +24,9 @@ from pfemx.stats import (
     step_weights,
 )
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 
 def ar1(seed: int, realizations: int, n: int, phi: float, sigma: float = 1.0) -> np.ndarray:
     """Zero-mean AR(1) rows, one realization per row of the result, stationary from the first row."""

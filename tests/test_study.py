@@ -21,7 +21,6 @@ from scenes import BLOCK, scene, uniaxial
 import pfemx
 from pfemx.cli import main
 from pfemx.scene import SceneError, load_scene, scene_from_dict, scene_from_text
-from pfemx.scene.schema import DT_ULPS_ENV
 from pfemx.study import (
     KINDS,
     check_vary,
@@ -43,6 +42,7 @@ CUT = ROOT / "demos" / "cutting_ti6al4v" / "cut2d.toml"
 
 
 # ---------------------------------------------------------------------------- sweep and --vary
+@pytest.mark.unit
 def test_vary_option_reads_toml_values_split_at_top_level_commas():
     assert parse_vary_option("geometry.divisions=[16,16,1],[32,32,1]") == (
         "geometry.divisions", [[16, 16, 1], [32, 32, 1]])
@@ -57,6 +57,7 @@ def test_vary_option_reads_toml_values_split_at_top_level_commas():
         parse_vary_option("time.dt=0.5,,0.25")
 
 
+@pytest.mark.unit
 def test_full_factorial_in_key_order():
     runs = expand_sweep({"a": [1, 2, 3], "b": ["x", "y"]})
     assert len(runs) == 6
@@ -64,6 +65,7 @@ def test_full_factorial_in_key_order():
     assert expand_sweep({}) == [{}]
 
 
+@pytest.mark.unit
 def test_linked_keys_take_their_values_together():
     runs = expand_sweep({"a": [1, 2, 3], "b": ["x", "y"], "c": [10, 20, 30]}, link=(("a", "c"),))
     assert len(runs) == 6  # 3 linked levels × 2, not 3 × 2 × 3
@@ -90,13 +92,7 @@ def test_linked_keys_take_their_values_together():
         parse_study_table({"vary": {"time.dt": [0.5, 0.5], "time.dt_max": [0.5, 0.25]}})
 
 
-@pytest.fixture
-def unshifted(monkeypatch):
-    """The scene reader without the time-step shift of ``pytest --dt-ulps`` (tests/conftest.py),
-    for the tests that compare a resolved run's time.dt with the value the sweep gave, to the bit."""
-    monkeypatch.delenv(DT_ULPS_ENV, raising=False)
-
-
+@pytest.mark.unit
 def test_linked_values_are_validated_together(unshifted):
     """dt ≤ dt_max: dt = 0.8 is valid only with its linked dt_max = 1.0, so each linked tuple is
     tried as a whole; a bad tuple names the keys and their values."""
@@ -110,6 +106,7 @@ def test_linked_values_are_validated_together(unshifted):
     assert e.value.key == "study.vary" and "'time.dt': 0.8" in str(e.value) and "'time.dt_max': 0.5" in str(e.value)
 
 
+@pytest.mark.unit
 def test_vary_table_is_flattened_and_checked():
     assert check_vary({"geometry": {"divisions": [[2, 2, 2]]}, "formulation": ["u"]}) == {
         "geometry.divisions": ([2, 2, 2],), "formulation.type": ("u",)}
@@ -124,6 +121,7 @@ def test_vary_table_is_flattened_and_checked():
         assert e.value.key == key and what in str(e.value)
 
 
+@pytest.mark.unit
 def test_resolved_runs_name_the_bad_key_and_value(unshifted):
     base = scene(uniaxial("u-p"))
     runs = resolve_runs(base, {"formulation.type": ("u", "u-phi"), "time.dt": (0.5, 0.25)})
@@ -173,6 +171,7 @@ def test_cut_study_links_the_step_to_the_element_size():
     assert {q.name: q.params["scale"] for q in s.study.quantities} == {"Fc": 20.0, "Ff": 20.0}  # 1/W, W = 0.05 mm
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("edit, key, what", [
     ({"reference": 0.0}, "reference", "non-zero"),
     ({"reference": "8"}, "reference", "non-zero"),
@@ -200,6 +199,7 @@ def _history():
     return {"time": t, "sq": t ** 2, "lin": 3.0 * t + 1.0, "travel": 2.0 * t, "dip": np.cos(2 * np.pi * t)}
 
 
+@pytest.mark.unit
 def test_quantity_kinds_on_a_synthetic_history():
     h = _history()
     q = lambda kind, **p: KINDS[kind](h, **p)
@@ -218,6 +218,7 @@ def test_quantity_kinds_on_a_synthetic_history():
     assert q("history_mean", column="sq", t0=0.2, t1=0.5) == pytest.approx(hand, rel=1e-14)
 
 
+@pytest.mark.unit
 def test_quantity_kinds_refuse_what_the_history_cannot_answer():
     h = _history()
     with pytest.raises(ValueError, match="no history column 'Fc_tool'.*'dip'"):
@@ -237,6 +238,7 @@ def test_quantity_kinds_refuse_what_the_history_cannot_answer():
 
 
 # ---------------------------------------------------------------------------- Pareto front
+@pytest.mark.unit
 def test_pareto_front_on_a_hand_checked_set():
     cost = [1.0, 2.0, 3.0, 4.0, 5.0, 0.5, 2.0]
     err = [0.5, 0.3, 0.4, 0.1, 0.1, np.nan, 0.3]
@@ -249,6 +251,7 @@ def test_pareto_front_on_a_hand_checked_set():
 
 
 # ---------------------------------------------------------------------------- hashing, TOML
+@pytest.mark.unit
 def test_scene_hash_and_toml_round_trip():
     raw = tomllib.loads(COOK.read_text())
     assert scene_hash(raw) == scene_hash(dict(reversed(list(raw.items()))))

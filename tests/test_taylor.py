@@ -7,6 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 DEMO = Path(__file__).resolve().parents[1] / "demos" / "taylor" / "run_taylor.py"
 
 

@@ -34,6 +34,7 @@ def _reference(ep: float, softening: bool) -> float:
     return float(sol.y[0, -1])
 
 
+@pytest.mark.unit
 def test_reference_reproduces_the_derived_values():
     # benchmark notes (derived by hand from seed Table 1, w0 = 0.002): 14.7 / 31.7 / 48.8 / 82.2 K
     got = [_reference(e, True) - THETA0 for e in (0.1, 0.2, 0.3, 0.5)]
@@ -90,6 +91,7 @@ def test_mixed_thermoelastic_volume_matches_the_element_one_in_homogeneous_tensi
     assert dT["mixed"] == pytest.approx(dT["element"], rel=1e-4)
 
 
+@pytest.mark.unit
 def test_mixed_thermoelastic_volume_needs_a_mixed_formulation():
     d = _adiabatic_bar(False, 4, stretch=1.001, alpha=1e-5)
     d["formulation"] = {"type": "u"}

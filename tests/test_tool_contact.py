@@ -47,6 +47,7 @@ BASE = toml(cube((2, 2, 2), regions={"bottom": {"plane": {"axis": "z", "value": 
                  time={"end": 1.0, "dt": 0.5}, contact={"tool": [CUTTER]}))
 
 
+@pytest.mark.unit
 def test_tool_section_parsed_with_defaults():
     s = scene_from_text(BASE)
     (t,) = s.tools
@@ -61,6 +62,7 @@ def test_tool_section_parsed_with_defaults():
     assert s.tools[0].name == "tool0" and s.tools[0].velocity == (0.0, 0.0, 0.0) and len(s.walls) == 1
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(("line", "edit", "key", "expected"), [
     ("radius = 0.05", "radius = -0.05", "radius", r"must be > 0"),
     ("flank_angle = 6.0", "flank_angle = 85.0", "flank_angle", r"wedge angle .* = -3.0 degrees must lie in \(0, 180\)"),
@@ -89,6 +91,7 @@ def test_bad_tool_names_key_line_and_expectation(line, edit, key, expected):
     assert info.value.line == text.splitlines().index(needle) + 1
 
 
+@pytest.mark.unit
 def test_bad_contact_tables():
     with pytest.raises(SceneError, match=r"^scene key 'contact': declares no contact body"):
         scene_from_text(BASE.split("[contact]")[0] + "[contact]\n")

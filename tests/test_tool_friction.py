@@ -30,6 +30,7 @@ def _flat(n: int, gap=-0.01, normal=(0.0, 0.0, 1.0)) -> Projection:
     return Projection(np.full(n, gap), nn, np.zeros(n, np.int8), np.zeros((n, 3, 3)), np.zeros((n, 3)))
 
 
+@pytest.mark.unit
 def test_return_map_sticks_inside_the_cone_and_slides_on_it():
     p_n = KAPPA * 0.01  # 20 MPa, limit μ p = 6 MPa
     small, large = np.array([[1e-3, 0.0, 0.0]]), np.array([[0.1, 0.05, 0.0]])
@@ -48,6 +49,7 @@ def test_return_map_sticks_inside_the_cone_and_slides_on_it():
     assert np.all(s.traction == 0.0) and s.stick[0]
 
 
+@pytest.mark.unit
 def test_history_enters_the_trial_and_reversal_unloads_elastically():
     # a particle sliding along +x carries t = −μp e_x; a small step back (−x) unloads elastically
     p_n = KAPPA * 0.01
@@ -60,6 +62,7 @@ def test_history_enters_the_trial_and_reversal_unloads_elastically():
     assert not s.stick[0] and s.dissipation[0] == pytest.approx(MU * p_n * 1e-3, rel=1e-12)
 
 
+@pytest.mark.unit
 def test_random_states_obey_the_cone_and_are_tangent():
     rng = np.random.default_rng(0)
     n = 400
@@ -75,6 +78,7 @@ def test_random_states_obey_the_cone_and_are_tangent():
     assert np.all(s.dissipation[s.stick] == 0)
 
 
+@pytest.mark.unit
 def test_return_map_is_objective():
     """Turning the whole state (history, normal, curvature, slip) by a rotation Q turns the traction
     by Q and the tangent by Q · Qᵀ."""
@@ -94,6 +98,7 @@ def test_return_map_is_objective():
         np.testing.assert_array_equal(a.stick, b.stick)
 
 
+@pytest.mark.unit
 def test_history_is_turned_onto_the_current_tangent_plane():
     rng = np.random.default_rng(2)
     n = rng.normal(size=(20, 3))
@@ -114,6 +119,7 @@ def test_history_is_turned_onto_the_current_tangent_plane():
     assert np.all(rotate_onto_tangent_plane(n, n)[0] == 0.0)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("mu", [MU, 1e3], ids=["slip", "stick"])
 @pytest.mark.parametrize("zone", ["rake", "tip"])
 def test_kernel_tangent_matches_finite_differences(zone, mu):
@@ -333,6 +339,7 @@ _TOOL = {k: v for k, v in CUTTER.items() if k not in ("name", "velocity")} | {"f
 TOOL = toml(cube(time={"end": 1.0, "dt": 0.5}, contact={"tool": [_TOOL]}))
 
 
+@pytest.mark.unit
 def test_friction_keys_parsed_with_defaults():
     (t,) = scene_from_text(TOOL).tools
     assert (t.friction, t.tangential_penalty, t.heat_partition) == (0.4, None, 1.0)
@@ -342,6 +349,7 @@ def test_friction_keys_parsed_with_defaults():
     assert (t.tangential_penalty, t.heat_partition) == (1e5, 0.25)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(("edit", "key", "expected"), [
     ("friction = -0.1", "friction", r"must be >= 0"),
     ("friction = \"high\"", "friction", r"expected a number"),

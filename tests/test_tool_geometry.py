@@ -7,6 +7,9 @@ import pytest
 
 from pfemx.tools import CuttingTool, RigidPlane, Zone, contributory_area, default_penalty, penalty_force_and_stiffness
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 R = 0.05  # tip radius [mm]
 KAPPA = 2.0e4  # nodal penalty [N/mm]
 
