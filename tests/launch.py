@@ -16,7 +16,7 @@ def mpiexec() -> list[str]:
     if exe is None:
         raise RuntimeError("no mpiexec found beside the interpreter or on PATH")
     cmd = [exe]
-    version = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout
+    version = subprocess.run([exe, "--version"], capture_output=True, text=True, check=False).stdout
     if "Open MPI" in version or "OpenRTE" in version:
         cmd += ["--oversubscribe"] + (["--allow-run-as-root"] if os.geteuid() == 0 else [])
     return cmd
@@ -26,7 +26,7 @@ def run_mpi(n: int, args: list[str], timeout: float = 600) -> subprocess.Complet
     """Run ``python args...`` on ``n`` ranks; raises with the output when it fails."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
     p = subprocess.run([*mpiexec(), "-n", str(n), sys.executable, *args], capture_output=True, text=True,
-                       timeout=timeout, env=env)
+                       timeout=timeout, env=env, check=False)  # raised below, with the output
     if p.returncode != 0:
         raise AssertionError(f"mpiexec failed ({p.returncode}):\n{p.stdout}\n{p.stderr}")
     return p

@@ -57,7 +57,7 @@ def test_check_and_bad_scene_exit_code(tmp_path, capsys):
 def test_console_script_is_installed(tmp_path):
     # pip puts scripts in the scheme's scripts dir: the venv's bin/, /usr/local/bin for Debian's Python
     exe = Path(sysconfig.get_path("scripts")) / "pfemx"
-    p = subprocess.run([str(exe), "check", str(COOK)], capture_output=True, text=True)
+    p = subprocess.run([str(exe), "check", str(COOK)], capture_output=True, text=True, check=False)
     assert p.returncode == 0, p.stderr
 
 

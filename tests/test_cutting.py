@@ -1,4 +1,4 @@
-"""Orthogonal cutting by PFEM (seed §4.3; demos/cutting_ti6al4v) and the pieces it needs:
+"""Orthogonal cutting by PFEM (seed §4.3; demos/cutting_ti6al4v) and the pieces it needs.
 
 * new particles of a regeneration that fall inside a tool are moved onto its surface;
 * ``solver.max_step`` bounds every Newton update without changing the converged answer;

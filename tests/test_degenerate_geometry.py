@@ -47,7 +47,7 @@ def test_near_flat_element_below_the_tolerance_counts_as_flat():
 def test_locate_never_returns_the_flat_element():
     # the centroid of face 1-2-3 lies in both elements' closures; a point just inside element 0
     pts = np.array([[1 / 3, 1 / 3, 1 / 3], [0.2, 0.2, 0.2], [0.2, 0.3, 0.49]])
-    p, Tinv, _ = inverse_maps(X, CELLS)
+    _p, Tinv, _ = inverse_maps(X, CELLS)
     assert np.all(np.isnan(Tinv[1])) and np.all(np.isfinite(Tinv[0]))
     cell, lam = locate(X, CELLS, pts)
     assert np.all(cell == 0) and np.all(np.isfinite(lam))
@@ -98,8 +98,7 @@ def test_sliver_repair_on_a_cloud_with_exactly_flat_elements():
 
 
 def test_a_numerical_failure_inside_remesh_reaches_the_driver_as_remesh_error(monkeypatch):
-    import pfemx.remesh.pipeline as pipeline
-    from pfemx.remesh import Cloud, RemeshCriteria
+    from pfemx.remesh import Cloud, RemeshCriteria, pipeline
 
     def singular(*a, **k):
         raise np.linalg.LinAlgError("Singular matrix")

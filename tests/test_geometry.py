@@ -81,7 +81,8 @@ def test_unknown_physical_group_is_named(tmp_path):
     d["geometry"] = {"type": "gmsh", "file": str(tmp_path / "bar.geo")}
     d["regions"] = {"top": {"physical": "top"}}
     d["bc"] = [{"region": "top", "type": "symmetry", "normal": "z"}]
-    with pytest.raises(pfemx.SceneError, match=r"regions\.top\.physical.*'top'.*\['bottom', 'front', 'left', 'right'\]"):
+    with pytest.raises(pfemx.SceneError,
+                       match=r"regions\.top\.physical.*'top'.*\['bottom', 'front', 'left', 'right'\]"):
         pfemx.run(scene(d), progress=False)
 
 

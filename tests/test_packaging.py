@@ -22,7 +22,7 @@ def test_every_subpackage_is_listed_in_pyproject():
 
 def _python(code: str, cwd: Path, *flags: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *flags, "-c", code], cwd=cwd, capture_output=True, text=True,
-                          env=env, timeout=300)
+                          env=env, timeout=300, check=False)
 
 
 def test_source_checkout_imports_every_subpackage():
@@ -40,7 +40,8 @@ def test_installed_package_imports_from_a_folder_holding_the_source(tmp_path):
     kept off the path (-P): the installed package is used and has every subpackage."""
     target = tmp_path / "site"
     pip = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                          "--target", str(target), str(ROOT)], capture_output=True, text=True, timeout=600)
+                          "--target", str(target), str(ROOT)], capture_output=True, text=True, timeout=600,
+                         check=False)
     assert pip.returncode == 0, pip.stderr
     env = dict(os.environ, PYTHONPATH=str(target))
     code = ("import pfemx, pfemx.forms, pfemx.simulation, pfemx.forms.mixed_up; "

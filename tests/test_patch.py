@@ -29,7 +29,7 @@ def _trilinear(xi):
     s, t, u = xi
     w = [(1 - s) * (1 - t) * (1 - u), s * (1 - t) * (1 - u), (1 - s) * t * (1 - u), s * t * (1 - u),
          (1 - s) * (1 - t) * u, s * (1 - t) * u, (1 - s) * t * u, s * t * u]
-    return sum(wi * np.array(c, float) for wi, c in zip(w, CORNERS))
+    return sum(wi * np.array(c, float) for wi, c in zip(w, CORNERS, strict=True))
 
 
 def _patch_scene(formulation, kinematics, H):

@@ -7,9 +7,9 @@ vertex values, so the exact projection error needs no quadrature at all.
 import numpy as np
 import pytest
 import ufl
-from pfemx.forms.ppp import projection_term
 
 from pfemx._dolfinx import MPI, fem, mesh
+from pfemx.forms.ppp import projection_term
 
 # tier (tests/conftest.py): every test here runs a scene or assembles forms
 pytestmark = pytest.mark.integration

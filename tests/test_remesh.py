@@ -95,7 +95,7 @@ def test_remesh_conserves_volume_orientation_and_bookkeeping(seed):
     assert v.sum() == pytest.approx(1.0, rel=1e-10) and rep.volume_after == pytest.approx(rep.volume_before, rel=1e-10)
     # boundary particles are all kept with their positions and values
     on_b = boundary_particles(cloud.n_particles, cloud.cells)
-    old = dict(zip(cloud.ids[on_b], cloud.x[on_b]))
+    old = dict(zip(cloud.ids[on_b], cloud.x[on_b], strict=True))
     for i, pid in enumerate(new.ids):
         if pid in old:
             np.testing.assert_array_equal(new.x[i], old[pid])
@@ -165,7 +165,7 @@ def test_regeneration_of_a_folded_taylor_rim():
     assert rep.volume_after == pytest.approx(rep.volume_before, rel=1e-10)
     survivors = np.isin(cloud.ids, new.ids)
     assert survivors.sum() >= cloud.n_particles - rep.removed
-    assert np.all(cloud.fixed[~survivors] == False)  # noqa: E712  (probes are never dropped)
+    assert np.all(cloud.fixed[~survivors] == False)  # probes are never dropped
 
 
 @pytest.mark.parametrize("kw", [{}, {"return_inverse": True}, {"return_counts": True},
@@ -177,7 +177,7 @@ def test_unique_rows_equals_numpy(kw):
     ref, got = np.unique(a, axis=0, **kw), unique_rows(a, **kw)
     ref, got = (ref, got) if isinstance(ref, tuple) else ((ref,), (got,))
     assert len(ref) == len(got)
-    for r, g in zip(ref, got):
+    for r, g in zip(ref, got, strict=True):
         np.testing.assert_array_equal(np.asarray(g).ravel(), np.asarray(r).ravel())
 
 

@@ -67,8 +67,8 @@ def test_one_element_thick_slab_loses_every_sliver(thickness, seed):
     assert rep.inserted > 0 and rep.removed == 0
     assert len(np.unique(new.ids)) == new.n_particles
     # the face particles are all kept where they were; the new ones lie strictly inside
-    pos = dict(zip(new.ids, new.x))
-    for pid, xi in zip(cloud.ids, cloud.x):
+    pos = dict(zip(new.ids, new.x, strict=True))
+    for pid, xi in zip(cloud.ids, cloud.x, strict=True):
         np.testing.assert_array_equal(pos[pid], xi)
     added = new.x[~np.isin(new.ids, cloud.ids)]
     assert np.all((added[:, 2] > 0.1 * thickness) & (added[:, 2] < 0.9 * thickness)), added

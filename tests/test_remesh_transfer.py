@@ -14,8 +14,15 @@ import pytest
 from scenes import cube
 from scipy.spatial import Delaunay
 
-from pfemx.remesh.transfer import (TRANSFER_RULES, locate, mix_history, recover_nodal, red_refinement,
-                                   red_refinement_points, transfer_cells)
+from pfemx.remesh.transfer import (
+    TRANSFER_RULES,
+    locate,
+    mix_history,
+    recover_nodal,
+    red_refinement,
+    red_refinement_points,
+    transfer_cells,
+)
 
 # tier (tests/conftest.py): no DOLFINx model is built, no scene is run
 pytestmark = pytest.mark.unit

@@ -36,7 +36,8 @@ def _uniaxial_driver(law, stretches, dt):
     J_n, lam_n, ep = 1.0, 1.0, np.zeros(1)
     out = []
     for lam in stretches:
-        def state(lt):
+        # the state of this step: the loop's values bound now (the closure is used within the step)
+        def state(lt, lam=lam, lam_n=lam_n, J_n=J_n, be=be, ep=ep):
             f = np.diag([lam / lam_n, lt, lt])
             J = J_n * np.linalg.det(f)
             b_tr = f @ be[0] @ f.T
@@ -45,7 +46,7 @@ def _uniaxial_driver(law, stretches, dt):
             return tau, rm, J, f
 
         lt = brentq(lambda x: state(x)[0][1, 1], 0.5, 1.5, xtol=1e-15)
-        tau, rm, J, f = state(lt)
+        tau, rm, J, _f = state(lt)
         be = (J ** (2 / 3) * rm.b_bar)
         J_n, lam_n, ep = J, lam, rm.ep
         out.append((tau[0, 0], rm.ep[0], rm.plastic[0], np.linalg.det(rm.b_bar[0])))

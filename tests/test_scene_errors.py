@@ -73,7 +73,8 @@ def test_power_tower_does_not_hang_and_is_refused():
             f"text = {sub('ux = \"1.0*t\"', 'ux = \"9**9**9\"')!r}\n"
             "try:\n    scene_from_text(text, source='bad.toml')\nexcept SceneError as err:\n    print(err)\n")
     try:
-        p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=30, check=False)
+        p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=30,
+                           check=False)
     except subprocess.TimeoutExpired:
         pytest.fail("evaluating or loading ux = '9**9**9' did not finish in 30 s")
     assert p.returncode == 0, p.stderr
@@ -154,7 +155,8 @@ def test_integer_looking_results_still_work():
 
 def test_integer_beyond_the_float_range_is_a_scene_error():
     """A TOML integer has no size limit: math.isfinite(10**400) raised OverflowError (a traceback)."""
-    refused(sub("E = 100.0", "E = 1" + "0" * 400), "material.E", r"expected a finite number, got an integer of 401 digits")
+    refused(sub("E = 100.0", "E = 1" + "0" * 400), "material.E",
+            r"expected a finite number, got an integer of 401 digits")
     refused(sub("divisions = [10, 1, 1]", "divisions = [1" + "0" * 400 + ", 1, 1]"), "geometry.divisions",
             r"expected a list of 3 numbers, got \[an integer of 401 digits, 1, 1\]")
     refused(sub('ux = "1.0*t"', "ux = 1" + "0" * 400), "bc[1].ux", r"within the floating-point range")
@@ -215,11 +217,13 @@ def test_symmetry_prescribes_the_normal_component():
             r"prescribes u_x on region 'left', which bc\[0\] already prescribes \(symmetry \(u_x = 0\) there")
     refused(with_bc('region = "right"\ntype = "symmetry"\nnormal = "x"\n'), "bc[2].normal",
             r"which bc\[1\] already prescribes \(u_x = '1\.0\*t' there, symmetry \(u_x = 0\) here\)")
-    refused(with_bc('region = "right"\ntype = "velocity"\nvx = 1.0\n'), "bc[2].vx", r"u_x = '1\.0\*t' there, v_x = 1\.0")
+    refused(with_bc('region = "right"\ntype = "velocity"\nvx = 1.0\n'), "bc[2].vx",
+            r"u_x = '1\.0\*t' there, v_x = 1\.0")
 
 
 def test_same_selector_under_two_names_and_the_whole_boundary():
-    text = sub("skin = { all = true }", "skin = { all = true }\nright2 = { plane = { axis = \"x\", value = 10.0 }, tol = 1e-3 }")
+    text = sub("skin = { all = true }",
+               "skin = { all = true }\nright2 = { plane = { axis = \"x\", value = 10.0 }, tol = 1e-3 }")
     refused(with_bc('region = "right2"\ntype = "displacement"\nux = 0.0\n', text), "bc[2].ux",
             r"on region 'right2', which selects the same as region 'right', where bc\[1\] already prescribes it")
     refused(with_bc('region = "skin"\ntype = "displacement"\nux = 0.0\nuy = 0.0\n'), "bc[2].ux",

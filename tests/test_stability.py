@@ -69,7 +69,7 @@ def _signed_volumes(m) -> np.ndarray:
 
 
 def pressure_jump_ratio(tets: np.ndarray, p_cell: np.ndarray) -> float:
-    """Checkerboard indicator of a cell-wise pressure p̄ₑ [MPa]:
+    """Checkerboard indicator of a cell-wise pressure p̄ₑ [MPa].
 
         r = sqrt(mean over interior facets f = e|e' of (p̄ₑ − p̄ₑ')²) / mean over cells of |p̄ₑ|.
 
@@ -353,7 +353,7 @@ KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 
 
 def grid(divisions, upper):
     """Kuhn (6-tet) mesh of the box [0, upper] with the given divisions: positions, positive tets."""
-    g = [np.linspace(0, u, n + 1) for n, u in zip(divisions, upper)]
+    g = [np.linspace(0, u, n + 1) for n, u in zip(divisions, upper, strict=True)]
     X = np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
     nx, ny, nz = divisions
     idx = np.arange(len(X)).reshape(nx + 1, ny + 1, nz + 1)
@@ -377,8 +377,8 @@ def _check_regeneration(cloud, new, rep, q_min, volume):
     assert len(np.unique(new.ids)) == new.n_particles
     # the boundary particles are all kept, where they were
     on_b = boundary_particles(cloud.n_particles, cloud.cells)
-    pos = dict(zip(new.ids, new.x))
-    for pid, x in zip(cloud.ids[on_b], cloud.x[on_b]):
+    pos = dict(zip(new.ids, new.x, strict=True))
+    for pid, x in zip(cloud.ids[on_b], cloud.x[on_b], strict=True):
         np.testing.assert_array_equal(pos[pid], x)
 
 

@@ -339,7 +339,8 @@ def test_cli_link_runs_the_zipped_sweep(tmp_path, capsys, monkeypatch):
     assert len(fake.calls) == 4
     with open(tmp_path / "study.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert [(r["geometry.divisions"], r["time.dt"]) for r in rows] == [("[4, 4, 1]", "0.5")] * 2 + [("[8, 8, 1]", "0.25")] * 2
+    assert [(r["geometry.divisions"], r["time.dt"]) for r in rows] == (
+        [("[4, 4, 1]", "0.5")] * 2 + [("[8, 8, 1]", "0.25")] * 2)
     assert json.loads((tmp_path / "study.json").read_text())["link"] == [["geometry.divisions", "time.dt"]]
 
 

@@ -85,7 +85,8 @@ def test_bad_tool_names_key_line_and_expectation(line, edit, key, expected):
     text = BASE.replace(line, edit, 1)
     assert text != BASE
     full = f"contact.tool[0].{key}"
-    with pytest.raises(SceneError, match=rf"^scene key '{re.escape(full)}' \(bad\.toml(, line \d+)?\): {expected}") as info:
+    message = rf"^scene key '{re.escape(full)}' \(bad\.toml(, line \d+)?\): {expected}"
+    with pytest.raises(SceneError, match=message) as info:
         scene_from_text(text, source="bad.toml")
     needle = edit.splitlines()[-1] if edit else "[[contact.tool]]"  # a missing key: the table's header
     assert info.value.line == text.splitlines().index(needle) + 1

@@ -324,7 +324,7 @@ def test_newton_converges_quadratically_while_sliding():
     sliding = (h["time"] > 1.0 + 1e-12) & (np.abs(h["Fx_anvil"] / N / MU - 1) < 1e-3)
     assert sliding.sum() >= 3 and len(r.rows) == len(sliding), h["time"]
     K = []
-    for row, slides in zip(r.rows, sliding):
+    for row, slides in zip(r.rows, sliding, strict=True):
         if slides:
             e = row["residual_history"]
             res = e[e > floor]
@@ -358,7 +358,8 @@ def test_friction_keys_parsed_with_defaults():
 ], ids=["negative", "type", "penalty", "partition"])
 def test_bad_friction_keys_name_the_key(edit, key, expected):
     text = TOOL.replace("friction = 0.4", edit)
-    with pytest.raises(SceneError, match=rf"^scene key '{re.escape(f'contact.tool[0].{key}')}' \(bad\.toml, line \d+\): {expected}"):
+    full = f"contact.tool[0].{key}"
+    with pytest.raises(SceneError, match=rf"^scene key '{re.escape(full)}' \(bad\.toml, line \d+\): {expected}"):
         scene_from_text(text, source="bad.toml")
 
 
