@@ -14,6 +14,9 @@ from scenes import BLOCK, scene
 import pfemx
 from pfemx.materials.hyperelastic import uniaxial_stress_neo_hookean
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 E, NU = 1000.0, 0.3
 MU, KAPPA = E / (2 * (1 + NU)), E / (3 * (1 - 2 * NU))
 
@@ -78,7 +81,8 @@ def test_unknown_physical_group_is_named(tmp_path):
     d["geometry"] = {"type": "gmsh", "file": str(tmp_path / "bar.geo")}
     d["regions"] = {"top": {"physical": "top"}}
     d["bc"] = [{"region": "top", "type": "symmetry", "normal": "z"}]
-    with pytest.raises(pfemx.SceneError, match=r"regions\.top\.physical.*'top'.*\['bottom', 'front', 'left', 'right'\]"):
+    with pytest.raises(pfemx.SceneError,
+                       match=r"regions\.top\.physical.*'top'.*\['bottom', 'front', 'left', 'right'\]"):
         pfemx.run(scene(d), progress=False)
 
 

@@ -13,6 +13,9 @@ from scenes import BLOCK, scene
 
 import pfemx
 
+# tier (tests/conftest.py): every test here runs a scene or assembles forms
+pytestmark = pytest.mark.integration
+
 F = np.array([[1.2, 0.1, 0.05], [0.02, 0.9, 0.1], [0.03, -0.05, 1.1]])
 G = 1e-3 * np.array([[1.0, 2.0, -0.5], [0.3, -1.5, 0.7], [0.2, 0.1, 0.8]])
 E, NU = 1000.0, 0.3
@@ -26,7 +29,7 @@ def _trilinear(xi):
     s, t, u = xi
     w = [(1 - s) * (1 - t) * (1 - u), s * (1 - t) * (1 - u), (1 - s) * t * (1 - u), s * t * (1 - u),
          (1 - s) * (1 - t) * u, s * (1 - t) * u, (1 - s) * t * u, s * t * u]
-    return sum(wi * np.array(c, float) for wi, c in zip(w, CORNERS))
+    return sum(wi * np.array(c, float) for wi, c in zip(w, CORNERS, strict=True))
 
 
 def _patch_scene(formulation, kinematics, H):

@@ -18,6 +18,9 @@ from pfemx.remesh.particles import boundary_particles, cavity_quality, circumcen
 from pfemx.remesh.quality import boundary_faces, radius_ratio, volumes
 from pfemx.remesh.transfer import face_neighbours
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
 SPACING = 0.1  # mm, in-plane
 NX, NY = 9, 4  # cells: 10 × 5 particles on each face
@@ -64,8 +67,8 @@ def test_one_element_thick_slab_loses_every_sliver(thickness, seed):
     assert rep.inserted > 0 and rep.removed == 0
     assert len(np.unique(new.ids)) == new.n_particles
     # the face particles are all kept where they were; the new ones lie strictly inside
-    pos = dict(zip(new.ids, new.x))
-    for pid, xi in zip(cloud.ids, cloud.x):
+    pos = dict(zip(new.ids, new.x, strict=True))
+    for pid, xi in zip(cloud.ids, cloud.x, strict=True):
         np.testing.assert_array_equal(pos[pid], xi)
     added = new.x[~np.isin(new.ids, cloud.ids)]
     assert np.all((added[:, 2] > 0.1 * thickness) & (added[:, 2] < 0.9 * thickness)), added

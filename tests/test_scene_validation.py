@@ -19,6 +19,9 @@ from pfemx.scene import Scene, SceneError, scene_from_dict, scene_from_text
 from pfemx.scene.expressions import ScalarFunction, parse_scalar_function
 from pfemx.scene.schema import DT_ULPS_ENV
 
+# tier (tests/conftest.py): no DOLFINx model is built, no scene is run
+pytestmark = pytest.mark.unit
+
 BASE = BAR_TOML + """
 [output]
 reactions = ["left"]
@@ -159,7 +162,8 @@ BAD = [
      "time", "section is required but missing", None),
     ("unknown-section",
      append("[materials]\nE = 1.0\n"),
-     "materials", r"unknown section; expected one of \['bc', 'contact', 'dynamics', 'formulation', 'geometry'", "[materials]"),
+     "materials", r"unknown section; expected one of \['bc', 'contact', 'dynamics', 'formulation', 'geometry'",
+     "[materials]"),
     ("unknown-top-level-key",
      sub('title = "bar"', 'titel = "bar"'),
      "titel", "unknown section", 'titel = "bar"'),
@@ -312,7 +316,8 @@ BAD = [
      "output.probes.tip", r"expected a list of 3 numbers, got \[1\.0, 2\.0\]", "probes = { tip ="),
     ("solver-unknown-linear",
      append('[solver]\nlinear = "superlu"\n'),
-     "solver.linear", r"expected one of \['mumps', 'gamg', 'fieldsplit', 'custom'\], got 'superlu'", 'linear = "superlu"'),
+     "solver.linear", r"expected one of \['mumps', 'gamg', 'fieldsplit', 'custom'\], got 'superlu'",
+     'linear = "superlu"'),
     ("solver-petsc-list-value",
      append('[solver]\npetsc = { ksp_type = ["gmres"] }\n'),
      "solver.petsc.ksp_type", "a PETSc option takes a scalar value", "petsc = { ksp_type"),
@@ -462,13 +467,6 @@ def test_formula_that_is_not_a_number_is_refused(formula):
 
 
 # ------------------------------------------------------------------------------ valid scenes
-@pytest.fixture
-def unshifted(monkeypatch):
-    """The scene reader without the time-step shift of ``pytest --dt-ulps`` (tests/conftest.py):
-    the tests that take it check that a value is read as written, to the bit."""
-    monkeypatch.delenv(DT_ULPS_ENV, raising=False)
-
-
 def test_base_scene_is_valid():
     s = scene_from_text(BASE, source="bar.toml")
     assert isinstance(s, Scene)

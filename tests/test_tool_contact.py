@@ -12,7 +12,7 @@ import tomllib
 import numpy as np
 import pytest
 import ufl
-from scenes import BLOCK, scene
+from scenes import BLOCK, CUTTER, cube, scene, toml
 
 import pfemx
 from pfemx._dolfinx import MPI, PETSc, fem, petsc
@@ -39,43 +39,15 @@ def _tip_up(gamma: float, alpha: float):
 
 
 # ------------------------------------------------------------------------------ scene validation
-TOOL = """
-[contact]
-[[contact.tool]]
-name = "cutter"
-radius = 0.05
-rake_angle = 8.0
-flank_angle = 6.0
-tip = [0.0, 0.0, 1.0]
-cutting_direction = [1.0, 0.0, 0.0]
-feed_direction = [0.0, 0.0, 1.0]
-velocity = [1000.0, 0.0, 0.0]
-"""
+#: the cutter as a [contact] section alone: appended to a scene, it declares a second tool
+TOOL = toml({"contact": {"tool": [CUTTER]}})
 
-BASE = """\
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [1.0, 1.0, 1.0]
-divisions = [2, 2, 2]
-
-[regions]
-bottom = { plane = { axis = "z", value = 0.0 } }
-
-[material]
-law = "neo_hookean"
-E = 1000.0
-nu = 0.3
-
-[formulation]
-type = "u-p"
-
-[time]
-end = 1.0
-dt = 0.5
-""" + TOOL
+#: a 2 × 2 × 2 cube with the cutter (the last section: the text edits below append to it)
+BASE = toml(cube((2, 2, 2), regions={"bottom": {"plane": {"axis": "z", "value": 0.0}}},
+                 time={"end": 1.0, "dt": 0.5}, contact={"tool": [CUTTER]}))
 
 
+@pytest.mark.unit
 def test_tool_section_parsed_with_defaults():
     s = scene_from_text(BASE)
     (t,) = s.tools
@@ -90,6 +62,7 @@ def test_tool_section_parsed_with_defaults():
     assert s.tools[0].name == "tool0" and s.tools[0].velocity == (0.0, 0.0, 0.0) and len(s.walls) == 1
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(("line", "edit", "key", "expected"), [
     ("radius = 0.05", "radius = -0.05", "radius", r"must be > 0"),
     ("flank_angle = 6.0", "flank_angle = 85.0", "flank_angle", r"wedge angle .* = -3.0 degrees must lie in \(0, 180\)"),
@@ -112,12 +85,14 @@ def test_bad_tool_names_key_line_and_expectation(line, edit, key, expected):
     text = BASE.replace(line, edit, 1)
     assert text != BASE
     full = f"contact.tool[0].{key}"
-    with pytest.raises(SceneError, match=rf"^scene key '{re.escape(full)}' \(bad\.toml(, line \d+)?\): {expected}") as info:
+    message = rf"^scene key '{re.escape(full)}' \(bad\.toml(, line \d+)?\): {expected}"
+    with pytest.raises(SceneError, match=message) as info:
         scene_from_text(text, source="bad.toml")
     needle = edit.splitlines()[-1] if edit else "[[contact.tool]]"  # a missing key: the table's header
     assert info.value.line == text.splitlines().index(needle) + 1
 
 
+@pytest.mark.unit
 def test_bad_contact_tables():
     with pytest.raises(SceneError, match=r"^scene key 'contact': declares no contact body"):
         scene_from_text(BASE.split("[contact]")[0] + "[contact]\n")
