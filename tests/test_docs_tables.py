@@ -43,7 +43,7 @@ def _tables(lines: list[str]) -> list[tuple[str | None, list[dict[str, str]]]]:
                 rows, header = [], cells
                 tables.append((caption, rows))
             elif not set(line) <= set("|-: "):
-                rows.append(dict(zip(header, cells)))
+                rows.append(dict(zip(header, cells, strict=False)))  # a short row leaves cells empty
         else:
             rows = None
             if line.startswith("**"):

@@ -54,7 +54,7 @@ def _rows(path: Path) -> int:
 
 def _run(scene: Path, out: Path, args: list[str], ranks: int = 1, restart: bool = False) -> None:
     cmd = [*_cmd(ranks), "run", str(scene), "--out", str(out), "--quiet", *args] + (["--restart"] if restart else [])
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=_env())
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=_env(), check=False)
     assert p.returncode == 0, p.stdout + p.stderr
 
 
@@ -75,10 +75,10 @@ def _run_and_kill(scene: Path, out: Path, args: list[str], after_rows: int, rank
 
 def _compare(a: dict, b: dict, rtol: float, skip=()) -> None:
     assert list(a) == list(b)
-    for k in a:
+    for k, col in a.items():
         if k.startswith("t_") or k in skip:  # wall times
             continue
-        np.testing.assert_allclose(b[k], a[k], rtol=rtol, atol=0, err_msg=k)
+        np.testing.assert_allclose(b[k], col, rtol=rtol, atol=0, err_msg=k)
 
 
 @pytest.mark.parametrize("case", ["taylor", "cut"])

@@ -366,7 +366,7 @@ def test_an_interrupted_run_leaves_a_checkpoint_that_resumes(tmp_path):
     end = t + 3 * 0.0005
     p = subprocess.run([sys.executable, "-m", "pfemx.cli", "run", str(tmp_path / "bar.toml"), "--out", str(out),
                         "--quiet", "--restart", "--set", f"time.end={end!r}"], capture_output=True, text=True,
-                       env=ENV, timeout=300)
+                       env=ENV, timeout=300, check=False)
     assert p.returncode == 0, p.stdout + p.stderr
     rows = _whole_rows(out / "history.csv")[1:]
     assert [int(r[0]) for r in rows] == list(range(1, steps + 4))
