@@ -14,7 +14,22 @@ import numpy as np
 from ._dolfinx import MPI, io, mesh
 from .scene.schema import AXES, Geometry
 
-__all__ = ["Body", "create_body"]
+__all__ = ["Body", "create_body", "node_dofs"]
+
+
+def node_dofs(V) -> np.ndarray:
+    """Geometry node → dof block of the P1 space ``V`` on its mesh, (nodes,) int32.
+
+    The particles are the mesh nodes: P1 cell dofmaps pair nodes and dof blocks one to one, so
+    a nodal array maps exactly. Computed once per space (kept on it) and shared by every effect.
+    """
+    cached = getattr(V, "_pfemx_node_dofs", None)
+    if cached is None:
+        m = V.mesh
+        cached = np.empty(m.geometry.x.shape[0], dtype=np.int32)
+        cached[m.geometry.dofmaps[0].ravel()] = V.dofmap.list.ravel()
+        V._pfemx_node_dofs = cached
+    return cached
 
 
 @dataclass

@@ -145,6 +145,15 @@ class Model:
     def n_dofs(self) -> int:
         return self.mech.W.dofmap.index_map.size_global * self.mech.W.dofmap.index_map_bs
 
+    def effect_names(self) -> list[str]:
+        """``scene.effects`` and the names of registered effects beyond the built-in ones."""
+        names = list(self.scene.effects)
+        for e in self.effects:
+            name = e.scene_name or e.key
+            if name not in names:
+                names.append(name)
+        return names
+
     def columns(self) -> list[str]:
         """History columns of the effects (and the contact penetration), in effect order."""
         cols = [c for e in self.effects for c in e.columns()]
@@ -293,7 +302,7 @@ class Model:
         self.solver.force_scale = max(self.solver.force_scale, vec.norm())
         res = {}
         for name, dofs in self.reaction_dofs.items():
-            for c, d in zip("xyz", dofs):
+            for c, d in zip("xyz", dofs, strict=True):
                 res[f"R_{name}_{c}"] = float(self.comm.allreduce(arr[d].sum(), op=MPI.SUM))
         vec.destroy()
         return res

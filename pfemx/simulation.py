@@ -271,7 +271,7 @@ class _Run:
                             "spaces": sorted(k for k, v in model.registry.items() if hasattr(v, "mesh")),
                             "forms": model.forms_built + (["remesh"] if scene.remesh is not None else []),
                             "h_min": model.h_min, "volume": model.integral(model.volume_form),
-                            "initial_kinetic_energy": None} | model.summary()
+                            "initial_kinetic_energy": None, "effects": model.effect_names()} | model.summary()
             self.h_mean = self._mean_size() if scene.remesh is not None else None
             self.fixed_ids = self._fixed_ids()
         else:
@@ -303,7 +303,7 @@ class _Run:
             model.write_fields(self.series, 0, self.control.t, S0, von_mises(S0))
         self.log(f"pfemx {printable(scene.title)}: {scene.formulation.type} ({scene.formulation.kinematics}), "
                  f"{self.initial['cells']} tets, {self.initial['particles']} particles, {self.initial['dofs']} "
-                 f"dofs, {comm.size} rank(s), effects: {', '.join(scene.effects)}"
+                 f"dofs, {comm.size} rank(s), effects: {', '.join(self.initial['effects'])}"
                  + (f"; resumed at step {self.step}, t = {self.control.t:.6g}" if st is not None else ""))
 
     # ---------------------------------------------------------------- checkpoints
@@ -507,7 +507,7 @@ class _Run:
             "message": self.message, "time_reached": control.t, "end_time": scene.time.end, "steps": self.step,
             "cutbacks": control.total_cutbacks, "newton_iterations": self.newton,
             "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
-            "effects": list(scene.effects), "spaces": initial["spaces"],
+            "effects": initial["effects"], "spaces": initial["spaces"],
             "fields": initial["fields"], "history_fields": initial["history_fields"],
             "forms": initial["forms"], "cells": initial["cells"], "particles": initial["particles"],
             "initial_volume": initial["volume"], "dofs": initial["dofs"], "ranks": self.comm.size,

@@ -41,6 +41,8 @@ class Effect:
 
     #: unique key of the effect (``model.find(key)``, the memo of a checkpoint)
     key: ClassVar[str] = ""
+    #: its name in ``scene.effects`` when that differs from ``key`` (walls and tools: "contact")
+    scene_name: ClassVar[str | None] = None
     #: wall-time phase this effect books its :meth:`after_move` under (summary "wall_time_phases"), or None
     phase: ClassVar[str | None] = None
     #: history columns of the committed state, in order (an effect may instead override :meth:`columns`)

@@ -41,6 +41,7 @@ class Walls(Effect):
     """Penalty terms of every declared wall; ``forces()`` gives each wall's normal force [N]."""
 
     key = "walls"
+    scene_name = "contact"
     forms = ("contact",)
 
     def __init__(self, mech, model):
@@ -60,7 +61,7 @@ class Walls(Effect):
         du, _ = mech.split(mech.w)
         self.terms = []
         self.penalties = []  # (κ constant, κ [N/mm³]): scaled by a penalty continuation
-        for k, w in zip(groups, mech.scene.walls):
+        for k, w in zip(groups, mech.scene.walls, strict=True):
             n = np.asarray(w.normal) / np.linalg.norm(w.normal)
             kappa = w.penalty if w.penalty is not None else w.penalty_factor * E / self.h_min
             nc = fem.Constant(m, n.astype(PETSc.ScalarType))
@@ -105,7 +106,7 @@ class Walls(Effect):
         if self._force_forms is None:
             self._force_forms = [fem.form(p * self._ds(k)) for _w, _n, p, k, _ in self.terms]
         return {f"F_{w.name}": float(comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM))
-                for (w, *_), f in zip(self.terms, self._force_forms)}
+                for (w, *_), f in zip(self.terms, self._force_forms, strict=True)}
 
     def penetration(self) -> float:
         """Largest penetration of any particle into any wall [mm] (call after the commit)."""

@@ -63,7 +63,7 @@ class Newmark(Effect):
         mech = self.mech
         inv = np.full(int(mech.u_map.max()) + 1, -1, dtype=np.int64)
         inv[mech.u_map] = np.arange(len(mech.u_map))  # W dof → Vu (unrolled) dof
-        for bc, (_g, _i, fn, kind) in zip(mech.bcs, mech._bc_updates):
+        for bc, (_g, _i, fn, kind) in zip(mech.bcs, mech._bc_updates, strict=True):
             dofs = bc.dof_indices()[0]
             local = inv[dofs[dofs < len(inv)]]
             local = local[local >= 0]

@@ -17,7 +17,7 @@ import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
 from ..forms.kinematics import elastic_deviator
-from ..geometry import Body
+from ..geometry import Body, node_dofs
 from ..regions import locate_region_facets
 from ..scene.schema import Scene
 from .base import Effect
@@ -148,11 +148,8 @@ class Mechanics(Effect):
 
     # ---------------------------------------------------------------- geometry map
     def _geometry_map(self):
-        """Map geometry nodes → Vu blocks: particles are the nodes, so nodal fields map exactly."""
-        gdofs = self.mesh.geometry.dofmaps[0]
-        vdofs = self.Vu.dofmap.list
-        self.g2v = np.empty(self.mesh.geometry.x.shape[0], dtype=np.int32)
-        self.g2v[gdofs.ravel()] = vdofs.ravel()
+        """Geometry nodes → Vu blocks (:func:`pfemx.geometry.node_dofs`)."""
+        self.g2v = node_dofs(self.Vu)
 
     def nodal(self, array_unrolled: np.ndarray, bs: int) -> np.ndarray:
         """A Vu-ordered array (blocks of ``bs``) as values at geometry nodes, shape (nodes, bs)."""
@@ -230,10 +227,7 @@ class Mechanics(Effect):
         self.du_prev = np.zeros_like(self.U.x.array)
         self.du_prev.reshape(-1, 3)[self.g2v] = nodal["du_prev"]
         if self.scalar_name is not None:
-            gdofs = self.mesh.geometry.dofmaps[0]
-            g2s = np.empty(self.mesh.geometry.x.shape[0], dtype=np.int32)
-            g2s[gdofs.ravel()] = self.Vs.dofmap.list.ravel()
-            self.w.x.array[self.s_map[g2s]] = nodal["s"]
+            self.w.x.array[self.s_map[node_dofs(self.Vs)]] = nodal["s"]
         if self.kinematics == "finite":
             self.b_n.x.array.reshape(-1, 9)[self.b_n.function_space.dofmap.list[:, 0]] = cells["b"]
             self.J_n.x.array[self.J_n.function_space.dofmap.list[:, 0]] = cells["J"]
@@ -375,10 +369,7 @@ class Mechanics(Effect):
         if self.scalar_name is None:
             return None
         vals = self.w.x.array[self.s_map]
-        gdofs = self.mesh.geometry.dofmaps[0]
-        g2s = np.empty(self.mesh.geometry.x.shape[0], dtype=np.int32)
-        g2s[gdofs.ravel()] = self.Vs.dofmap.list.ravel()
-        return vals[g2s]
+        return vals[node_dofs(self.Vs)]
 
     def strain_energy(self):
         """Stored energy ∫_{V₀} ψ dV₀ [N·mm] of the converged state (UFL form, Δu = 0).

@@ -26,6 +26,7 @@ import ufl
 
 from .._dolfinx import MPI, PETSc, fem
 from ..forms.kinematics import volumetric_kirchhoff
+from ..geometry import node_dofs
 from ..scene.schema import Solver
 from ..solver import StepSolver
 from .base import Effect
@@ -83,7 +84,7 @@ class Thermal(Effect):
              - self.source * w * dx1)
         fdim = m.topology.dim - 1
         self._dirichlet, self._fluxes, bcs = [], [], []
-        for i, bc in enumerate(th.bcs):
+        for bc in th.bcs:
             facets = mech.facets[bc.region]
             if bc.type == "temperature":
                 g = fem.Function(V)
@@ -193,10 +194,7 @@ class Thermal(Effect):
 
     def nodal(self) -> np.ndarray:
         """θ at the geometry nodes [K]."""
-        gdofs = self.mech.mesh.geometry.dofmaps[0]
-        g2t = np.empty(self.mech.mesh.geometry.x.shape[0], dtype=np.int32)
-        g2t[gdofs.ravel()] = self.V.dofmap.list.ravel()
-        return self.theta.x.array[g2t]
+        return self.theta.x.array[node_dofs(self.V)]
 
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """θ [K] at the geometry nodes."""
@@ -204,10 +202,7 @@ class Thermal(Effect):
 
     def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
         """Restore :meth:`state` on a new mesh."""
-        gdofs = self.mech.mesh.geometry.dofmaps[0]
-        g2t = np.empty(self.mech.mesh.geometry.x.shape[0], dtype=np.int32)
-        g2t[gdofs.ravel()] = self.V.dofmap.list.ravel()
-        self.theta.x.array[g2t] = nodal["theta"]
+        self.theta.x.array[node_dofs(self.V)] = nodal["theta"]
         self.theta.x.scatter_forward()
         self.theta_n.x.array[:] = self.theta.x.array
         self.theta_cell.interpolate(self.theta)

@@ -48,6 +48,7 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
+from ..geometry import node_dofs
 from ..regions import node_to_vertex
 from ..tools import CuttingTool, coulomb_return_map
 from .base import Effect
@@ -61,12 +62,6 @@ def cutting_tool(tool) -> CuttingTool:
                        cutting_direction=tool.cutting_direction, feed_direction=tool.feed_direction,
                        width=tool.width, inclination=tool.inclination)
 
-
-def _node_map(V: fem.FunctionSpace, m: mesh.Mesh) -> np.ndarray:
-    """Geometry node → dof block of a P1 space (the cell dofmaps pair them one to one)."""
-    out = np.empty(m.geometry.x.shape[0], dtype=np.int32)
-    out[m.geometry.dofmaps[0].ravel()] = V.dofmap.list.ravel()
-    return out
 
 
 class _Term:
@@ -100,6 +95,7 @@ class Tools(Effect):
     """Penalty terms of every declared tool; ``forces()`` gives the contact force on each [N]."""
 
     key = "tools"
+    scene_name = "contact"
 
     def __init__(self, mech, model):
         super().__init__(mech, model)
@@ -114,7 +110,7 @@ class Tools(Effect):
         E = mech.scene.material.E
         V1 = fem.functionspace(m, ("Lagrange", 1))
         V33 = fem.functionspace(m, ("Lagrange", 1, (3, 3)))
-        self._maps = (_node_map(V1, m), mech.g2v, _node_map(V33, m))
+        self._maps = (node_dofs(V1), mech.g2v, node_dofs(V33))
         self.du_k = fem.Function(mech.Vu, name="du_iterate")  # Δu_k, shared by the tools
         v2n = np.empty(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=np.int32)
         n2v = node_to_vertex(m)
@@ -159,7 +155,7 @@ class Tools(Effect):
         return {"t": self.t, "t_start": self.t_start, "heat": [getattr(term, "heat", 0.0) for term in self.terms]}
 
     def restore(self, memo: dict) -> None:
-        for term, heat in zip(self.terms, memo["heat"]):
+        for term, heat in zip(self.terms, memo["heat"], strict=True):
             if term.friction:
                 term.heat = heat
         self.update(memo["t"], memo["t_start"])
@@ -270,7 +266,7 @@ class Tools(Effect):
             return
         self.refresh()
         dt = self.t - self.t_start
-        for term, power in zip(self.terms, self._step_powers()):
+        for term, power in zip(self.terms, self._step_powers(), strict=True):
             if term.friction:
                 term.t_n.x.array[:] = term.t_k.x.array
                 term.q.x.array[:] = float(term.share.value) * term.power.x.array
@@ -312,7 +308,7 @@ class Tools(Effect):
         self.refresh()
         out = {}
         dt = self.t - self.t_start
-        for term, forms, power in zip(self.terms, self._force_forms, self._step_powers()):
+        for term, forms, power in zip(self.terms, self._force_forms, self._step_powers(), strict=True):
             F = np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in forms], dtype=float)
             name = term.tool.name
             out.update({f"Fx_{name}": F[0], f"Fy_{name}": F[1], f"Fz_{name}": F[2],
