@@ -193,8 +193,7 @@ class RunFolder:
                     (out / "scene.toml").unlink(missing_ok=True)
                 _atomic_json(out / "summary.json", self.started)
                 self._write_scene(scene)
-                _atomic_json(out / "run.json", {**environment(size),
-                                                "scene_toml": self.started.get("scene_toml", "written")})
+                self._write_run_json(size)
                 return
             if present and not self.overwrite:
                 raise OutputError(f"output folder '{out}' holds another run's results ({', '.join(present)}); "
@@ -212,12 +211,16 @@ class RunFolder:
                     p.unlink(missing_ok=True)
             _atomic_json(out / "summary.json", self.started)
             self._write_scene(scene)  # after the clearing: a scene.toml still there is not pfemx's
-            _atomic_json(out / "run.json", {**environment(size), "scene_toml": self.started.get("scene_toml", "written")})
+            self._write_run_json(size)
         except BaseException as err:
             self.lock.release()
             if isinstance(err, OSError) and err.errno in _USER_ERRNOS:
                 raise self._user_error(err) from None
             raise
+
+    def _write_run_json(self, size: int) -> None:
+        _atomic_json(self.out / "run.json", {**environment(size),
+                                             "scene_toml": self.started.get("scene_toml", "written")})
 
     def _user_error(self, err: OSError) -> OutputError:
         why = {errno.EEXIST: "a file is in the way", errno.ENOTDIR: "a file is in the way"}.get(
