@@ -277,7 +277,7 @@ class _Run:
         else:
             self.initial, self.h_mean = st["initial"], st["h_mean"]
             self.fixed_ids = np.asarray(st["fixed_ids"], dtype=np.int64)
-        self.criteria = (_criteria(scene, self.h_mean, model.find("plasticity") is not None)
+        self.criteria = (_criteria(scene, self.h_mean, "ep" in model.state()[1])  # a plastic history to follow
                          if scene.remesh is not None else None)
         self.columns = (["step", "time", "dt", "newton_iterations", "residual", "cutbacks"]
                         + [f"R_{name}_{c}" for name in scene.output.reactions for c in "xyz"]
