@@ -456,3 +456,12 @@ def test_a_signal_under_mpiexec_stops_every_rank_after_the_same_step(tmp_path, s
     # both ranks wrote their piece of the last step's fields, and none of a later one
     last = sorted(p.name for p in (out / "fields").glob("step_*_r*.vtu"))[-2:]
     assert last == [f"step_{s['steps']:06d}_r{r}.vtu" for r in (0, 1)]
+
+
+def test_a_bad_petsc_option_is_one_line_and_exit_2(tmp_path, capsys):
+    args = ["run", str(_bar(tmp_path)), "--out", str(tmp_path / "d"), "--quiet", "--set", "solver.linear=custom",
+            "--set", 'solver.petsc={ksp_type="bogus"}']
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "solver.petsc" in err and "bogus" in err and "PETSC ERROR" not in err
+    assert _summary(tmp_path / "d")["status"] == "failed"

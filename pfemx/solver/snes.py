@@ -79,6 +79,32 @@ class NewtonResult:
     linear_iterations: int
 
 
+#: PETSc error codes a bad option raises (petscerror.h), for a one-line message
+_PETSC_ERRORS = {56: "not supported", 60: "non-conforming arguments", 62: "invalid argument",
+                 63: "argument out of range", 86: "unknown type (misspelt, or its package is missing)"}
+
+
+def _set_from_options(snes, options: Solver, prefix: str, keys) -> None:
+    """``setFromOptions`` of SNES and KSP; a PETSc error there is the scene's ``solver.petsc``
+    (or ``solver.linear``) at fault: one :class:`~pfemx.scene.SceneError` instead of PETSc's trace."""
+    from ..scene import SceneError
+
+    PETSc.Sys.pushErrorHandler("return")  # the error comes back as an exception; PETSc prints nothing
+    try:
+        snes.setFromOptions()
+        snes.getKSP().setFromOptions()
+    except PETSc.Error as err:
+        opts = PETSc.Options()
+        for k in keys:  # else PETSc lists them as unused when it finalizes
+            opts.delValue(f"-{prefix}{k}")
+        what = _PETSC_ERRORS.get(err.ierr, f"PETSc error {err.ierr}")
+        given = ", ".join(f"{k} = {v!r}" for k, v in options.petsc.items()) or f"linear = {options.linear!r}"
+        raise SceneError("solver.petsc" if options.petsc else "solver.linear",
+                         f"PETSc refused the solver options ({what}): {given}") from None
+    finally:
+        PETSc.Sys.popErrorHandler()
+
+
 class StepSolver:
     """SNES for ``F(w) = 0`` with Jacobian ``J``; ``admissible(w)`` vetoes a state (e.g. inverted cells).
 
@@ -107,8 +133,7 @@ class StepSolver:
         for k, v in self._keys.items():
             opts[k] = v
         opts.prefixPop()
-        snes.setFromOptions()
-        snes.getKSP().setFromOptions()
+        _set_from_options(snes, options, prefix, self._keys)
         self._is = ()
         if options.linear == "fieldsplit":
             if fields is None:
