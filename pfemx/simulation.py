@@ -491,12 +491,14 @@ class _Run:
         return out | {"particles": self.model.n_particles, "cells": self.model.n_cells}
 
     # ---------------------------------------------------------------- the end
-    def close(self) -> None:
+    def close(self, destroy: bool = True) -> None:
+        """Close the history; free the models' PETSc objects unless ``destroy`` is False."""
         if self.history is not None:
             self.history.close()
-        self.model.destroy()
-        if self.fallback is not None:
-            self.fallback.destroy()
+        if destroy:
+            self.model.destroy()
+            if self.fallback is not None:
+                self.fallback.destroy()
 
     def summary(self, wall: float) -> dict:
         scene, model, control, initial = self.scene, self.model, self.control, self.initial
@@ -590,8 +592,12 @@ def _run(scene: Scene, folder: RunFolder, comm, progress: bool, stop: StopOnSign
     except FloatingPointError as err:  # the heat equation failed after the mechanics committed
         r.status, r.message = "failed", str(err)
         r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
-    finally:
-        r.close()
+    except BaseException:
+        # another rank may be anywhere: PETSc's destroys are collective (MUMPS ends in a collective
+        # call), so on several ranks the error goes up without them, to the job's abort
+        r.close(destroy=comm.size == 1)
+        raise
+    r.close()
     summary = ({"signal": signal.Signals(signum).name} if r.status == "interrupted" else {}) | r.summary(
         time.perf_counter() - wall0)
     folder.write_summary(summary)

@@ -465,3 +465,35 @@ def test_a_bad_petsc_option_is_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "solver.petsc" in err and "bogus" in err and "PETSC ERROR" not in err
     assert _summary(tmp_path / "d")["status"] == "failed"
+
+
+ONE_RANK_BUG = """
+import sys
+from mpi4py import MPI
+import pfemx.simulation as sim
+from pfemx.cli import main
+
+advance = sim._Run.advance
+calls = [0]
+
+def buggy(self):  # an error no check foresaw, on rank 0 only, in the middle of the run
+    calls[0] += 1
+    if MPI.COMM_WORLD.rank == 0 and calls[0] == 2:
+        raise RuntimeError("an unforeseen bug on rank 0")
+    advance(self)
+
+sim._Run.advance = buggy
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.mpi
+def test_an_unforeseen_error_on_one_rank_never_hangs_the_others(tmp_path):
+    script = tmp_path / "bug.py"
+    script.write_text(ONE_RANK_BUG)
+    cmd = [*mpiexec(), "-n", "2", sys.executable, str(script), "run", str(_bar(tmp_path, LONG)), "--out",
+           str(tmp_path / "d"), "--quiet"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=ENV, check=False)
+    assert p.returncode != 0
+    assert "an unforeseen bug on rank 0" in p.stdout + p.stderr
+    assert _summary(tmp_path / "d")["status"] == "failed"
