@@ -38,7 +38,7 @@ def _trilinear(corners: np.ndarray, xi: np.ndarray) -> np.ndarray:
     s, t, u = xi[:, 0:1], xi[:, 1:2], xi[:, 2:3]
     w = [(1 - s) * (1 - t) * (1 - u), s * (1 - t) * (1 - u), (1 - s) * t * (1 - u), s * t * (1 - u),
          (1 - s) * (1 - t) * u, s * (1 - t) * u, (1 - s) * t * u, s * t * u]
-    return sum(wi * c for wi, c in zip(w, corners))
+    return sum(wi * c for wi, c in zip(w, corners, strict=True))
 
 
 def _from_gmsh_model(comm, gmsh, gdim=3) -> Body:

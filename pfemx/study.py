@@ -50,8 +50,8 @@ import numpy as np
 
 from .scene import Scene, SceneError, load_scene, register_section, scene_from_dict
 
-__all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "check_link", "expand_sweep", "pareto_front", "parse_study_table",
-           "parse_vary_option", "quantity_kind", "resolve_runs", "scene_hash", "study", "to_toml"]
+__all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "check_link", "expand_sweep", "pareto_front",
+           "parse_study_table", "parse_vary_option", "quantity_kind", "resolve_runs", "scene_hash", "study", "to_toml"]
 
 #: shorthands accepted for varied keys (the table and CSV use the full key)
 ALIASES = {"formulation": "formulation.type", "mesh.divisions": "geometry.divisions"}
@@ -431,7 +431,7 @@ def expand_sweep(vary: dict[str, tuple | list], link=()) -> list[dict]:
     levels = [[tuple(vary[k][j] for k in f) for j in range(len(vary[f[0]]))] for f in factors]
     runs = []
     for combo in itertools.product(*levels):
-        values = {k: v for f, t in zip(factors, combo) for k, v in zip(f, t)}
+        values = {k: v for f, t in zip(factors, combo, strict=True) for k, v in zip(f, t, strict=True)}
         runs.append({k: values[k] for k in vary})
     return runs
 
@@ -743,11 +743,11 @@ def _table(runs: list[Run], spec: StudySpec, out: Path, executed: set[str]) -> S
     errors = [[r[f"{q.name}_error"] for r in rows] for q in spec.quantities]
     if errors:
         front = pareto_front(wall, *errors)
-        for r, f in zip(rows, front):
+        for r, f in zip(rows, front, strict=True):
             r["pareto"] = bool(f)
         if len(errors) > 1:
-            for q, e in zip(spec.quantities, errors):
-                for r, f in zip(rows, pareto_front(wall, e)):
+            for q, e in zip(spec.quantities, errors, strict=True):
+                for r, f in zip(rows, pareto_front(wall, e), strict=True):
                     r[f"pareto_{q.name}"] = bool(f)
     columns = (["run", *spec.vary, "status", "cached", "dofs", "cells", "particles", "steps", "newton_iterations",
                 "cutbacks", "wall_time", *(f"t_{p}" for p in phases), "t_other", "process_wall"]
@@ -793,7 +793,7 @@ def plot_study(rows: list[dict], spec: StudySpec, path: Path, title: str | None 
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(", ".join(str(r[k]) for k in spec.lines or ()) or "runs", []).append(r)
-    for ax, q in zip(axes[0], qs):
+    for ax, q in zip(axes[0], qs, strict=True):
         def ok(r, err=f"{q.name}_error"):  # log axes: only runs with a time and a non-zero error
             return r.get("wall_time") is not None and r[err] > 0
         labelled: list[tuple[float, float]] = []
@@ -803,7 +803,7 @@ def plot_study(rows: list[dict], spec: StudySpec, path: Path, title: str | None 
                 continue
             t, e = [r["wall_time"] for r in rs], [r[f"{q.name}_error"] for r in rs]
             ax.loglog(t, e, "o-", ms=4, label=label)
-            for r, x, y in zip(rs, t, e):
+            for r, x, y in zip(rs, t, e, strict=True):
                 # label each point by the values of the other keys, once per spot (coinciding lines)
                 if others and len(rows) <= 40 and all(abs(math.log10(x / a)) > 0.25 or abs(math.log10(y / b)) > 0.08
                                                       for a, b in labelled):

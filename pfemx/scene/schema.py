@@ -215,7 +215,7 @@ class Tool:
 
     def tip_at(self, t: float) -> tuple[float, float, float]:
         """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
-        return tuple(c + v * t for c, v in zip(self.tip, self.velocity))
+        return tuple(c + v * t for c, v in zip(self.tip, self.velocity, strict=True))
 
 
 @dataclass(frozen=True)
@@ -531,7 +531,7 @@ def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
         if kind == "box":
             lower = r.vector(d.get("lower"), f"{key}.lower")
             upper = r.vector(d.get("upper"), f"{key}.upper")
-            if any(u <= lo for lo, u in zip(lower, upper)):
+            if any(u <= lo for lo, u in zip(lower, upper, strict=True)):
                 r.fail(f"{key}.upper", f"must exceed 'lower' in every axis, got lower={lower} upper={upper}")
             return Geometry(kind, lower=lower, upper=upper, divisions=divisions)
         c = d.get("corners")
@@ -852,7 +852,8 @@ def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
     if "initial_velocity" in d:
         v = d["initial_velocity"]
         if not isinstance(v, list) or len(v) != 3:
-            r.fail(f"{key}.initial_velocity", f"expected [vx, vy, vz] (numbers or formulas in x, y, z) [mm/s], got {v!r}")
+            r.fail(f"{key}.initial_velocity",
+                   f"expected [vx, vy, vz] (numbers or formulas in x, y, z) [mm/s], got {v!r}")
         v0 = tuple(r.function(c, f"{key}.initial_velocity", allow_space=True, role="initial") for c in v)
     return Dynamics(beta, gamma, v0)
 
@@ -921,14 +922,15 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
             r.fail(f"{wkey}.{a}", f"must lie in (-90, 90) degrees, got {angles[a]}")
     beta = 90.0 - angles["rake_angle"] - angles["flank_angle"]
     if not 0.0 < beta < 180.0:
-        r.fail(f"{wkey}.flank_angle", f"wedge angle 90 - rake_angle - flank_angle = {beta} degrees must lie in (0, 180)")
+        r.fail(f"{wkey}.flank_angle",
+               f"wedge angle 90 - rake_angle - flank_angle = {beta} degrees must lie in (0, 180)")
     dirs = {}
     for a in ("cutting_direction", "feed_direction"):
         dirs[a] = r.vector(w[a], f"{wkey}.{a}")
         if math.hypot(*dirs[a]) < 1e-12:
             r.fail(f"{wkey}.{a}", "must not be the zero vector")
     c, f = dirs["cutting_direction"], dirs["feed_direction"]
-    cos_cf = sum(a * b for a, b in zip(c, f)) / (math.hypot(*c) * math.hypot(*f))
+    cos_cf = sum(a * b for a, b in zip(c, f, strict=True)) / (math.hypot(*c) * math.hypot(*f))
     if abs(cos_cf) > 1e-9:
         r.fail(f"{wkey}.feed_direction", f"must be orthogonal to cutting_direction (cosine of the angle {cos_cf:.3g})")
     width = r.number(w, wkey, "width", D.width)
@@ -961,7 +963,8 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
     reconnect = r.flag(d, key, "reconnect", D.reconnect)
     alpha = r.number(d, key, "alpha", D.alpha)
     if alpha is not None and not 0.8 < alpha < 10.0:
-        r.fail(f"{key}.alpha", f"expected a number in (0.8, 10) (R_e < alpha h; a cubic grid needs > 0.87), got {alpha}")
+        r.fail(f"{key}.alpha",
+               f"expected a number in (0.8, 10) (R_e < alpha h; a cubic grid needs > 0.87), got {alpha}")
     refine_boundary = r.flag(d, key, "refine_boundary", D.refine_boundary)
     h_max = r.number(d, key, "h_max", D.h_max)
     if h_max is not None and h_max <= 0:
