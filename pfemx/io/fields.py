@@ -64,7 +64,8 @@ class FieldSeries:
     def _write_pvtu(self, stem, point_data, cell_data):
         def arrays(data):
             return "".join(
-                f'      <PDataArray type="Float64" Name="{k}" NumberOfComponents="{1 if v.ndim == 1 else v.shape[1]}"/>\n'
+                f'      <PDataArray type="Float64" Name="{k}" '
+                f'NumberOfComponents="{1 if v.ndim == 1 else v.shape[1]}"/>\n'
                 for k, v in data.items())
         pieces = "".join(f'    <Piece Source="{stem}_r{r}.vtu"/>\n' for r in range(self.comm.size))
         text = ('<?xml version="1.0"?>\n<VTKFile type="PUnstructuredGrid" version="1.0" '

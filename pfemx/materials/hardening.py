@@ -150,7 +150,8 @@ class JohnsonCook:
     C: float = param(0.0, rule=">= 0", doc="strain-rate sensitivity")
     m: float = param(1.0, rule="> 0", doc="thermal-softening exponent")
     eps_dot_0: float = param(1.0, unit="1/s", rule="> 0", doc="reference plastic strain rate ε̇₀")
-    theta_melt: float = param(1e30, unit="K", rule="> 0", doc="melting temperature, > theta_ref (the default: no softening)")
+    theta_melt: float = param(1e30, unit="K", rule="> 0",
+                              doc="melting temperature, > theta_ref (the default: no softening)")
     theta_ref: float = param(THETA_REF, unit="K", rule="> 0", doc="reference (room) temperature")
     ep_floor: float = 1e-8  # not a scene key: the regularization of the slope at ē = 0
 

@@ -161,11 +161,12 @@ def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, po
     slivers). Returns the new elements and the (c,) mask of the old elements that are kept: they come
     first, in their order, then the region's new ones. The result is numbered like the cloud
     ``np.vstack([x, points])[keep]``, ``keep`` the complement of ``remove`` extended by
-    ``True`` for the new points (the pipeline's order); elements are positively oriented. Raises :class:`RemeshError` when the region cannot be
-    tessellated alone (module docstring), or when its stars and cavities hold more than
-    ``max_fraction`` of the elements and more than 2·10⁴ (a first pass that removes thousands
-    of particles; measured at 3·10⁵ particles, such a region took longer alone than the
-    whole cloud): the caller then tessellates the whole cloud.
+    ``True`` for the new points (the pipeline's order); elements are positively oriented.
+    Raises :class:`RemeshError` when the region cannot be tessellated alone (module
+    docstring), or when its stars and cavities hold more than ``max_fraction`` of the elements
+    and more than 2·10⁴ (a first pass that removes thousands of particles; measured at 3·10⁵
+    particles, such a region took longer alone than the whole cloud): the caller then
+    tessellates the whole cloud.
     """
     remove = np.asarray(remove, dtype=bool)
     points = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -203,7 +204,8 @@ def retessellate_region(x: np.ndarray, cells: np.ndarray, remove: np.ndarray, po
         v_old = float(volumes(x, cells[region]).sum())
         v_sub = volumes(z[verts], sub)
         if abs(float(v_sub.sum()) - v_old) > VOLUME_TOL * max(abs(v_old), 1e-300) or np.any(v_sub <= 0):
-            err = RemeshError(f"the region's re-tessellation changes its volume by {float(v_sub.sum()) - v_old:.3e} mm³")
+            err = RemeshError(f"the region's re-tessellation changes its volume by "
+                              f"{float(v_sub.sum()) - v_old:.3e} mm³")
             continue
         return np.vstack([ren[cells[~region]], ren[verts[sub]]]), ~region
     raise RemeshError(f"local re-tessellation failed: {err}")

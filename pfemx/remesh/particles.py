@@ -180,9 +180,10 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     which peeling may still take.) Candidates are taken best first, and one whose
     cavity overlaps that of a candidate already taken is left to the next pass (the two
     insertions would make something else), as is one whose cavity meets the cells ``avoid``
-    (those that change anyway: the star of a particle removed in the same pass). A best candidate that makes elements below
-    2 ``q_target`` is first moved by a compass search (steps of h̄/8 … h̄/64 along ±x, ±y, ±z)
-    to where the smallest radius ratio of its cavity is largest.
+    (those that change anyway: the star of a particle removed in the same pass). A best
+    candidate that makes elements below 2 ``q_target`` is first moved by a compass search
+    (steps of h̄/8 … h̄/64 along ±x, ±y, ±z) to where the smallest radius ratio of its cavity is
+    largest.
 
     Returns the new points (m, 3), m ≤ number of slivers.
     """

@@ -131,7 +131,8 @@ class _OnArrays(ast.NodeTransformer):
 
     def visit_IfExp(self, node):
         self.generic_visit(node)
-        call = ast.Call(func=ast.Name(id="where", ctx=ast.Load()), args=[node.test, node.body, node.orelse], keywords=[])
+        call = ast.Call(func=ast.Name(id="where", ctx=ast.Load()), args=[node.test, node.body, node.orelse],
+                        keywords=[])
         return ast.copy_location(call, node)
 
     def visit_Compare(self, node):
