@@ -27,7 +27,7 @@ import pfemx
 from pfemx.benchmarks import COOK_REFERENCE, cook_scene
 
 FORMULATIONS = ("u", "u-p", "u-phi")
-CASES = {"incompressible": dict(E=240.565, nu=0.4999), "compressible": dict(E=70.0, nu=1 / 3)}
+CASES = {"incompressible": {"E": 240.565, "nu": 0.4999}, "compressible": {"E": 70.0, "nu": 1 / 3}}
 
 
 def measure(case: str, formulation: str, n: int, repeat: int) -> dict:
@@ -54,7 +54,7 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=120)
-    for ax, case in zip(axes, CASES):
+    for ax, case in zip(axes, CASES, strict=True):
         for f in FORMULATIONS:
             rs = [r for r in rows if r["case"] == case and r["formulation"] == f]
             ax.loglog([r["wall_s"] for r in rs], [r["error"] for r in rs], "o-", label=f)

@@ -320,8 +320,9 @@ def slope(rows: list[dict], key: str) -> float:
 
 
 SERIES = [(f"{s}_s", s, "-") for s in STEPS] + [
-    ("remesh_s", "remesh() total", "k-"), ("hxt_s", "bare HXT", "k--"), ("hxt_constrained_s", "bare HXT, constrained", "k:"),
-    ("distribute_s", "distribute_cloud", "-."), ("rebuild_s", "model rebuild", "-."), ("newton_s", "one Newton solve", "r-")]
+    ("remesh_s", "remesh() total", "k-"), ("hxt_s", "bare HXT", "k--"),
+    ("hxt_constrained_s", "bare HXT, constrained", "k:"), ("distribute_s", "distribute_cloud", "-."),
+    ("rebuild_s", "model rebuild", "-."), ("newton_s", "one Newton solve", "r-")]
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -336,7 +337,7 @@ def plot(rows: list[dict], path: Path) -> None:
     for key, label, style in SERIES:
         pts = [(r["particles"], r[key]) for r in rows if key in r and np.isfinite(r[key]) and r[key] > 0]
         if pts:
-            n, t = zip(*pts)
+            n, t = zip(*pts, strict=True)
             lw = 2.0 if key in ("remesh_s", "hxt_s", "newton_s") else 1.0
             ax.loglog(n, t, style, marker="o", ms=3, lw=lw, label=f"{label} (n^{slope(rows, key):.2f})")
     ax.set_xlabel("particles of the old cloud")
@@ -366,7 +367,8 @@ def tables(rows: list[dict]) -> str:
         nw = "—"
         if "newton_s" in r:  # ✗: SNES did not converge (e.g. GAMG on the u–p saddle point)
             nw = f"{f(r['newton_s'])} ({r['newton_its']}{'' if r['newton_converged'] else ', ✗'})"
-        out.append(f"| {r['particles']} | {f(r['remesh_s'])} | {f(r.get('gmsh_total_s'))} ({r.get('tet_calls', '—')}) | "
+        out.append(f"| {r['particles']} | {f(r['remesh_s'])} | "
+                   f"{f(r.get('gmsh_total_s'))} ({r.get('tet_calls', '—')}) | "
                    f"{f(r['hxt_s'])} | {f(r['hxt_constrained_s'])} | "
                    f"{f(r['remesh_per_hxt'], '{:.1f}')} | {f(r['distribute_s'])} | {f(r['rebuild_s'])} | "
                    f"{r['dofs']} | {nw} | {f(r.get('remesh_per_newton'), '{:.2f}')} |")

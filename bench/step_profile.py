@@ -222,7 +222,8 @@ def worker(args) -> None:
               f"{summary['final_cells']}, Newton {row['newton_its']}", flush=True)
     if summary["status"] == "completed" and n >= 2:
         later = rows[1:]  # steps 2…n
-        med = {p: float(np.median([r[f"t_{p}"] for r in later])) for p in ("constitutive", "assembly", "solve", "output")}
+        med = {p: float(np.median([r[f"t_{p}"] for r in later]))
+               for p in ("constitutive", "assembly", "solve", "output")}
         rg = regens[1:] if len(regens) >= 2 else regens  # regenerations after steps 2…n−1
         for p in ("remesh", "transfer", "rebuild"):
             med[p] = float(np.median([r[p] for r in rg])) if rg else float("nan")
@@ -233,7 +234,9 @@ def worker(args) -> None:
         row.update({f"t_{p}": med[p] for p in PHASES})
         row["t_step"] = sum(med[p] for p in PHASES)
         row["newton_per_step"] = float(np.median([r["newton_iterations"] for r in later]))
-        row["regen_check"] = float(np.median([abs(g["total"] - r["t_remesh"]) for g, r in zip(regens, rows)]))
+        # no regeneration after the last step: one regeneration fewer than rows, paired in order
+        row["regen_check"] = float(np.median([abs(g["total"] - r["t_remesh"])
+                                              for g, r in zip(regens, rows, strict=False)]))
         row.update(bare_newton(comm, scene))
         row["step_over_bare"] = row["t_step"] / row["bare_iteration"]
         row["regen_fraction"] = (med["remesh"] + med["transfer"] + med["rebuild"]) / row["t_step"]
@@ -258,9 +261,9 @@ def report(out: Path) -> str:
     rows = [r for r in load_rows(out) if "t_step" in r]
     if not rows:
         return "no completed rows"
-    cols = ["linear", "ranks", "divisions", "tets", "particles", "dofs", "final_cells", "steps", "newton_its",
-            "krylov_its", "newton_per_step"] + [f"t_{p}" for p in PHASES] + ["t_step", "regen_fraction", "bare_assembly",
-                                                              "bare_solve", "bare_iteration", "step_over_bare"]
+    cols = (["linear", "ranks", "divisions", "tets", "particles", "dofs", "final_cells", "steps", "newton_its",
+             "krylov_its", "newton_per_step"] + [f"t_{p}" for p in PHASES]
+            + ["t_step", "regen_fraction", "bare_assembly", "bare_solve", "bare_iteration", "step_over_bare"])
     with open(out / "step_profile.csv", "w", newline="") as fh:
         wr = csv.DictWriter(fh, cols, extrasaction="ignore")
         wr.writeheader()
@@ -279,15 +282,18 @@ def report(out: Path) -> str:
         for nr in sorted({r["ranks"] for r in rows}):
             sel = [r for r in rows if r["linear"] == lin and r["ranks"] == nr]
             if len(sel) >= 2:
-                lines.append(f"- {lin}, {nr} rank(s): step ∝ N^{slope([r['tets'] for r in sel], [r['t_step'] for r in sel]):.2f}"
-                             f", assembly ∝ N^{slope([r['tets'] for r in sel], [r['t_assembly'] for r in sel]):.2f}"
-                             f", solve ∝ N^{slope([r['tets'] for r in sel], [r['t_solve'] for r in sel]):.2f}"
-                             f", regeneration ∝ N^{slope([r['tets'] for r in sel], [r['t_remesh'] + r['t_transfer'] + r['t_rebuild'] for r in sel]):.2f}")
+                tets = [r["tets"] for r in sel]
+                regen = [r["t_remesh"] + r["t_transfer"] + r["t_rebuild"] for r in sel]
+                lines.append(f"- {lin}, {nr} rank(s): step ∝ N^{slope(tets, [r['t_step'] for r in sel]):.2f}"
+                             f", assembly ∝ N^{slope(tets, [r['t_assembly'] for r in sel]):.2f}"
+                             f", solve ∝ N^{slope(tets, [r['t_solve'] for r in sel]):.2f}"
+                             f", regeneration ∝ N^{slope(tets, regen):.2f}")
         serial = {r["divisions"]: r for r in rows if r["linear"] == lin and r["ranks"] == 1}
         for r in rows:
             if r["linear"] == lin and r["ranks"] == 2 and r["divisions"] in serial:
                 s = serial[r["divisions"]]
-                lines.append(f"- {lin}, {s['tets']} tets, speed-up at 2 ranks: assembly {s['t_assembly'] / r['t_assembly']:.2f}, "
+                lines.append(f"- {lin}, {s['tets']} tets, speed-up at 2 ranks: "
+                             f"assembly {s['t_assembly'] / r['t_assembly']:.2f}, "
                              f"solve {s['t_solve'] / r['t_solve']:.2f}, assembly + solve "
                              f"{(s['t_assembly'] + s['t_solve']) / (r['t_assembly'] + r['t_solve']):.2f}, "
                              f"step {s['t_step'] / r['t_step']:.2f}")
@@ -308,7 +314,7 @@ def plot(rows, path: Path) -> None:
     for i, r in enumerate(rows):
         total = r["t_step"]
         b = 0.0
-        for p, c in zip(PHASES, COLORS):
+        for p, c in zip(PHASES, COLORS, strict=True):
             ax.bar(i, 100 * r[f"t_{p}"] / total, bottom=b, color=c, label=p if i == 0 else None)
             b += 100 * r[f"t_{p}"] / total
         ax.text(i, 101, f"{total:.3g} s", ha="center", fontsize=7)
@@ -317,7 +323,8 @@ def plot(rows, path: Path) -> None:
     ax.set_ylabel("share of one PFEM step [%] (label: step wall time)")
     ax.set_ylim(0, 110)
     ax.legend(fontsize=7, ncol=4, loc="lower center", bbox_to_anchor=(0.5, 1.0))
-    for (lin, nr), mk in zip(sorted({(r["linear"], r["ranks"]) for r in rows}), "osd^v<>"):
+    # one marker per (solver, ranks) pair, from a list longer than the pairs of a profile
+    for (lin, nr), mk in zip(sorted({(r["linear"], r["ranks"]) for r in rows}), "osd^v<>", strict=False):
         sel = [r for r in rows if (r["linear"], r["ranks"]) == (lin, nr)]
         x = [r["tets"] for r in sel]
         ax2.loglog(x, [r["t_step"] for r in sel], mk + "-", label=f"step, {lin}, {nr} rank(s)")
@@ -364,9 +371,10 @@ def main() -> None:
         for size in [float(s) for s in args.sizes.split(",")]:
             for nr in [int(r) for r in args.ranks.split(",")]:
                 tag = f"{args.linear}_{divisions_for(size):03d}_{nr}"
-                cmd = [sys.executable, __file__, "--worker", "--tets", str(size), "--tag", tag, "--out", str(out), "--work", args.work,
-                       "--steps", str(args.steps), "--strain", str(args.strain), "--jitter", str(args.jitter),
-                       "--linear", args.linear, "--petsc", args.petsc] + (["--progress"] if args.progress else [])
+                cmd = [sys.executable, __file__, "--worker", "--tets", str(size), "--tag", tag, "--out", str(out),
+                       "--work", args.work, "--steps", str(args.steps), "--strain", str(args.strain),
+                       "--jitter", str(args.jitter), "--linear", args.linear, "--petsc", args.petsc]
+                cmd += ["--progress"] if args.progress else []
                 if nr > 1:
                     cmd = [mpiexec, "-n", str(nr)] + cmd
                 print(f"== {tag}: ≈ {size:g} tets on {nr} rank(s), {args.linear}", flush=True)

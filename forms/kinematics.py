@@ -44,7 +44,7 @@ def U(J, kappa):
 
 
 def W(b_bar, mu):
-    """Isochoric Neo-Hookean energy W(b̄) = μ/2 (tr b̄ − 3) per reference volume [MPa]."""
+    """Isochoric Neo-Hookean energy per reference volume, W = μ/2 (tr b̄ − 3) [MPa]."""
     return mu / 2 * (ufl.tr(b_bar) - 3)
 
 

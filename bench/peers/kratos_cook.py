@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
 import os
 import statistics
@@ -177,10 +178,11 @@ def kratos_worker(mdpa: str, tip_id: int, e: float = E, nu: float = NU, mixed: b
     """Run Kratos on ``mdpa`` (stem, no suffix) in this process; return tip u_y and sizes."""
     t0 = time.perf_counter()
     import KratosMultiphysics as KM
-    import KratosMultiphysics.LinearSolversApplication  # noqa: F401  (registers sparse_lu)
-    import KratosMultiphysics.StructuralMechanicsApplication  # noqa: F401
+    import KratosMultiphysics.LinearSolversApplication  # registers sparse_lu
+    import KratosMultiphysics.StructuralMechanicsApplication
     from KratosMultiphysics.StructuralMechanicsApplication.structural_mechanics_analysis import (
-        StructuralMechanicsAnalysis)
+        StructuralMechanicsAnalysis,
+    )
 
     KM.Logger.GetDefaultOutput().SetSeverity(KM.Logger.Severity.WARNING)
     t_import = time.perf_counter() - t0
@@ -208,7 +210,7 @@ def pfemx_worker(n: int, formulation: str, e: float = E, nu: float = NU) -> dict
     """Run pfemx's Cook scene at level n in this process; return tip u_y and sizes."""
     t0 = time.perf_counter()
     import pfemx
-    import pfemx.simulation  # noqa: F401  (DOLFINx, PETSc, FFCx: start-up, not solve)
+    import pfemx.simulation  # DOLFINx, PETSc, FFCx: start-up, not solve
     from pfemx.benchmarks import cook_scene
 
     scene = cook_scene(n, formulation, E=e, nu=nu)
@@ -224,7 +226,7 @@ def pfemx_worker(n: int, formulation: str, e: float = E, nu: float = NU) -> dict
 def timed(cmd: list[str], env: dict | None = None) -> tuple[float, dict]:
     """Wall time of one fresh process and the JSON it prints last."""
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, check=False)  # returncode read below
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}")
@@ -299,7 +301,7 @@ def time_to_interpolated(rows: list[dict], code: str, target: float) -> float | 
     between the two levels that bracket it (the levels jump by 4× in dofs, so the coarsest
     level below the target can be far more accurate than asked)."""
     rs = sorted((r for r in rows if r["code"] == code), key=lambda r: r["n"])
-    for a, b in zip(rs, rs[1:]):
+    for a, b in itertools.pairwise(rs):
         if a["error"] > target >= b["error"]:
             s = (np.log(target) - np.log(a["error"])) / (np.log(b["error"]) - np.log(a["error"]))
             return float(np.exp(np.log(a["process_s"]) + s * (np.log(b["process_s"]) - np.log(a["process_s"]))))
@@ -328,7 +330,8 @@ def markdown(rows: list[dict], target: float) -> str:
                          f"{ik:.2f} s, {ik / ip:.1f}×")
             out.append(line + ".")
         else:
-            out.append(f"- {100 * target:g} % error: pfemx {f} " + (f"at n = {npf} in {tp:.2f} s" if tp else "not reached")
+            out.append(f"- {100 * target:g} % error: pfemx {f} "
+                       + (f"at n = {npf} in {tp:.2f} s" if tp else "not reached")
                        + ", Kratos " + (f"at n = {nk} in {tk:.2f} s" if tk else "not reached") + " on these levels.")
     return "\n".join(out) + "\n"
 

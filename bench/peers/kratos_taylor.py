@@ -345,7 +345,7 @@ def kratos_worker(work: str, history_every: int) -> dict:
 
 def measure(npz: Path, h_body: float) -> dict:
     d = np.load(npz)
-    pos0 = {int(i): p for i, p in zip(d["ids0"], d["x0"])}
+    pos0 = {int(i): p for i, p in zip(d["ids0"], d["x0"], strict=True)}
     ids1, x1 = d["ids1"], d["x1"]
     X0 = np.array([pos0[int(i)] for i in ids1])
     r0, r1 = np.hypot(X0[:, 0], X0[:, 1]), np.hypot(x1[:, 0], x1[:, 1])
@@ -393,7 +393,7 @@ def run_case(h: float, args, work_root: Path) -> dict:
     cmd = [args.kratos_python, str(Path(__file__).resolve()), "--worker", str(work),
            "--history-every", str(args.history_every)]
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=work)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=work, check=False)  # returncode read below
     wall = time.perf_counter() - t0
     (work / "kratos_stdout.txt").write_text(p.stdout)
     (work / "kratos_stderr.txt").write_text(p.stderr)
@@ -424,22 +424,22 @@ def run_case(h: float, args, work_root: Path) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| grid h [mm] | material points | grid cells | steps | base radius at the probe [mm] | error | "
-           "length [mm] | error | process [s] |",
+    out = [("| grid h [mm] | material points | grid cells | steps | base radius at the probe [mm] | error | "
+            "length [mm] | error | process [s] |"),
            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         out.append(f"| {r['grid_h_mm']:g} | {r['material_points']:,} | {r['grid_cells']:,} | {r['steps']:,} | "
                    f"{r['radius_mm']:.3f} | {100 * r['radius_error']:+.1f} % | "
                    f"{r['length_mm']:.3f} | {100 * r['length_error']:+.1f} % | {r['process_s']:.1f} |"
                    .replace(",", " "))
-    out += ["", "Errors against the band middles 7.115 mm (radius, band 6.99–7.24) and 21.45 mm "
-            "(length, band 21.2–21.7). Base radius at the probe: affine least-squares extrapolation "
-            "r(r₀, z₀) of the final radius of the material points in the outer-bottom corner "
-            "(r₀ ≥ R − h, z₀ ≤ h) within 15° of the symmetry planes, evaluated at the rim (3.2, 0); "
-            "length: final z of the material point nearest (0, 0, 32.4) plus its initial offset.", "",
-            "| grid h [mm] | radius, all azimuths | radius, near the diagonal (φ ≥ 30°) | "
-            "nearest point to the probe: r (+ offset) | length, nearest point | KE₀ [N mm] | KE₀ / ½ρV_mesh v₀² − 1 | "
-            "KE end [N mm] | max ε_p | points lost | dt [s] | loop [s] |",
+    out += ["", ("Errors against the band middles 7.115 mm (radius, band 6.99–7.24) and 21.45 mm "
+                 "(length, band 21.2–21.7). Base radius at the probe: affine least-squares extrapolation "
+                 "r(r₀, z₀) of the final radius of the material points in the outer-bottom corner "
+                 "(r₀ ≥ R − h, z₀ ≤ h) within 15° of the symmetry planes, evaluated at the rim (3.2, 0); "
+                 "length: final z of the material point nearest (0, 0, 32.4) plus its initial offset."), "",
+            ("| grid h [mm] | radius, all azimuths | radius, near the diagonal (φ ≥ 30°) | "
+             "nearest point to the probe: r (+ offset) | length, nearest point | KE₀ [N mm] | "
+             "KE₀ / ½ρV_mesh v₀² − 1 | KE end [N mm] | max ε_p | points lost | dt [s] | loop [s] |"),
             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         out.append(f"| {r['grid_h_mm']:g} | {r['radius_all_azimuths_mm']:.3f} | {r['radius_diagonal_mm']:.3f} | "

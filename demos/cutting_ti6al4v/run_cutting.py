@@ -218,7 +218,8 @@ def write_outputs(results: list[dict], out: Path) -> str:
                              else "")
         lines.append(f"| pfemx {label} | {int(r['cells0'])} → {int(r['cells'][-1])} tets, "
                      f"{int(r['particles0'])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
-                     f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc.mean:.1f} ± {fc.ci:.1f} | {ff.mean:.1f} ± {ff.ci:.1f} | "
+                     f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc.mean:.1f} ± {fc.ci:.1f} | "
+                     f"{ff.mean:.1f} ± {ff.ci:.1f} | "
                      f"{fc.t0:.3f}–{fc.t1:.3f} | {m['chip_thickness']:.3f} | "
                      f"{m['contact_length']:.3f} | {r['theta_max'].max():.0f} | {r['steps']} / {r['cutbacks']} | "
                      f"{r['wall_s']:.0f} |")
@@ -289,7 +290,7 @@ if __name__ == "__main__":
     if len(hs) not in (1, len(cases)):
         p.error(f"--h: give one size or one per case ({len(cases)}), got {a.h}")
     results = []
-    for c, h in zip(cases, hs * len(cases) if len(hs) == 1 else hs):
+    for c, h in zip(cases, hs * len(cases) if len(hs) == 1 else hs, strict=True):
         kw = {k: getattr(a, k) if getattr(a, k) is not None else preset.get(k)
               for k in ("depth", "radius", "travel", "length", "height", "width")}
         kw.update(h=h, step=a.step if a.step is not None else 0.1 * h, friction=a.friction,

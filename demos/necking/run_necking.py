@@ -87,7 +87,7 @@ def write_outputs(results: list[dict], out: Path) -> str:
         w = csv.writer(fh)
         w.writerow(["formulation", "elongation_mm", "force_N", "dT_max_K", "sigma1_max_MPa", "ep_max"])
         for r in results:
-            for row in zip(r["elongation"], r["force"], r["dT"], r["sigma1"], r["ep"]):
+            for row in zip(r["elongation"], r["force"], r["dT"], r["sigma1"], r["ep"], strict=True):
                 w.writerow([r["formulation"], *(f"{v:.6g}" for v in row)])
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
     for r in results:
@@ -105,7 +105,8 @@ def write_outputs(results: list[dict], out: Path) -> str:
     fig.tight_layout()
     fig.savefig(out / "necking.png")
     plt.close(fig)
-    lines = ["| source | mesh | ΔT_max at 6 s [K] | max principal stress at 6 s [MPa] | peak force [kN] | wall time [s] |",
+    lines = [("| source | mesh | ΔT_max at 6 s [K] | max principal stress at 6 s [MPa] | peak force [kN] "
+              "| wall time [s] |"),
              "|---|---|---:|---:|---:|---:|"]
     for name, dT, s1 in PUBLISHED:
         lines.append(f"| {name} | — | {dT:.2f} | {s1:.1f} | — | — |")

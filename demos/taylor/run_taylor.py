@@ -95,7 +95,8 @@ def run_case(formulation: str, size: float = 1.2, end: float = 8e-5, out: Path |
         "initial_kinetic_model": 4 * r.summary["initial_kinetic_energy"],
         "penetration": h["penetration_max"], "h_min": r.summary["h_min"], "wall_s": wall, "history": h,
         "remesh_every": remesh_every, "transfer": scene.remesh.transfer if scene.remesh else None,
-        "dt": scene.time.dt, "gamma": scene.dynamics.gamma, "beta": scene.dynamics.beta, "final_particles": r.summary["final_particles"],
+        "dt": scene.time.dt, "gamma": scene.dynamics.gamma, "beta": scene.dynamics.beta,
+        "final_particles": r.summary["final_particles"],
         "final_cells": r.summary["final_cells"], "initial_particles": r.summary["particles"],
     }
 # -
