@@ -163,8 +163,11 @@ def _number(a, what: str) -> float:
 
 def parse_scalar_function(value, *, allow_space: bool, key: str) -> ScalarFunction:
     """Turn a scene value into a :class:`ScalarFunction`; raises ``ValueError`` naming what is wrong."""
+    # TRY004 (TypeError for a failed type check) does not fit here: a scene value or formula node
+    # of the wrong kind is a bad value of the scene, and the scene reader (_Reader.function) turns
+    # the ValueError into a SceneError; a TypeError would escape it
     if isinstance(value, bool):
-        raise ValueError(f"expected a number, a formula string or a table, got the boolean {value}")
+        raise ValueError(f"expected a number, a formula string or a table, got the boolean {value}")  # noqa: TRY004
     if isinstance(value, (int, float)):
         return ScalarFunction(text=repr(value), constant=_number(value, "a finite number"))
     if isinstance(value, dict):
@@ -180,7 +183,7 @@ def parse_scalar_function(value, *, allow_space: bool, key: str) -> ScalarFuncti
             raise ValueError(f"table times must increase strictly, got {t}")
         return ScalarFunction(text=str(value), table=(tuple(t), tuple(v)))
     if not isinstance(value, str):
-        raise ValueError(f"expected a number, a formula string or a table, got {type(value).__name__}")
+        raise ValueError(f"expected a number, a formula string or a table, got {type(value).__name__}")  # noqa: TRY004
     if len(value) > MAX_FORMULA_LENGTH:
         raise ValueError(f"formula of {len(value)} characters; at most {MAX_FORMULA_LENGTH} are accepted")
     try:
@@ -195,11 +198,11 @@ def parse_scalar_function(value, *, allow_space: bool, key: str) -> ScalarFuncti
     for node in ast.walk(tree):
         if isinstance(node, ast.Constant) and (isinstance(node.value, bool)
                                                or not isinstance(node.value, (int, float))):
-            raise ValueError(f"formula '{value}' holds the constant {node.value!r}; only numbers are allowed")
+            raise ValueError(f"formula '{value}' holds the constant {node.value!r}; only numbers are allowed")  # noqa: TRY004
         if isinstance(node, ast.Name) and node.id in _FUNCS and id(node) not in called:
             raise ValueError(f"formula '{value}' names the function '{node.id}' without calling it")
         if not isinstance(node, _NODES):
-            raise ValueError(f"formula '{value}' uses {type(node).__name__}, which is not allowed")
+            raise ValueError(f"formula '{value}' uses {type(node).__name__}, which is not allowed")  # noqa: TRY004
         if isinstance(node, ast.Call) and not (isinstance(node.func, ast.Name) and node.func.id in _FUNCS):
             raise ValueError(f"formula '{value}' calls an unknown function; known: {sorted(_FUNCS)}")
         if isinstance(node, ast.Call) and len(node.args) != _ARITY[node.func.id]:
