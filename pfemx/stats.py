@@ -181,7 +181,7 @@ def step_weights(t, dt=None) -> np.ndarray:
 
 
 def integrated_autocorrelation_time(y) -> float:
-    """Integrated autocorrelation time of the rows, with Sokal's automatic window:
+    """Integrated autocorrelation time of the rows, with Sokal's automatic window.
 
         τ_int = 1 + 2 Σ_{k=1}^{M} ρ_k,   M the smallest lag with M ≥ c τ_int(M), c = 5,
 

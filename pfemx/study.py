@@ -120,7 +120,7 @@ def history_at(h: dict[str, np.ndarray], column: str, t: float, over: str = "tim
 def history_mean(h: dict[str, np.ndarray], column: str, t0: float, t1: float, over: str = "time",
                  scale: float = 1.0) -> float:
     """Mean of ``column`` over the interval [t0, t1] of ``over`` (e.g. a force over the tool travel),
-    times ``scale`` (e.g. 1/width [1/mm] for a force per unit width of a plane-strain slab):
+    times ``scale`` (e.g. 1/width [1/mm] for a force per unit width of a plane-strain slab).
 
         q̄ = scale/(t1 − t0) ∫_{t0}^{t1} q dx,
 
@@ -659,6 +659,8 @@ def study(scene: Scene | str | Path, vary: dict | None = None, out: str | Path =
         lines: varied key(s) drawn as one line each in the PNG (default ``formulation.type``).
         jobs: worker processes at once (default: min(cores, runs to execute)).
         cache: reuse finished runs (``summary.json`` present) of the same resolved scene.
+        progress: print the plan (runs, cached, workers) and a line as each run ends (exit code,
+            wall time).
         runner: ``runner(run_dir, scene) -> exit code`` (default: a fresh ``pfemx run`` process).
 
     Returns:

@@ -158,7 +158,10 @@ def alpha_tessellation(x: np.ndarray, alpha: float, h: np.ndarray, rounds: int =
     Delaunay tetrahedron of smallest R_e / h_e — the one the criterion was closest to keeping.
 
     Args:
-        x: particle positions (n, 3) [mm]; h: (n,) local particle spacing [mm].
+        x: particle positions (n, 3) [mm].
+        alpha: the α of the criterion: a Delaunay tetrahedron is kept when R_e < α h_e.
+        h: (n,) local particle spacing [mm]; h_e of a tetrahedron is the mean over its vertices.
+        rounds: at most this many rounds in which a free particle takes back a tetrahedron.
     """
     x = np.ascontiguousarray(x, dtype=float)
     tets, ratio = _delaunay(x, h)
