@@ -17,7 +17,8 @@ class HistoryWriter:
         self.columns, self.rank = list(columns), rank
         self._file = None
         if rank == 0:
-            self._file = open(path, "w", newline="")
+            # open for the writer's life (one row per step, closed by close()): no with-block
+            self._file = open(path, "w", newline="")  # noqa: SIM115
             self._csv = csv.writer(self._file)
             self._csv.writerow(self.columns)
             self._file.flush()

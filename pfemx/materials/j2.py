@@ -83,7 +83,7 @@ def radial_return(b_bar_tr: np.ndarray, ep_n: np.ndarray, *, mu: float, law, the
         Sp, Mp, ep_p, th_p = S[idx], M[idx], ep_n[idx], theta[idx]
         lo, hi = np.zeros(idx.size), Sp / (2.0 * Mp)  # R(lo) > 0 ≥ R(hi): a bracket for Δγ
         g = np.zeros(idx.size)
-        for it in range(1, max_it + 1):
+        for it in range(1, max_it + 1):  # noqa: B007 (used after the loop: ReturnMap.iterations)
             sy, dsy = law(ep_p, SQ23 * g, dt, th_p)
             R = Sp - 2.0 * Mp * g - SQ23 * sy
             lo = np.where(R > 0, g, lo)
