@@ -50,8 +50,8 @@ import numpy as np
 
 from .scene import Scene, SceneError, load_scene, register_section, scene_from_dict
 
-__all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "check_link", "expand_sweep", "pareto_front", "parse_study_table",
-           "parse_vary_option", "quantity_kind", "resolve_runs", "scene_hash", "study", "to_toml"]
+__all__ = ["KINDS", "Quantity", "StudySpec", "StudyTable", "check_link", "expand_sweep", "pareto_front",
+           "parse_study_table", "parse_vary_option", "quantity_kind", "resolve_runs", "scene_hash", "study", "to_toml"]
 
 #: shorthands accepted for varied keys (the table and CSV use the full key)
 ALIASES = {"formulation": "formulation.type", "mesh.divisions": "geometry.divisions"}
@@ -120,7 +120,7 @@ def history_at(h: dict[str, np.ndarray], column: str, t: float, over: str = "tim
 def history_mean(h: dict[str, np.ndarray], column: str, t0: float, t1: float, over: str = "time",
                  scale: float = 1.0) -> float:
     """Mean of ``column`` over the interval [t0, t1] of ``over`` (e.g. a force over the tool travel),
-    times ``scale`` (e.g. 1/width [1/mm] for a force per unit width of a plane-strain slab):
+    times ``scale`` (e.g. 1/width [1/mm] for a force per unit width of a plane-strain slab).
 
         q̄ = scale/(t1 − t0) ∫_{t0}^{t1} q dx,
 
@@ -431,7 +431,7 @@ def expand_sweep(vary: dict[str, tuple | list], link=()) -> list[dict]:
     levels = [[tuple(vary[k][j] for k in f) for j in range(len(vary[f[0]]))] for f in factors]
     runs = []
     for combo in itertools.product(*levels):
-        values = {k: v for f, t in zip(factors, combo) for k, v in zip(f, t)}
+        values = {k: v for f, t in zip(factors, combo, strict=True) for k, v in zip(f, t, strict=True)}
         runs.append({k: values[k] for k in vary})
     return runs
 
@@ -659,6 +659,8 @@ def study(scene: Scene | str | Path, vary: dict | None = None, out: str | Path =
         lines: varied key(s) drawn as one line each in the PNG (default ``formulation.type``).
         jobs: worker processes at once (default: min(cores, runs to execute)).
         cache: reuse finished runs (``summary.json`` present) of the same resolved scene.
+        progress: print the plan (runs, cached, workers) and a line as each run ends (exit code,
+            wall time).
         runner: ``runner(run_dir, scene) -> exit code`` (default: a fresh ``pfemx run`` process).
 
     Returns:
@@ -743,11 +745,11 @@ def _table(runs: list[Run], spec: StudySpec, out: Path, executed: set[str]) -> S
     errors = [[r[f"{q.name}_error"] for r in rows] for q in spec.quantities]
     if errors:
         front = pareto_front(wall, *errors)
-        for r, f in zip(rows, front):
+        for r, f in zip(rows, front, strict=True):
             r["pareto"] = bool(f)
         if len(errors) > 1:
-            for q, e in zip(spec.quantities, errors):
-                for r, f in zip(rows, pareto_front(wall, e)):
+            for q, e in zip(spec.quantities, errors, strict=True):
+                for r, f in zip(rows, pareto_front(wall, e), strict=True):
                     r[f"pareto_{q.name}"] = bool(f)
     columns = (["run", *spec.vary, "status", "cached", "dofs", "cells", "particles", "steps", "newton_iterations",
                 "cutbacks", "wall_time", *(f"t_{p}" for p in phases), "t_other", "process_wall"]
@@ -793,7 +795,7 @@ def plot_study(rows: list[dict], spec: StudySpec, path: Path, title: str | None 
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(", ".join(str(r[k]) for k in spec.lines or ()) or "runs", []).append(r)
-    for ax, q in zip(axes[0], qs):
+    for ax, q in zip(axes[0], qs, strict=True):
         def ok(r, err=f"{q.name}_error"):  # log axes: only runs with a time and a non-zero error
             return r.get("wall_time") is not None and r[err] > 0
         labelled: list[tuple[float, float]] = []
@@ -803,7 +805,7 @@ def plot_study(rows: list[dict], spec: StudySpec, path: Path, title: str | None 
                 continue
             t, e = [r["wall_time"] for r in rs], [r[f"{q.name}_error"] for r in rs]
             ax.loglog(t, e, "o-", ms=4, label=label)
-            for r, x, y in zip(rs, t, e):
+            for r, x, y in zip(rs, t, e, strict=True):
                 # label each point by the values of the other keys, once per spot (coinciding lines)
                 if others and len(rows) <= 40 and all(abs(math.log10(x / a)) > 0.25 or abs(math.log10(y / b)) > 0.08
                                                       for a, b in labelled):
