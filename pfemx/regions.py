@@ -1,4 +1,10 @@
-"""Named regions of a scene → boundary facets of the current mesh (PFEM: re-located each remesh)."""
+"""Named regions of a scene → boundary facets of the current mesh (PFEM: re-located each remesh).
+
+A geometric selector (plane, box, cylinder, sphere, all) takes the boundary facets whose every
+vertex passes its test; the outward-normal filter and the combinations (``all_of``, ``any_of``,
+``none_of``) then act on those facet sets. Each rank selects among its own facets; only the
+counts are summed over the ranks. Lengths in mm, angles in degrees.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +15,8 @@ from .geometry import Body
 from .scene import SceneError
 from .scene.schema import AXES, Region
 
-__all__ = ["BoundaryTags", "locate_region_facets", "node_to_vertex", "region_marker", "tag_facets"]
+__all__ = ["BoundaryTags", "locate_region_facets", "locate_regions", "node_to_vertex", "outward_normals",
+           "region_counts", "region_marker", "tag_facets"]
 
 
 class BoundaryTags:
@@ -73,19 +80,45 @@ def tag_facets(m: mesh.Mesh, groups: list[tuple[np.ndarray, int]]) -> mesh.MeshT
 
 
 def region_marker(r: Region):
-    """A vectorized marker ``x (3, n) -> bool (n)`` selecting the region's points."""
+    """A vectorized marker ``x (3, n) -> bool (n)`` selecting the region's points (x in mm)."""
     if r.kind == "plane":
         ax, val = AXES[r.axis], r.value
         return lambda x: np.abs(x[ax] - val) <= r.tol
     if r.kind == "box":
         lo, hi = np.asarray(r.lower)[:, None] - r.tol, np.asarray(r.upper)[:, None] + r.tol
         return lambda x: np.all((x >= lo) & (x <= hi), axis=0)
+    if r.kind == "cylinder":
+        p, keep = np.asarray(r.point)[:, None], [i for i in range(3) if i != AXES[r.axis]]
+        # distance from the axis: the offset from its point without the axial component
+        return lambda x: np.abs(np.linalg.norm((x - p)[keep], axis=0) - r.radius) <= r.tol
+    if r.kind == "sphere":
+        c = np.asarray(r.centre)[:, None]
+        return lambda x: np.abs(np.linalg.norm(x - c, axis=0) - r.radius) <= r.tol
     if r.kind == "point":
         p = np.asarray(r.point)[:, None]
         return lambda x: np.linalg.norm(x - p, axis=0) <= r.tol
-    if r.kind == "all":
+    if r.kind in ("all", "normal", "combination"):  # the filters and combinations narrow the boundary
         return lambda x: np.ones(x.shape[1], dtype=bool)
     raise ValueError(f"region '{r.name}' of kind '{r.kind}' has no geometric marker")
+
+
+def outward_normals(m: mesh.Mesh, facets: np.ndarray) -> np.ndarray:
+    """(n, 3) outward unit normals of exterior facets (dim 2) of a P1 tetrahedral mesh.
+
+    A facet's normal is the cross product of two of its edges, turned away from the centroid of
+    the one cell it bounds (its vertex order says nothing about the outside).
+    """
+    tdim = m.topology.dim
+    m.topology.create_connectivity(tdim - 1, tdim)
+    f2c = m.topology.connectivity(tdim - 1, tdim)
+    x = m.geometry.x
+    facets = np.asarray(facets, dtype=np.int32)
+    p = x[mesh.entities_to_geometry(m, tdim - 1, facets)]  # (n, 3 vertices, 3)
+    cells = f2c.array[f2c.offsets[facets]]
+    inside = x[m.geometry.dofmaps[0][cells]].mean(axis=1) - p.mean(axis=1)
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    n *= -np.sign(np.einsum("ij,ij->i", n, inside))[:, None]
+    return n / np.linalg.norm(n, axis=1)[:, None]
 
 
 def node_to_vertex(m: mesh.Mesh) -> np.ndarray:
@@ -111,13 +144,10 @@ def _facets_of_nodes(m: mesh.Mesh, flags: np.ndarray) -> np.ndarray:
     return exterior[np.all(vflag[f2v[exterior]], axis=1)].astype(np.int32)
 
 
-def locate_region_facets(body: Body, r: Region) -> np.ndarray:
-    """Local boundary facets (dim 2) of region ``r``; a region selecting nothing anywhere is an error."""
+def _selector_facets(body: Body, r: Region) -> np.ndarray:
+    """Local boundary facets of ``r``'s geometric selector alone (no filter, no combination)."""
     m = body.mesh
     fdim = m.topology.dim - 1
-    m.topology.create_connectivity(fdim, m.topology.dim)
-    if body.node_regions is not None:
-        return _facets_of_nodes(m, body.node_regions[r.name]) if r.kind != "point" else np.empty(0, np.int32)
     if r.kind == "physical":
         if body.facet_tags is None or body.physical is None:
             raise SceneError(f"regions.{r.name}.physical", "the mesh carries no facet physical groups")
@@ -128,10 +158,96 @@ def locate_region_facets(body: Body, r: Region) -> np.ndarray:
             tag = body.physical[r.physical]
         else:
             tag = int(r.physical)
-        facets = body.facet_tags.find(tag)
-    else:
-        facets = mesh.locate_entities_boundary(m, fdim, region_marker(r))
-    if r.kind != "point" and m.comm.allreduce(len(facets), op=MPI.SUM) == 0:
-        raise SceneError(f"regions.{r.name}", f"selects no boundary facet of the mesh ({r.kind} selector); "
-                         "check the coordinates and 'tol'")
-    return np.asarray(facets, dtype=np.int32)
+        return np.unique(body.facet_tags.find(tag)).astype(np.int32)
+    if r.kind in ("all", "normal", "combination"):
+        return np.asarray(mesh.exterior_facet_indices(m.topology), dtype=np.int32)
+    return np.unique(mesh.locate_entities_boundary(m, fdim, region_marker(r))).astype(np.int32)
+
+
+def _select(body: Body, r: Region, regions: dict[str, Region], memo: dict[str, np.ndarray]) -> np.ndarray:
+    """Sorted local facets of ``r``: its selector, narrowed by its normal filter and combinations."""
+    if r.name in memo:
+        return memo[r.name]
+    facets = _selector_facets(body, r)
+    if r.normal is not None and len(facets):
+        cos = outward_normals(body.mesh, facets) @ np.asarray(r.normal)
+        # a facet exactly at the limit angle stays in despite rounding of its normal
+        facets = facets[cos >= np.cos(np.deg2rad(r.angle)) - 1e-12]
+    for other in r.all_of:
+        facets = np.intersect1d(facets, _select(body, regions[other], regions, memo))
+    if r.any_of:
+        facets = np.intersect1d(facets, np.unique(np.concatenate(
+            [_select(body, regions[o], regions, memo) for o in r.any_of])))
+    for other in r.none_of:
+        facets = np.setdiff1d(facets, _select(body, regions[other], regions, memo))
+    memo[r.name] = facets.astype(np.int32)
+    return memo[r.name]
+
+
+def locate_regions(body: Body, regions: dict[str, Region]) -> dict[str, np.ndarray]:
+    """Local boundary facets (dim 2) of every region (a point region: those of its point, none in
+    general); a non-point region that selects nothing on any rank is an error naming it."""
+    m = body.mesh
+    m.topology.create_connectivity(m.topology.dim - 1, m.topology.dim)
+    if body.node_regions is not None:  # carried by the particles since t = 0 (combinations too)
+        return {name: _facets_of_nodes(m, body.node_regions[name]) if r.kind != "point" else np.empty(0, np.int32)
+                for name, r in regions.items()}
+    memo: dict[str, np.ndarray] = {}
+    out = {name: _select(body, r, regions, memo) for name, r in regions.items()}
+    for name, r in regions.items():
+        if r.kind != "point" and m.comm.allreduce(len(out[name]), op=MPI.SUM) == 0:
+            raise SceneError(f"regions.{name}", f"selects no boundary facet of the mesh ({_describe(r)}); "
+                             "check the coordinates and 'tol'")
+    return out
+
+
+def _describe(r: Region) -> str:
+    """The parts of a region for a message: ``cylinder selector, normal filter, none_of``."""
+    parts = [] if r.kind in ("normal", "combination") else [f"{r.kind} selector"]
+    parts += ["normal filter"] * (r.normal is not None) + [k for k in ("all_of", "any_of", "none_of") if getattr(r, k)]
+    return ", ".join(parts)
+
+
+def locate_region_facets(body: Body, r: Region, regions: dict[str, Region] | None = None) -> np.ndarray:
+    """Local boundary facets (dim 2) of region ``r`` (``regions``: the scene's, needed by a
+    combination); a region selecting nothing anywhere is an error."""
+    regions = {**(regions or {}), r.name: r}
+    missing = [n for n in r.references if n not in regions]
+    if missing:
+        raise ValueError(f"region '{r.name}' combines {missing}: pass the scene's regions")
+    if body.node_regions is not None:
+        return locate_regions(body, {r.name: r})[r.name]
+    return locate_regions(body, {n: regions[n] for n in _closure(r, regions)})[r.name]
+
+
+def _closure(r: Region, regions: dict[str, Region]) -> list[str]:
+    """``r`` and every region it is combined with, directly or through others."""
+    seen, todo = [], [r.name]
+    while todo:
+        n = todo.pop()
+        if n not in seen:
+            seen.append(n)
+            todo += list(regions[n].references)
+    return seen
+
+
+def region_counts(body: Body, regions: dict[str, Region]) -> dict[str, tuple[int, int]]:
+    """(boundary facets, particles) each region selects on the whole mesh, summed over the ranks:
+    a point region counts the particles within its tolerance, another the particles of its facets."""
+    m = body.mesh
+    fdim = m.topology.dim - 1
+    m.topology.create_connectivity(fdim, 0)
+    f2v = m.topology.connectivity(fdim, 0).array.reshape(-1, fdim + 1)
+    own_f, own_v = m.topology.index_map(fdim).size_local, m.topology.index_map(0).size_local
+    own_x = m.geometry.x[: m.geometry.index_map().size_local].T
+    facets = locate_regions(body, regions)
+    out = {}
+    for name, r in regions.items():
+        f = facets[name]
+        if r.kind == "point":
+            nf, nv = 0, int(np.count_nonzero(region_marker(r)(own_x)))
+        else:  # each facet and vertex counted by its owner only
+            v = np.unique(f2v[f])
+            nf, nv = int(np.count_nonzero(f < own_f)), int(np.count_nonzero(v < own_v))
+        out[name] = (m.comm.allreduce(nf, op=MPI.SUM), m.comm.allreduce(nv, op=MPI.SUM))
+    return out

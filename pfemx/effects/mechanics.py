@@ -18,7 +18,7 @@ import ufl
 from .._dolfinx import MPI, PETSc, fem, mesh
 from ..forms.kinematics import elastic_deviator
 from ..geometry import Body
-from ..regions import locate_region_facets
+from ..regions import locate_regions
 from ..scene.schema import Scene
 from .base import Effect
 
@@ -162,7 +162,7 @@ class Mechanics(Effect):
     def _build_bcs(self):
         m, s = self.mesh, self.scene
         fdim = m.topology.dim - 1
-        self.facets = {name: locate_region_facets(self.body, r) for name, r in s.regions.items()}
+        self.facets = locate_regions(self.body, s.regions)
         self.bcs, self._bc_updates = [], []
         for bc in s.bcs:
             if bc.type in ("traction", "pressure"):

@@ -76,9 +76,22 @@ class Geometry:
     transform: tuple[ScalarFunction, ScalarFunction, ScalarFunction] | None = None
 
 
+#: the geometric selectors of a region (exactly one, or none when filters/combinations say it all)
+REGION_SELECTORS = ("plane", "box", "cylinder", "sphere", "physical", "point", "all")
+#: the keys that narrow or combine a region: an outward-normal filter and references to other regions
+REGION_FILTERS = ("normal", "all_of", "any_of", "none_of")
+
+
 @dataclass(frozen=True)
 class Region:
-    """A named set of boundary facets/particles: one of plane, box, physical, point, all."""
+    """A named set of boundary facets/particles (lengths in mm, angles in degrees).
+
+    ``kind`` is the geometric selector (one of REGION_SELECTORS), ``"normal"`` for a region given
+    by its outward-normal filter alone, or ``"combination"`` for one given by ``all_of``/``any_of``/
+    ``none_of`` alone. The selected facets are then narrowed: by ``normal`` (boundary facets whose
+    outward unit normal lies within ``angle`` of it), intersected with every region of ``all_of``,
+    with the union of ``any_of``, and those of any region of ``none_of`` removed.
+    """
 
     name: str
     kind: str
@@ -88,7 +101,19 @@ class Region:
     upper: tuple[float, float, float] | None = None
     physical: str | int | None = None
     point: tuple[float, float, float] | None = None
+    centre: tuple[float, float, float] | None = None
+    radius: float | None = None
+    normal: tuple[float, float, float] | None = None  # unit vector
+    angle: float = 10.0
+    all_of: tuple[str, ...] = ()
+    any_of: tuple[str, ...] = ()
+    none_of: tuple[str, ...] = ()
     tol: float = 1e-8
+
+    @property
+    def references(self) -> tuple[str, ...]:
+        """The other regions this one is combined with."""
+        return self.all_of + self.any_of + self.none_of
 
 
 @dataclass(frozen=True)
@@ -580,13 +605,40 @@ def _check_hexahedron(r: _Reader, key: str, corners: np.ndarray) -> None:
 
 def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
     key = f"regions.{name}"
-    r.table(d, key, {"plane", "box", "physical", "point", "all", "tol"})
-    kinds = [k for k in ("plane", "box", "physical", "point", "all") if k in d]
-    if len(kinds) != 1:
-        r.fail(key, f"give exactly one selector of plane, box, physical, point, all; got {kinds or 'none'}")
-    tol = r.number(d, key, "tol", _defaults(Region).tol, positive=True)
-    kind = kinds[0]
-    v = d[kind]
+    r.table(d, key, {*REGION_SELECTORS, *REGION_FILTERS, "tol"})
+    kinds = [k for k in REGION_SELECTORS if k in d]
+    filters = [k for k in REGION_FILTERS if k in d]
+    if len(kinds) > 1 or not (kinds or filters):
+        r.fail(key, f"give exactly one selector of {', '.join(REGION_SELECTORS)}; got {kinds or 'none'}"
+               + ("" if kinds else f" (or only the filters {', '.join(REGION_FILTERS)})"))
+    if kinds == ["point"] and filters:
+        r.fail(f"{key}.{filters[0]}", "a point region selects particles, not facets: it takes no filter")
+    D = _defaults(Region)
+    tol = r.number(d, key, "tol", D.tol, positive=True)
+    base = _region_selector(r, name, key, kinds[0], d[kinds[0]], geometry, tol) if kinds else \
+        Region(name, "normal" if "normal" in filters else "combination", tol=tol)
+    extra = {}
+    if "normal" in d:
+        v = r.table(d["normal"], f"{key}.normal", {"direction", "angle"}, {"direction"})
+        direction = np.array(r.vector(v["direction"], f"{key}.normal.direction"))
+        length = float(np.linalg.norm(direction))
+        if length < 1e-12:
+            r.fail(f"{key}.normal.direction", "must not be the zero vector")
+        angle = r.number(v, f"{key}.normal", "angle", D.angle, nonneg=True)
+        if angle >= 180.0:
+            r.fail(f"{key}.normal.angle", f"an angle between directions is below 180 degrees, got {angle}")
+        extra.update(normal=tuple(float(c) for c in direction / length), angle=angle)
+    for k in ("all_of", "any_of", "none_of"):
+        if k in d:
+            v = d[k]
+            if not isinstance(v, list) or not v or not all(isinstance(n, str) for n in v):
+                r.fail(f"{key}.{k}", f"expected a non-empty list of region names, got {v!r}")
+            extra[k] = tuple(v)
+    return dataclasses.replace(base, **extra)
+
+
+def _region_selector(r: _Reader, name: str, key: str, kind: str, v, geometry: Geometry, tol: float) -> Region:
+    """The region of a geometric selector ``kind`` with the table or value ``v``."""
     if kind == "plane":
         r.table(v, f"{key}.plane", {"axis", "value"}, {"axis", "value"})
         axis = r.choice(v, f"{key}.plane", "axis", tuple(AXES))
@@ -595,6 +647,18 @@ def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
         r.table(v, f"{key}.box", {"lower", "upper"}, {"lower", "upper"})
         return Region(name, kind, lower=r.vector(v["lower"], f"{key}.box.lower"),
                       upper=r.vector(v["upper"], f"{key}.box.upper"), tol=tol)
+    if kind == "cylinder":
+        k = f"{key}.cylinder"
+        r.table(v, k, {"axis", "point", "radius"}, {"axis", "point", "radius"})
+        return Region(name, kind, axis=r.choice(v, k, "axis", tuple(AXES)), point=r.vector(v["point"], f"{k}.point"),
+                      radius=r.number(v, k, "radius", positive=True), tol=tol)
+    if kind == "sphere":
+        k = f"{key}.sphere"
+        if isinstance(v, dict) and "center" in v:
+            r.fail(f"{k}.center", "write 'centre' (the scene keys use British spelling)")
+        r.table(v, k, {"centre", "radius"}, {"centre", "radius"})
+        return Region(name, kind, centre=r.vector(v["centre"], f"{k}.centre"),
+                      radius=r.number(v, k, "radius", positive=True), tol=tol)
     if kind == "physical":
         if geometry.type != "gmsh":
             r.fail(f"{key}.physical", f"a physical group needs geometry.type = 'gmsh', not '{geometry.type}'")
@@ -606,6 +670,37 @@ def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
     if v is not True:
         r.fail(f"{key}.all", f"expected true, got {v!r}")
     return Region(name, kind, tol=tol)
+
+
+def _check_combinations(r: _Reader, regions: dict[str, Region]) -> None:
+    """Refuse a combination naming an unknown region, a point region, or itself (directly or
+    through others): each is reported on the key of the list that names it."""
+    for name, reg in regions.items():
+        for k in ("all_of", "any_of", "none_of"):
+            for other in getattr(reg, k):
+                if other not in regions:
+                    r.fail(f"regions.{name}.{k}", f"unknown region {other!r}; defined regions: {sorted(regions)}")
+                if regions[other].kind == "point":
+                    r.fail(f"regions.{name}.{k}", f"region '{other}' is a point (particles, not facets): "
+                           "it cannot be combined")
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(path: list[str]) -> None:
+        name = path[-1]
+        state[name] = 1
+        for k in ("all_of", "any_of", "none_of"):
+            for other in getattr(regions[name], k):
+                if state.get(other) == 1:
+                    cycle = " -> ".join(path[path.index(other):] + [other])
+                    r.fail(f"regions.{name}.{k}", f"region '{other}' refers back to '{name}' ({cycle}): "
+                           "combinations must not form a cycle")
+                if other not in state:
+                    visit(path + [other])
+        state[name] = 2
+
+    for name in regions:
+        if name not in state:
+            visit([name])
 
 
 def _material(r: _Reader, d: dict) -> Material:
@@ -1007,6 +1102,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     regions_raw = raw.get("regions", {})
     r.table(regions_raw, "regions", set(regions_raw) if isinstance(regions_raw, dict) else set())
     regions = {n: _region(r, n, v, geometry) for n, v in regions_raw.items()}
+    _check_combinations(r, regions)
     material = _material(r, raw["material"])
     formulation = _formulation(r, raw["formulation"], material)
     bcs_raw = raw.get("bc", [])
@@ -1063,7 +1159,7 @@ def _check_dirichlet(r: _Reader, bcs_raw: list, bcs: tuple[BoundaryCondition, ..
                 elif _selector(region) == _selector(regions[other]):
                     where = f"which selects the same as region '{other}', where bc[{k}] already prescribes it"
                 else:
-                    whole = bc.region if region.kind == "all" else other
+                    whole = bc.region if _whole(region) else other
                     where = (f"which overlaps region '{other}' ('{whole}' is the whole boundary), "
                              f"where bc[{k}] already prescribes it")
                 r.fail(key, f"prescribes u_{'xyz'[j]} on region '{bc.region}', {where} ({text_k} there, {text} "
@@ -1073,14 +1169,19 @@ def _check_dirichlet(r: _Reader, bcs_raw: list, bcs: tuple[BoundaryCondition, ..
 
 def _selector(region: Region) -> tuple:
     """What a region selects, without its name and tolerance (a smaller tol selects a subset)."""
-    return (region.kind, region.axis, region.value, region.lower, region.upper, region.physical, region.point)
+    return tuple(getattr(region, f.name) for f in dataclasses.fields(region) if f.name not in ("name", "tol"))
 
 
 def _overlap(a: Region, b: Region) -> bool:
     """Regions that surely share particles: the same selector, or a boundary region and the whole boundary."""
     if a.kind == "point" or b.kind == "point":
         return _selector(a) == _selector(b)
-    return a.kind == "all" or b.kind == "all" or _selector(a) == _selector(b)
+    return _whole(a) or _whole(b) or _selector(a) == _selector(b)
+
+
+def _whole(region: Region) -> bool:
+    """A region that is the whole boundary: ``all`` not narrowed by a filter or a combination."""
+    return region.kind == "all" and region.normal is None and not region.references
 
 
 def _prescription(kind: str, fn: ScalarFunction) -> tuple:
