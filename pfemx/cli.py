@@ -93,12 +93,50 @@ def _cmd_check(a) -> int:
           f"({s.formulation.kinematics}); {len(s.bcs)} mechanical"
           + (f" and {len(s.thermal.bcs)} thermal" if s.thermal else "") + f" conditions on {len(s.regions)} regions")
     print(_size_line(s))
+    if not a.no_mesh:
+        for line in _region_lines(s):
+            print(line)
     if s.study is not None:  # every run of the sweep is validated too
         from .study import resolve_runs
 
         print(f"study: {len(resolve_runs(s, s.study.vary, link=s.study.link))} runs, quantities: "
               f"{', '.join(q.name for q in s.study.quantities) or 'none'}")
     return 0
+
+
+#: above this many tetrahedra (the pre-flight estimate) ``pfemx check`` does not build the mesh to count regions
+CHECK_MESH_CELLS = 1_000_000
+
+
+def _region_lines(s) -> list[str]:
+    """What each region selects on the initial mesh, one line per region; a region that selects
+    nothing is a SceneError on ``regions.NAME`` (a run would stop there too)."""
+    if not s.regions:
+        return []
+    if s.estimate is not None and s.estimate.cells > CHECK_MESH_CELLS:
+        return [f"regions: not counted (more than {CHECK_MESH_CELLS} tetrahedra; pfemx run locates them)"]
+    from pathlib import Path
+
+    from ._dolfinx import MPI
+    from .geometry import create_body
+    from .regions import region_counts
+    from .scene import SceneError
+    from .scene.errors import locate_key
+
+    try:
+        counts = region_counts(create_body(MPI.COMM_WORLD, s.geometry, s.base_dir), s.regions)
+    except SceneError as err:  # with the line of the region in the scene file
+        text = Path(s.source).read_text() if s.source and Path(s.source).is_file() else None
+        raise SceneError(err.key, err.message, source=s.source, line=locate_key(text, err.key)) from None
+    width = max(len(n) for n in counts)
+    return [f"region {name:<{width}}  " + (f"{_count(p, 'particle')} (point)" if s.regions[name].kind == "point"
+                                           else f"{_count(f, 'boundary facet')}, {_count(p, 'particle')}")
+            for name, (f, p) in counts.items()]
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 particle``, ``2 particles``."""
+    return f"{n} {noun}" + ("s" if n != 1 else "")
 
 
 def _size_line(s) -> str:
@@ -154,8 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     _restart_arg(p)
     _overwrite_arg(p)
     p.set_defaults(func=_cmd_run)
-    p = sub.add_parser("check", help="validate a scene without computing")
+    p = sub.add_parser("check", help="validate a scene and count what its regions select on the initial mesh")
     p.add_argument("scene")
+    p.add_argument("--no-mesh", action="store_true",
+                   help="validate the scene only: do not build the initial mesh (no region counts)")
     p.set_defaults(func=_cmd_check)
     p = sub.add_parser("study", help="run a parameter sweep: error against wall time, Pareto front")
     _run_args(p)

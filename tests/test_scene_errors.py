@@ -391,16 +391,17 @@ def test_memory_rule_against_the_available_memory(monkeypatch):
 
 
 def test_check_prints_the_estimate(tmp_path, capsys):
+    # --no-mesh: the reader alone (the region counts on the built mesh: tests/test_region_selectors.py)
     f = tmp_path / "bar.toml"
     f.write_text(BASE)
-    assert main(["check", str(f)]) == 0
+    assert main(["check", "--no-mesh", str(f)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith(f"{f}: valid; effects: mechanics")
     assert re.fullmatch(r"size: 60 tetrahedra, 44 particles, 176 dofs \(u-p\); memory about 1\d\d MB "
                         r"\(serial, mumps\)( of [\d.]+ [GT]B available)?", lines[1]), lines[1]
     g = tmp_path / "g.toml"
     g.write_text(BASE.replace('type = "box"', 'type = "gmsh"\nfile = "body.msh"'))
-    assert main(["check", str(g)]) == 0
+    assert main(["check", "--no-mesh", str(g)]) == 0
     assert "size: not known before meshing (a gmsh file)" in capsys.readouterr().out
 
 
