@@ -83,6 +83,18 @@ def test_the_regions_table_lists_the_keys_the_schema_reads():
 
 
 @pytest.mark.unit
+def test_the_examples_of_the_regions_section_are_read():
+    import tomllib
+
+    text = (ROOT / "docs" / "scenes.md").read_text().split("\n### regions\n")[1].split("\n### ")[0]
+    blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.DOTALL)
+    assert len(blocks) == 4
+    for block in blocks:
+        regions = tomllib.loads(block)["regions"]
+        assert set(_scene(regions).regions) == set(regions)
+
+
+@pytest.mark.unit
 def test_new_selectors_are_read():
     s = _scene({"z0": {"plane": {"axis": "z", "value": 0.0}},
                 "bore": {"cylinder": {"axis": "z", "point": [1, 2, 3], "radius": 0.5}, "tol": 1e-6,
