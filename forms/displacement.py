@@ -10,7 +10,7 @@ plausible stress). Small-strain limit: ∫ σ(ε) : ε(η) dV with Hooke's σ.
 
 import ufl
 
-from .kinematics import dev, isochoric, left_cauchy_green, small_strain, step_gradient
+from .kinematics import isochoric, left_cauchy_green, small_strain, step_gradient
 
 
 def kirchhoff(du, b_n, J_n, tau_dev, tau_vol):
@@ -25,19 +25,18 @@ def kirchhoff(du, b_n, J_n, tau_dev, tau_vol):
     return tau_vol(J) * ufl.Identity(3) + tau_dev(b_bar), J
 
 
-def residual(du, v, *, kinematics, b_n, J_n, U_n, mu, kappa, dx1, tau_dev=None, tau_vol=None, **_):
-    """Internal virtual work of the step [N·mm]."""
+def residual(du, v, *, kinematics, b_n, J_n, U_n, material, dx1):
+    """Internal virtual work of the step [N·mm]; ``material``: :class:`pfemx.constitutive.Constitutive`."""
     if kinematics == "linear":
-        return ufl.inner(cauchy(du, kinematics=kinematics, U_n=U_n, mu=mu, kappa=kappa), small_strain(v)) * dx1
-    tau, _J = kirchhoff(du, b_n, J_n, tau_dev, tau_vol)
+        return ufl.inner(material.law.sigma(small_strain(U_n + du)), small_strain(v)) * dx1
+    tau, _J = kirchhoff(du, b_n, J_n, material.tau_dev, material.tau_vol)
     f = step_gradient(du)
     return ufl.inner(tau * ufl.inv(f).T / J_n, ufl.grad(v)) * dx1
 
 
-def cauchy(du, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, tau_dev=None, tau_vol=None, **_):
-    """Cauchy stress σ [MPa] (for output)."""
+def cauchy(du, *, kinematics, b_n, J_n, U_n, material, tau_dev):
+    """Cauchy stress σ [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
     if kinematics == "linear":
-        eps = small_strain(U_n + du)
-        return 2 * mu * dev(eps) + kappa * ufl.tr(eps) * ufl.Identity(3)
-    tau, J = kirchhoff(du, b_n, J_n, tau_dev, tau_vol)
+        return material.law.sigma(small_strain(U_n + du))
+    tau, J = kirchhoff(du, b_n, J_n, tau_dev, material.tau_vol)
     return tau / J

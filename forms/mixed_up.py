@@ -16,7 +16,7 @@ as in PPP-stabilized Stokes (Bochev et al.). The small-strain limit reads
 
 import ufl
 
-from .kinematics import dev, isochoric, left_cauchy_green, small_strain, step_gradient
+from .kinematics import isochoric, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 
@@ -26,27 +26,27 @@ def _finite(du, b_n, J_n):
     return f, J, isochoric(left_cauchy_green(f, b_n), J)
 
 
-def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, tau_dev=None, tau_vol=None,
-             **_):
-    """Momentum + stabilized pressure residual of the step."""
+def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, dx2):
+    """Momentum + stabilized pressure residual of the step; ``material``: :class:`pfemx.constitutive.Constitutive`."""
+    mu, kappa = material.mu, material.kappa
     if kinematics == "linear":
         eps = small_strain(U_n + du)
-        sigma = 2 * mu * dev(eps) + p * ufl.Identity(3)
+        sigma = material.law.sigma_dev(eps) + p * ufl.Identity(3)
         R_u = ufl.inner(sigma, small_strain(v)) * dx1
         R_p = ufl.tr(eps) * q * dx1 - p * q / kappa * dx2 - projection_term(p, q, dx1, dx2, alpha / mu)
         return R_u + R_p
     f, J, b_bar = _finite(du, b_n, J_n)
     jf = ufl.det(f)  # dVₜ / dVₙ, constant per P1 element
-    P = (tau_dev(b_bar) / J_n + jf * p * ufl.Identity(3)) * ufl.inv(f).T
+    P = (material.tau_dev(b_bar) / J_n + jf * p * ufl.Identity(3)) * ufl.inv(f).T
     R_u = ufl.inner(P, ufl.grad(v)) * dx1
-    R_p = (jf * tau_vol(J) / J / kappa * q * dx1 - jf * p * q / kappa * dx2
+    R_p = (jf * material.tau_vol(J) / J / kappa * q * dx1 - jf * p * q / kappa * dx2
            - projection_term(p, q, dx1, dx2, jf * alpha / mu))
     return R_u + R_p
 
 
-def cauchy(du, p, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, tau_dev=None, **_):
-    """Cauchy stress σ = s + p I [MPa] (for output)."""
+def cauchy(du, p, *, kinematics, b_n, J_n, U_n, material, tau_dev):
+    """Cauchy stress σ = s + p I [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
     if kinematics == "linear":
-        return 2 * mu * dev(small_strain(U_n + du)) + p * ufl.Identity(3)
+        return material.law.sigma_dev(small_strain(U_n + du)) + p * ufl.Identity(3)
     _f, J, b_bar = _finite(du, b_n, J_n)
     return tau_dev(b_bar) / J + p * ufl.Identity(3)

@@ -21,7 +21,7 @@ Note on eq. 23: with p = κφ the stabilization αs/μ of the pressure (eq. 17) 
 
 import ufl
 
-from .kinematics import dev, isochoric, left_cauchy_green, small_strain, step_gradient
+from .kinematics import isochoric, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 
@@ -31,28 +31,29 @@ def _finite(du, b_n, J_n):
     return f, J, isochoric(left_cauchy_green(f, b_n), J)
 
 
-def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, mu, kappa, alpha, dx1, dx2, tau_dev=None,
-             tau_vol=None, **_):
-    """Momentum + stabilized volumetric-constraint residual of the step."""
+def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, dx2):
+    """Momentum + stabilized volumetric-constraint residual of the step; ``material``:
+    :class:`pfemx.constitutive.Constitutive`."""
+    mu, kappa = material.mu, material.kappa
     if kinematics == "linear":
         eps = small_strain(U_n + du)
-        sigma = 2 * mu * dev(eps) + kappa * phi * ufl.Identity(3)
+        sigma = material.law.sigma_dev(eps) + kappa * phi * ufl.Identity(3)
         R_u = ufl.inner(sigma, small_strain(v)) * dx1
         R_phi = (mu * (ufl.tr(eps) * q * dx1 - phi * q * dx2)
                  - projection_term(phi, q, dx1, dx2, alpha * kappa))
         return R_u + R_phi
     f, J, b_bar = _finite(du, b_n, J_n)
     jf = ufl.det(f)
-    sigma = (tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi
+    sigma = (material.tau_vol(phi) * ufl.Identity(3) + material.tau_dev(b_bar)) / phi
     R_u = ufl.inner(jf * sigma * ufl.inv(f).T, ufl.grad(v)) * dx1
     R_phi = (mu * J / J_n * q * dx1 - mu * phi / J_n * q * dx2
              - projection_term(phi - 1, q, dx1, dx2, jf * alpha * kappa))
     return R_u + R_phi
 
 
-def cauchy(du, phi, *, kinematics, b_n=None, J_n=None, U_n=None, mu, kappa, tau_dev=None, tau_vol=None, **_):
-    """Cauchy stress σ̆ [MPa] (for output)."""
+def cauchy(du, phi, *, kinematics, b_n, J_n, U_n, material, tau_dev):
+    """Cauchy stress σ̆ [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
     if kinematics == "linear":
-        return 2 * mu * dev(small_strain(U_n + du)) + kappa * phi * ufl.Identity(3)
+        return material.law.sigma_dev(small_strain(U_n + du)) + material.kappa * phi * ufl.Identity(3)
     _f, _J, b_bar = _finite(du, b_n, J_n)
-    return (tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi
+    return (material.tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi

@@ -14,6 +14,7 @@ import numpy as np
 import ufl
 
 from ._dolfinx import MPI, PETSc, fem, petsc
+from .constitutive import Constitutive
 from .effects import Effect, Mechanics, declared
 from .effects.contact import _min_edge
 from .io import FieldSeries
@@ -55,7 +56,9 @@ class Model:
         self.scene, self.comm, self.timers = scene, comm, timers
         self.registry: dict = {}
         self._h_min = h_min
-        mech = self.mech = Mechanics(scene, body, self.registry, self)
+        # the material law first, handed to the mechanics' forms; effects refine it in couple()
+        self.material = Constitutive(scene, body.mesh)
+        mech = self.mech = Mechanics(scene, body, self.registry, self, self.material)
         self.effects: list[Effect] = [mech]
         for cls in declared(scene):
             if cls is not Mechanics:

@@ -16,7 +16,7 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
-from ..forms.kinematics import elastic_deviator
+from ..constitutive import Constitutive
 from ..geometry import Body, node_dofs
 from ..regions import locate_regions
 from ..scene.schema import Scene
@@ -42,7 +42,8 @@ class Mechanics(Effect):
 
     key = "mechanics"
 
-    def __init__(self, scene: Scene, body: Body, registry: dict, model=None):
+    def __init__(self, scene: Scene, body: Body, registry: dict, model=None, material: Constitutive | None = None):
+        """``material``: the constitutive object the forms use (built here from the scene when None)."""
         self.scene, self.body, self.registry, self.model = scene, body, registry, model
         self.mech = self
         m = self.mesh = body.mesh
@@ -75,9 +76,8 @@ class Mechanics(Effect):
             self.s_map = np.asarray(smap[0] if isinstance(smap, list) else smap)
             if self.scalar_name == "phi":
                 self.w.x.array[self.s_map] = 1.0 if self.kinematics == "finite" else 0.0
-        mat = scene.material
-        self.mu = fem.Constant(m, PETSc.ScalarType(mat.mu))
-        self.kappa = fem.Constant(m, PETSc.ScalarType(mat.kappa))
+        self.material = material if material is not None else Constitutive(scene, m)
+        self.mu, self.kappa = self.material.mu, self.material.kappa
         self.alpha = fem.Constant(m, PETSc.ScalarType(f.stabilization))
         self.b_n = self.J_n = None
         if self.kinematics == "finite":
@@ -88,11 +88,6 @@ class Mechanics(Effect):
             self.b_n.interpolate(lambda x: np.tile(np.eye(3).reshape(9, 1), x.shape[1]))
             self.J_n = fem.Function(Q0, name="J_n")
             self.J_n.x.array[:] = 1.0
-        from ..forms.kinematics import elastic_deviator, volumetric_kirchhoff
-
-        self.tau_dev = elastic_deviator(self.mu)  # replaced by J2 plasticity when declared
-        self.elastic_history = True  # bₙ₊₁ = f bₙ fᵀ; J2 plasticity commits the returned bᵉ instead
-        self.tau_vol = volumetric_kirchhoff(self.kappa)  # gains −3ακΔθ when thermal is declared
         self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
         self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
         self._geometry_map()
@@ -112,10 +107,10 @@ class Mechanics(Effect):
         du, s = ufl.split(w)
         return du, s
 
-    def _kw(self):
-        return {"kinematics": self.kinematics, "b_n": self.b_n, "J_n": self.J_n, "U_n": self.U, "mu": self.mu,
-                "kappa": self.kappa, "alpha": self.alpha, "dx1": self.dx1, "dx2": self.dx2,
-                "tau_dev": self.tau_dev, "tau_vol": self.tau_vol}
+    def _state(self):
+        """The converged state and the material, as the forms take them (named arguments)."""
+        return {"kinematics": self.kinematics, "b_n": self.b_n, "J_n": self.J_n, "U_n": self.U,
+                "material": self.material}
 
     def residual(self):
         """Internal-force residual of the step (seed eqs. 11–12 / 18–19 or the displacement form)."""
@@ -123,8 +118,8 @@ class Mechanics(Effect):
         v, q = self.split(ufl.TestFunction(self.W))
         F = _forms(self.scene.formulation.type)
         if s is None:
-            return F.residual(du, v, **self._kw())
-        return F.residual(du, s, v, q, **self._kw())
+            return F.residual(du, v, **self._state(), dx1=self.dx1)
+        return F.residual(du, s, v, q, **self._state(), alpha=self.alpha, dx1=self.dx1, dx2=self.dx2)
 
     def cauchy_now(self):
         """σ [MPa] of the converged state (call after :meth:`commit`: Δu = 0 there).
@@ -138,8 +133,10 @@ class Mechanics(Effect):
         _du, s = self.split(self.w)
         zero = fem.Function(self.Vu)  # Δu = 0: the state just committed
         F = _forms(self.scene.formulation.type)
-        kw = self._kw() | {"tau_dev": elastic_deviator(self.mu)}
-        return F.cauchy(zero, **kw) if s is None else F.cauchy(zero, s, **kw)
+        elastic = getattr(self.material.law, "tau_dev", None)
+        if s is None:
+            return F.cauchy(zero, **self._state(), tau_dev=elastic)
+        return F.cauchy(zero, s, **self._state(), tau_dev=elastic)
 
     def step_jacobian_det(self):
         """det f of the step, per cell (finite kinematics): must stay > 0."""
@@ -341,7 +338,7 @@ class Mechanics(Effect):
                     fem.Expression(f * self.b_n * f.T, pts), fem.Expression(ufl.det(f) * self.J_n, pts),
                     fem.Function(self.b_n.function_space), fem.Function(self.J_n.function_space))
             eb, ej, tmpb, tmpj = self._history_update
-            if self.elastic_history:  # else bᵉ came from the return map at the converged iterate
+            if self.material.elastic:  # else bᵉ came from the return map at the converged iterate
                 tmpb.interpolate(eb)
                 self.b_n.x.array[:] = tmpb.x.array
             tmpj.interpolate(ej)
@@ -382,22 +379,23 @@ class Mechanics(Effect):
 
         _du, s = self.split(self.w)
         name = self.scalar_name
+        law = self.material.law
         if self.kinematics == "linear":
             eps = k.small_strain(self.U)
-            dev_part = self.mu * ufl.inner(k.dev(eps), k.dev(eps)) * self.dx1
-            if name == "p":
+            dev_part = law.energy_dev(eps) * self.dx1
+            if name == "p":  # κ/2 (p/κ)²
                 return dev_part + 0.5 * s**2 / self.kappa * self.dx2
             if name == "phi":
-                return dev_part + 0.5 * self.kappa * s**2 * self.dx2
-            return dev_part + 0.5 * self.kappa * ufl.tr(eps) ** 2 * self.dx1
+                return dev_part + law.energy_vol(s) * self.dx2
+            return dev_part + law.energy_vol(ufl.tr(eps)) * self.dx1
         J = self.J_n
-        iso = k.W(k.isochoric(self.b_n, J), self.mu) / J * self.dx1
+        iso = law.W(k.isochoric(self.b_n, J)) / J * self.dx1
         if name == "p":
             r = s / self.kappa
-            return iso + k.U(r + ufl.sqrt(r**2 + 1), self.kappa) / J * self.dx2
+            return iso + law.U(r + ufl.sqrt(r**2 + 1)) / J * self.dx2
         if name == "phi":
-            return iso + k.U(s, self.kappa) / J * self.dx2
-        return iso + k.U(J, self.kappa) / J * self.dx1
+            return iso + law.U(s) / J * self.dx2
+        return iso + law.U(J) / J * self.dx1
 
 
 def cell_count(m: mesh.Mesh) -> int:

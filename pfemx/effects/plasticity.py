@@ -26,7 +26,8 @@ __all__ = ["J2Plasticity"]
 
 
 class J2Plasticity(Effect):
-    """Owns ēᵖ and the return-map coefficients; replaces ``mech.tau_dev``."""
+    """Owns ēᵖ and the return-map coefficients; its returned deviator replaces the elastic one in
+    the constitutive object (``mech.material.use_deviator``)."""
 
     key = "plasticity"
     column_names = ("ep_max", "plastic_work")
@@ -58,8 +59,7 @@ class J2Plasticity(Effect):
         self._trial = fem.Expression(isochoric(left_cauchy_green(f, mech.b_n), J), pts)
         self._J = fem.Expression(J, pts)
         self._cells = np.arange(self.ncell, dtype=np.int32)
-        mech.tau_dev = self.tau_dev
-        mech.elastic_history = False  # commit() writes the returned bᵉ
+        mech.material.use_deviator(self.tau_dev)  # and commit() writes the returned bᵉ
 
     @staticmethod
     def declared(scene) -> bool:

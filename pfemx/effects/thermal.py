@@ -25,7 +25,6 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem
-from ..forms.kinematics import volumetric_kirchhoff
 from ..geometry import node_dofs
 from ..scene.schema import Solver
 from ..solver import StepSolver
@@ -127,7 +126,7 @@ class Thermal(Effect):
         if self.plastic is not None:
             self.plastic.theta_cell = self.theta_cell
         if self.thermal_pressure is not None:
-            self.mech.tau_vol = volumetric_kirchhoff(self.mech.kappa, self.thermal_pressure)
+            self.mech.material.add_pressure(self.thermal_pressure)
 
     def after_move(self, t_new: float, dt: float) -> float:
         """Isothermal split: heat conduction on the configuration the mechanical step reached."""
