@@ -19,31 +19,26 @@ __all__ = ["EXIT_CODES", "Interrupted", "InterruptedNow", "StopOnSignal"]
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
-class Interrupted(Exception):
+class _BySignal:
+    """The signal an interruption came from, its message and exit status."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
+
+    @property
+    def exit_code(self) -> int:
+        """Shell exit status for this signal (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
+
+
+class Interrupted(_BySignal, Exception):
     """The run was asked to stop by ``signum``; raised at a step boundary on every rank."""
 
-    def __init__(self, signum: int):
-        self.signum = int(signum)
-        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
 
-    @property
-    def exit_code(self) -> int:
-        """Shell exit status for this signal (130 for SIGINT, 143 for SIGTERM)."""
-        return 128 + self.signum
-
-
-class InterruptedNow(KeyboardInterrupt):
+class InterruptedNow(_BySignal, KeyboardInterrupt):
     """A second signal: raised at once, wherever Python code runs. A KeyboardInterrupt, not an
     Exception, so that no ``except Exception`` on the way (solver fallbacks) swallows it."""
-
-    def __init__(self, signum: int):
-        self.signum = int(signum)
-        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
-
-    @property
-    def exit_code(self) -> int:
-        """Shell exit status for this signal (130 for SIGINT, 143 for SIGTERM)."""
-        return 128 + self.signum
 
 
 class StopOnSignal:

@@ -1,11 +1,13 @@
 """docs/effects.md's worked example (a body force effect registered from a module of its own) runs:
 a bar hanging from its top face carries its whole weight as the top's reaction."""
 
+import copy
 import re
 import runpy
 from pathlib import Path
 
 import pytest
+from scenes import BLOCK
 
 import pfemx
 from pfemx.effects import REGISTRY
@@ -13,44 +15,22 @@ from pfemx.scene.schema import SECTIONS
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "effects.md"
 
-HANGING_BAR = """
-title = "hanging bar"
-[geometry]
-type = "box"
-lower = [0.0, 0.0, 0.0]
-upper = [1.0, 1.0, 10.0]
-divisions = [2, 2, 20]
-[regions]
-top = { plane = { axis = "z", value = 10.0 } }
-x0 = { plane = { axis = "x", value = 0.0 } }
-y0 = { plane = { axis = "y", value = 0.0 } }
-[material]
-law = "linear_elastic"
-E = 2.0e5
-nu = 0.3
-density = 7.85e-9
-[formulation]
-type = "u"
-kinematics = "linear"
-[body_force]
-acceleration = [0.0, 0.0, -9.81e3]
-[[bc]]
-region = "top"
-type = "displacement"
-uz = "0.0"
-[[bc]]
-region = "x0"
-type = "symmetry"
-[[bc]]
-region = "y0"
-type = "symmetry"
-[time]
-end = 1.0
-dt = 1.0
-[output]
-probes = { bottom = [0.0, 0.0, 0.0] }
-reactions = ["top"]
-"""
+def _hanging_bar(**change) -> dict:
+    """A 1 × 1 × 10 mm steel bar (quarter: symmetry at x = 0, y = 0) held at its top face z = 10."""
+    d = copy.deepcopy(BLOCK)
+    d["title"] = "hanging bar"
+    d["geometry"].update(upper=[1.0, 1.0, 10.0], divisions=[2, 2, 20])
+    d["regions"] = {"top": {"plane": {"axis": "z", "value": 10.0}}, "x0": BLOCK["regions"]["x0"],
+                    "y0": BLOCK["regions"]["y0"]}
+    d["material"] = {"law": "linear_elastic", "E": 2.0e5, "nu": 0.3, "density": 7.85e-9}
+    d["formulation"] = {"type": "u", "kinematics": "linear"}
+    d["body_force"] = {"acceleration": [0.0, 0.0, -9.81e3]}  # mm/s²
+    d["bc"] = [{"region": "top", "type": "displacement", "uz": "0.0"}]
+    d["bc"] += [{"region": r, "type": "symmetry"} for r in ("x0", "y0")]
+    d["time"] = {"end": 1.0, "dt": 1.0}
+    d["output"] = {"probes": {"bottom": [0.0, 0.0, 0.0]}, "reactions": ["top"], "fields": False}
+    d.update(change)
+    return d
 
 
 @pytest.fixture
@@ -68,7 +48,7 @@ def body_force(tmp_path):
 
 
 def test_the_hanging_bar_carries_its_weight(body_force):
-    r = pfemx.run(pfemx.scene_from_text(HANGING_BAR), None, progress=False)
+    r = pfemx.run(pfemx.scene_from_dict(_hanging_bar()), None, progress=False)
     assert r.completed and "body_force" in r.summary["effects"]
     h = r.history
     rho, g, L, E = 7.85e-9, 9.81e3, 10.0, 2.0e5
@@ -80,9 +60,9 @@ def test_the_hanging_bar_carries_its_weight(body_force):
 
 def test_a_bad_section_is_one_line_naming_the_key(body_force):
     with pytest.raises(pfemx.SceneError, match="body_force.acceleration.*three numbers"):
-        pfemx.scene_from_text(HANGING_BAR.replace("[0.0, 0.0, -9.81e3]", "[0.0, -9.81e3]"))
+        pfemx.scene_from_dict(_hanging_bar(body_force={"acceleration": [0.0, -9.81e3]}))
 
 
 def test_without_the_module_the_section_is_refused():
     with pytest.raises(pfemx.SceneError, match="body_force"):
-        pfemx.scene_from_text(HANGING_BAR)
+        pfemx.scene_from_dict(_hanging_bar())
