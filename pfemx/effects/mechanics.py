@@ -164,6 +164,7 @@ class Mechanics(Effect):
         fdim = m.topology.dim - 1
         self.facets = {name: locate_region_facets(self.body, r) for name, r in s.regions.items()}
         self.bcs, self._bc_updates = [], []
+        self._bc_dofs = []  # (region, component, W dofs) of each Dirichlet condition, in scene order
         for bc in s.bcs:
             if bc.type in ("traction", "pressure"):
                 continue
@@ -185,6 +186,7 @@ class Mechanics(Effect):
                     from ..scene import SceneError
                     raise SceneError(f"regions.{bc.region}", "selects no particle of the mesh")
                 g = fem.Function(Vi)
+                self._bc_dofs.append((bc.region, i, np.asarray(dofs[0])))
                 self.bcs.append(fem.dirichletbc(g, dofs, sub))
                 self._bc_updates.append((g, i, fn, bc.type))
         self.registry["bc_spaces"] = len(self._bc_updates)
@@ -361,12 +363,28 @@ class Mechanics(Effect):
         self.w.x.scatter_forward()
 
     def region_dofs(self, name: str) -> list[np.ndarray]:
-        """Owned W dofs of each displacement component on a region (for reactions)."""
-        fdim = self.mesh.topology.dim - 1
+        """Owned W dofs, per displacement component, whose constraint force is the reaction of the
+        Dirichlet conditions on region ``name``.
+
+        The reaction of a condition is the residual R = f_int − f_ext [N] of the dofs it constrains
+        (at equilibrium, the force the support exerts on the body), so only constrained
+        components count: a component no condition of the region prescribes has no dofs here and
+        reports 0. A dof that several conditions constrain (an edge or corner shared by two
+        regions) belongs to the first of them in ``[[bc]]`` order only, so the reactions of all
+        conditions add up to each constraint force once. A region without a Dirichlet condition
+        has no dofs (a surface load reports its applied force through its effect instead).
+        """
         n_owned = self.W.dofmap.index_map.size_local * self.W.dofmap.index_map_bs
+        claimed = np.zeros(len(self.w.x.array), dtype=bool)
+        mine: list[list[np.ndarray]] = [[], [], []]
+        for region, i, d in self._bc_dofs:
+            free = d[~claimed[d]]
+            claimed[d] = True
+            if region == name:
+                mine[i].append(free)
         out = []
-        for i in range(3):
-            d = fem.locate_dofs_topological(self.Wu.sub(i), fdim, self.facets[name])
+        for parts in mine:
+            d = np.unique(np.concatenate(parts)).astype(np.int32) if parts else np.empty(0, np.int32)
             out.append(d[d < n_owned])
         return out
 
