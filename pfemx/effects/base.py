@@ -13,6 +13,7 @@ residual is the sum of the effects' :meth:`Effect.residual` terms, and its Jacob
    :meth:`Effect.predictor` — a guess of Δu;
 2. :meth:`Effect.iterate` — before every assembly (return map, contact kernels);
 3. after convergence :meth:`Effect.judge` — a step too large for accuracy is cut back —, then
+   :meth:`Effect.reactions` — forces of its conditions on named regions — and
    :meth:`Effect.converged` — measures of the converged iterate (forces),
    then :meth:`Effect.commit` — history at the converged iterate, before the particles move;
 4. the mechanics moves the particles, then :meth:`Effect.after_move` — what lives on the
@@ -90,6 +91,12 @@ class Effect:
 
     def converged(self) -> dict[str, float]:
         """Measures of the converged iterate, before anything is committed (e.g. contact forces)."""
+        return {}
+
+    def reactions(self) -> dict[str, np.ndarray]:
+        """Force [N], shape (3,), that this effect's conditions exert on the body over each region
+        named in ``output.reactions``, at the converged iterate: added to that region's
+        ``R_<region>_*`` (a surface load's applied resultant)."""
         return {}
 
     def commit(self, dt: float) -> None:

@@ -256,7 +256,9 @@ class BoundaryCondition:
     """One condition on one region. ``type``: displacement | velocity | symmetry | traction | pressure.
 
     ``components`` maps axis index → function of (t, X) for displacement [mm] / velocity [mm/s];
-    ``vector`` is a traction [MPa] per axis; ``scalar`` a follower pressure [MPa].
+    ``vector`` is a traction [MPa] per axis; ``scalar`` a follower pressure [MPa]. ``area``: the
+    area a traction is given per, "current" (the deformed surface: the force grows as it stretches)
+    or "reference" (the surface at t = 0: a dead load, total force fixed).
     """
 
     region: str
@@ -265,6 +267,7 @@ class BoundaryCondition:
     vector: tuple[ScalarFunction, ScalarFunction, ScalarFunction] | None = None
     scalar: ScalarFunction | None = None
     normal: int | None = None
+    area: str = "current"
 
 
 @dataclass(frozen=True)
@@ -641,7 +644,7 @@ _COMPONENTS = {"displacement": ("ux", "uy", "uz"), "velocity": ("vx", "vy", "vz"
 
 def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCondition:
     key = f"bc[{i}]"
-    r.table(d, key, {"region", "type", "ux", "uy", "uz", "vx", "vy", "vz", "value", "normal"},
+    r.table(d, key, {"region", "type", "ux", "uy", "uz", "vx", "vy", "vz", "value", "normal", "area"},
             {"region", "type"})
     region = d["region"]
     if not isinstance(region, str) or region not in regions:
@@ -649,7 +652,7 @@ def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCond
     kind = r.choice(d, key, "type", ("displacement", "velocity", "symmetry", "traction", "pressure"))
     allowed = {"region", "type"} | {
         "displacement": set(_COMPONENTS["displacement"]), "velocity": set(_COMPONENTS["velocity"]),
-        "symmetry": {"normal"}, "traction": {"value"}, "pressure": {"value"}}[kind]
+        "symmetry": {"normal"}, "traction": {"value", "area"}, "pressure": {"value"}}[kind]
     for k in d:
         if k not in allowed:
             r.fail(f"{key}.{k}", f"not a key of a '{kind}' condition; expected {sorted(allowed - {'region', 'type'})}")
@@ -677,7 +680,8 @@ def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCond
         if not isinstance(v, list) or len(v) != 3:
             r.fail(f"{key}.value", f"a traction needs [tx, ty, tz] (numbers or formulas in t) [MPa], got {v!r}")
         vec = tuple(r.function(c, f"{key}.value", allow_space=False) for c in v)
-        return BoundaryCondition(region, kind, vector=vec)
+        area = r.choice(d, key, "area", ("current", "reference"), "current")
+        return BoundaryCondition(region, kind, vector=vec, area=area)
     return BoundaryCondition(region, kind, scalar=r.function(d["value"], f"{key}.value", allow_space=False))
 
 
