@@ -64,6 +64,17 @@ def test_the_dead_load_stretch_is_the_uniaxial_solution_for_the_nominal_stress(d
     assert sigma * lt**2 == pytest.approx(T0, rel=1e-6)  # nominal stress P = σ a/A₀ = t₀
 
 
+def test_a_dead_load_keeps_its_total_through_regenerations():
+    """A regenerated mesh inserts and removes particles; the loaded face's particles still tile
+    the face x = 1 at t = 0 (their reference positions X = x − U), so the total stays t₀ A₀."""
+    d = _bar({"type": "traction", "value": [f"{T0}*t", 0.0, 0.0], "area": "reference"})
+    d["geometry"]["divisions"] = [3, 3, 3]
+    d["remesh"] = {"every": 1}
+    h = _run(d)
+    assert h["inserted"].sum() > 0 and h["removed"].sum() > 0
+    np.testing.assert_allclose(h["load_x1_x"], T0 * h["time"], rtol=1e-10, atol=0.0)
+
+
 def test_a_traction_per_current_area_follows_the_shrinking_face():
     h = _run(_bar({"type": "traction", "value": [f"{T0}*t", 0.0, 0.0]}))
     A = _area(h)
