@@ -295,7 +295,7 @@ class Model:
         for name, dofs in self.reaction_dofs.items():
             for c, d in zip("xyz", dofs):
                 res[f"R_{name}_{c}"] = float(self.comm.allreduce(arr[d].sum(), op=MPI.SUM))
-        for e in self.effects:  # the force of the other conditions on a named region (surface loads)
+        for e in self.effects:  # plus the force of an effect's conditions on a named region (a load)
             for name, force in e.reactions().items():
                 for c, f in zip("xyz", force, strict=True):
                     res[f"R_{name}_{c}"] += float(f)
