@@ -28,7 +28,7 @@ def kirchhoff(du, b_n, J_n, tau_dev, tau_vol):
 def residual(du, v, *, kinematics, b_n, J_n, U_n, material, dx1):
     """Internal virtual work of the step [N·mm]; ``material``: :class:`pfemx.constitutive.Constitutive`."""
     if kinematics == "linear":
-        return ufl.inner(material.law.sigma(small_strain(U_n + du)), small_strain(v)) * dx1
+        return ufl.inner(material.sigma(small_strain(U_n + du)), small_strain(v)) * dx1
     tau, _J = kirchhoff(du, b_n, J_n, material.tau_dev, material.tau_vol)
     f = step_gradient(du)
     return ufl.inner(tau * ufl.inv(f).T / J_n, ufl.grad(v)) * dx1
@@ -36,7 +36,7 @@ def residual(du, v, *, kinematics, b_n, J_n, U_n, material, dx1):
 
 def cauchy(du, *, kinematics, b_n, J_n, U_n, material, tau_dev):
     """Cauchy stress σ [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
-    if kinematics == "linear":
-        return material.law.sigma(small_strain(U_n + du))
+    if kinematics == "linear":  # σ(εᵉ) of the committed state: εᵉ = ε − εᵖ under J2
+        return material.law.sigma(material.elastic_strain(small_strain(U_n + du)))
     tau, J = kirchhoff(du, b_n, J_n, tau_dev, material.tau_vol)
     return tau / J

@@ -31,7 +31,7 @@ def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, dx
     mu, kappa = material.mu, material.kappa
     if kinematics == "linear":
         eps = small_strain(U_n + du)
-        sigma = material.law.sigma_dev(eps) + p * ufl.Identity(3)
+        sigma = material.sigma_dev(eps) + p * ufl.Identity(3)
         R_u = ufl.inner(sigma, small_strain(v)) * dx1
         R_p = ufl.tr(eps) * q * dx1 - p * q / kappa * dx2 - projection_term(p, q, dx1, dx2, alpha / mu)
         return R_u + R_p
@@ -47,6 +47,6 @@ def residual(du, p, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, dx
 def cauchy(du, p, *, kinematics, b_n, J_n, U_n, material, tau_dev):
     """Cauchy stress σ = s + p I [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
     if kinematics == "linear":
-        return material.law.sigma_dev(small_strain(U_n + du)) + p * ufl.Identity(3)
+        return material.law.sigma_dev(material.elastic_strain(small_strain(U_n + du))) + p * ufl.Identity(3)
     _f, J, b_bar = _finite(du, b_n, J_n)
     return tau_dev(b_bar) / J + p * ufl.Identity(3)

@@ -37,7 +37,7 @@ def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, 
     mu, kappa = material.mu, material.kappa
     if kinematics == "linear":
         eps = small_strain(U_n + du)
-        sigma = material.law.sigma_dev(eps) + kappa * phi * ufl.Identity(3)
+        sigma = material.sigma_dev(eps) + kappa * phi * ufl.Identity(3)
         R_u = ufl.inner(sigma, small_strain(v)) * dx1
         R_phi = (mu * (ufl.tr(eps) * q * dx1 - phi * q * dx2)
                  - projection_term(phi, q, dx1, dx2, alpha * kappa))
@@ -54,6 +54,7 @@ def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, 
 def cauchy(du, phi, *, kinematics, b_n, J_n, U_n, material, tau_dev):
     """Cauchy stress σ̆ [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
     if kinematics == "linear":
-        return material.law.sigma_dev(small_strain(U_n + du)) + material.kappa * phi * ufl.Identity(3)
+        eps_e = material.elastic_strain(small_strain(U_n + du))  # ε − εᵖ under J2
+        return material.law.sigma_dev(eps_e) + material.kappa * phi * ufl.Identity(3)
     _f, _J, b_bar = _finite(du, b_n, J_n)
     return (material.tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi

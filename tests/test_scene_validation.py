@@ -384,6 +384,20 @@ def test_remesh_needs_finite_kinematics():
         scene_from_dict(raw)
 
 
+def test_plasticity_takes_either_kinematics():
+    """Small-strain J2 (additive split) is accepted with kinematics = "linear", as finite strain is."""
+    import tomllib
+
+    for law, kin in (("linear_elastic", "linear"), ("neo_hookean", "linear"), ("neo_hookean", "finite")):
+        raw = tomllib.loads(BASE)
+        raw["material"]["law"] = law
+        raw["formulation"]["kinematics"] = kin
+        raw["plasticity"] = {"hardening": "linear", "sigma_y": 450.0, "H": 1290.0}
+        s = scene_from_dict(raw)
+        assert s.formulation.kinematics == kin and s.plasticity.params["sigma_y"] == 450.0
+        assert "plasticity" in s.effects
+
+
 def test_dict_scene_error_has_no_file_or_line():
     import tomllib
 

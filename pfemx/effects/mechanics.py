@@ -400,7 +400,7 @@ class Mechanics(Effect):
         law = self.material.law
         if self.kinematics == "linear":
             eps = k.small_strain(self.U)
-            dev_part = law.energy_dev(eps) * self.dx1
+            dev_part = law.energy_dev(self.material.elastic_strain(eps)) * self.dx1  # εᵉ = ε − εᵖ under J2
             if name == "p":  # κ/2 (p/κ)²
                 return dev_part + 0.5 * s**2 / self.kappa * self.dx2
             if name == "phi":

@@ -877,7 +877,7 @@ def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
                   r.number(d, key, "checkpoint", D.checkpoint, nonneg=True, integer=True))
 
 
-def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
+def _plasticity(r: _Reader, d: dict) -> Plasticity:
     """``[plasticity]``: the keys, defaults and rules of the law come from :data:`pfemx.materials.hardening.LAWS`."""
     key = "plasticity"
     if not isinstance(d, dict):
@@ -885,8 +885,6 @@ def _plasticity(r: _Reader, d: dict, formulation: Formulation) -> Plasticity:
     law = LAWS[r.choice(d, key, "hardening", tuple(LAWS))]
     required = set(law.required)
     r.table(d, key, {"hardening"} | {p.name for p in law.params}, required | {"hardening"})
-    if formulation.kinematics != "finite":
-        r.fail(f"{key}.hardening", "J2 plasticity is implemented for formulation.kinematics = 'finite' only")
     p = {q.name: r.number(d, key, q.name, q.default) for q in law.params}
     for rule, message, bad in (("> 0", "must be > 0", lambda v: v <= 0), (">= 0", "must be >= 0", lambda v: v < 0)):
         for q in law.params:
@@ -1123,7 +1121,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
         r.fail("solver.linear", f"'fieldsplit' splits the u-p saddle point; formulation.type is {formulation.type!r}")
     _check_size(r, geometry, formulation, solver)
     output = _output(r, raw.get("output", {}), regions)
-    plasticity = _plasticity(r, raw["plasticity"], formulation) if "plasticity" in raw else None
+    plasticity = _plasticity(r, raw["plasticity"]) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
     walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
