@@ -41,6 +41,18 @@ class NeoHookean:
         """Volumetric Kirchhoff stress J U'(J) [MPa]."""
         return J * self.dU(J)
 
+    def volume_ratio(self, p, pressure=0.0):
+        """The J whose constitutive pressure is ``p`` [MPa] (the u–p pressure equation's pairing).
+
+        The pressure row of :mod:`pfemx.forms.mixed_up` asks τ_vol(J)/J = p, with
+        τ_vol = J U'(J) − a (a the added thermal pressure [MPa], else 0):
+        κ/2 (J − 1/J) − a/J = p, i.e. κ/2 J² − p J − (κ/2 + a) = 0, whose positive root is
+
+            J_p = (p + √(p² + κ² + 2κa)) / κ    (a = 0: J_p = r + √(r² + 1), r = p/κ).
+        """
+        k = self.kappa
+        return (p + ufl.sqrt(p**2 + k**2 + 2 * k * pressure)) / k
+
     def small_strain(self):
         """The law's small-strain limit (``kinematics = "linear"``)."""
         return LinearElastic(self.mu, self.kappa)

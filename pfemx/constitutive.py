@@ -67,6 +67,10 @@ class Constitutive:
         """Subtract ``pressure`` (UFL, e.g. the thermal pressure 3ακ(θ − θ_ref) [MPa]) from τ_vol."""
         self.pressure = pressure
 
+    def volume_ratio(self, p):
+        """J_p: the volume ratio whose τ_vol(J)/J (with the added pressure) is ``p`` [MPa] (finite strain)."""
+        return self.law.volume_ratio(p, 0.0 if self.pressure is None else self.pressure)
+
     def tau_vol(self, J):
         """τ_vol(J) = J U'(J) (− the added pressure) [MPa]."""
         if self.pressure is None:

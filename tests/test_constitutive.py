@@ -78,3 +78,24 @@ def test_the_material_law_key_selects_the_law_and_its_small_strain_limit(cell):
     m.use_deviator(lambda b: 2 * m.mu * b)  # a stand-in for the J2 return map's deviator
     assert not m.elastic
     np.testing.assert_allclose(_eval(cell, m.tau_dev(ufl.Identity(3))), 2 * MU * np.eye(3))
+
+
+@pytest.mark.parametrize("a", [0.0, 250.0, -400.0])
+def test_mixed_volume_ratio_inverts_the_volumetric_stress(cell, a):
+    """J_p of a pressure p: τ_vol(J_p)/J_p = p with τ_vol = J U'(J) − a (a: the thermal pressure)."""
+    from types import SimpleNamespace
+
+    from pfemx.constitutive import Constitutive
+
+    s = SimpleNamespace(material=SimpleNamespace(law="neo_hookean", mu=MU, kappa=KAPPA),
+                        formulation=SimpleNamespace(kinematics="finite"))
+    m = Constitutive(s, cell)
+    if a:
+        m.add_pressure(ufl.as_ufl(a))
+    for p in (-3000.0, 0.0, 1e-3, 5000.0):
+        Jp = float(_eval(cell, m.volume_ratio(ufl.as_ufl(p))))
+        assert Jp > 0
+        J = Jp * m.kappa / KAPPA  # J_p, kept a UFL expression of the mesh (J = 1 would fold to a number)
+        assert float(_eval(cell, m.tau_vol(J))) / Jp == pytest.approx(p, abs=1e-9 * KAPPA)
+    if not a:  # p = 0 is the undeformed volume
+        assert float(_eval(cell, m.volume_ratio(ufl.as_ufl(0.0)))) == 1.0

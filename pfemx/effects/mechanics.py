@@ -268,7 +268,9 @@ class Mechanics(Effect):
         return tuple(n for n in ("b_n", "J_n") if n in self.registry)
 
     def columns(self) -> list[str]:
-        return ["J_min"] if self.J_n is not None else []
+        if self.J_n is None:
+            return []
+        return ["J_min"] + (["J_mixed_min", "J_mixed_max"] if self.scalar_name is not None else [])
 
     def begin_step(self, t_new: float, dt: float) -> None:
         self.update_bcs(t_new, dt)
@@ -291,12 +293,36 @@ class Mechanics(Effect):
             return f"strain increment {worst:.3g} > time.max_strain_increment = {bound:.3g}"
         return None
 
+    def converged(self) -> dict[str, float]:
+        """With a mixed field (finite kinematics): the range of its volume ratio (:meth:`J_mixed_cells`),
+        taken at the converged iterate, where the temperature is the one the step was solved with
+        (the heat step of the isothermal split comes after the move)."""
+        if self.J_n is None or self.scalar_name is None:
+            return {}
+        comm = self.mesh.comm
+        Jm = self.J_mixed_cells()
+        return {"J_mixed_min": comm.allreduce(float(Jm.min()) if Jm.size else np.inf, op=MPI.MIN),
+                "J_mixed_max": comm.allreduce(float(Jm.max()) if Jm.size else -np.inf, op=MPI.MAX)}
+
     def measure(self) -> dict[str, float]:
         """J_min: every element positively oriented, J > 0 (promise 2)."""
         if self.J_n is None:
             return {}
         Jc = self.J_cells()
         return {"J_min": self.mesh.comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)}
+
+    def J_mixed_cells(self) -> np.ndarray:
+        """The mixed field's volume ratio per local cell, at the cell centroid (finite kinematics):
+        φ for u–φ (the element mean Π₀φ of the P1 field), and for u–p the J_p whose constitutive
+        pressure is p, τ_vol(J_p)/J_p = p (:meth:`pfemx.constitutive.Constitutive.volume_ratio`;
+        Neo-Hookean: J_p = p/κ + √((p/κ)² + 1) without thermal pressure). Element J = det F of a
+        P1/P1 solution may oscillate from cell to cell while the mixed field stays smooth."""
+        if not hasattr(self, "_J_mixed"):  # compiled once per mesh
+            _du, s = self.split(self.w)
+            ratio = s if self.scalar_name == "phi" else self.material.volume_ratio(s)
+            self._J_mixed = fem.Expression(ratio, self.J_n.function_space.element.interpolation_points)
+        ncell = self.mesh.topology.index_map(3).size_local
+        return self._J_mixed.eval(self.mesh, np.arange(ncell, dtype=np.int32)).reshape(-1)
 
     def J_cells(self) -> np.ndarray:
         """Jₙ per local cell."""
