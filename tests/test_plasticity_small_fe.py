@@ -1,6 +1,7 @@
 """Small-strain J2 plasticity (``kinematics = "linear"``) through the finite-element solver: a
 homogeneous tension cube follows the 1D elasto-plastic closed form, the assembled tangent is the
-derivative of the assembled residual, Newton is quadratic, εᵖ survives a state round trip."""
+derivative of the assembled residual, Newton is quadratic, εᵖ survives a state round trip, and a
+vibrating bar that yields keeps its energy balance."""
 
 from types import SimpleNamespace
 
@@ -9,6 +10,7 @@ import pytest
 import ufl
 from scenes import scene, uniaxial
 from scipy.optimize import brentq
+from test_dynamics import _bar
 
 import pfemx
 from pfemx._dolfinx import MPI, fem, petsc
@@ -158,3 +160,20 @@ def test_unloading_is_elastic_and_the_state_round_trips(tmp_path):
     rc = pfemx.run(scene(d), tmp_path / "run", progress=False)
     for col in ("R_x1_x", "ep_max", "plastic_work", "strain_energy", "von_mises_max", "corner_uy"):
         np.testing.assert_array_equal(rc.history[col], h[col], err_msg=col)
+
+
+@pytest.mark.parametrize("formulation", ["u", "u-p"])
+def test_yielding_vibration_keeps_the_energy_balance(formulation):
+    """tests/test_dynamics.py's bar (E = 1000 MPa) in its first axial mode with σ_y0 = 1 MPa, a
+    third of its elastic stress amplitude: K + W(εᵉ) + Wᵖ stays K₀ while most of it is dissipated
+    (measured: 84 % dissipated in one period, balance within 0.29 %; the trapezoidal σ_y Δē of
+    the plastic work is not the exact dissipation of the step, hence not round-off)."""
+    d, _T, _omega, _v0 = _bar(formulation=formulation)
+    d["plasticity"] = {"hardening": "linear", "sigma_y": 1.0, "H": 100.0}
+    r = pfemx.run(scene(d), progress=False)
+    h = r.history
+    assert r.completed
+    E0 = r.summary["initial_kinetic_energy"]
+    assert h["plastic_work"][-1] > 0.8 * E0
+    balance = (h["kinetic_energy"] + h["strain_energy"] + h["plastic_work"]) / E0
+    assert np.abs(balance - 1).max() < 5e-3, (balance.min(), balance.max())
