@@ -13,6 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 COOK = ROOT / "demos" / "cook_membrane" / "cook.toml"
 FINITE = ["--set", 'formulation.kinematics="finite"', "--set", 'material.law="neo_hookean"',
           "--set", 'formulation.type="u-phi"', "--set", "geometry.divisions=[12,12,1]"]
+# small-strain J2 on the linear u–p membrane: εᵖ and ēᵖ per cell, on owned and ghost cells
+PLASTIC = ["--set", 'plasticity={hardening="voce", sigma_y=0.2, K_inf=0.3, delta=20.0, H=1.0}',
+           "--set", "geometry.divisions=[8,8,1]"]
 
 pytestmark = pytest.mark.mpi
 
@@ -24,7 +27,7 @@ def _serial(args, out):
     return read_history(out / "history.csv")
 
 
-@pytest.mark.parametrize("args", [[], FINITE], ids=["cook-linear-up", "cook-finite-uphi"])
+@pytest.mark.parametrize("args", [[], FINITE, PLASTIC], ids=["cook-linear-up", "cook-finite-uphi", "cook-linear-up-j2"])
 def test_two_ranks_equal_serial(tmp_path, args):
     h1 = _serial(args, tmp_path / "serial")
     run_mpi(2, ["-m", "pfemx.cli", "run", str(COOK), "--out", str(tmp_path / "np2"), "--quiet", *args])
@@ -33,7 +36,8 @@ def test_two_ranks_equal_serial(tmp_path, args):
     assert s2["ranks"] == 2 and s2["status"] == "completed"
     np.testing.assert_array_equal(h1["time"], h2["time"])
     force = np.abs(h1["R_clamp_y"]).max()  # R_clamp_x is round-off: compare it against the load
-    for col in ("tip_ux", "tip_uy", "R_clamp_x", "R_clamp_y", "strain_energy", "volume"):
+    plastic = ("ep_max", "plastic_work") if "ep_max" in h1 else ()
+    for col in ("tip_ux", "tip_uy", "R_clamp_x", "R_clamp_y", "strain_energy", "volume", *plastic):
         atol = 1e-9 * force if col.startswith("R_") else 0.0
         np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, atol=atol, err_msg=col)
         worst = np.max(np.abs(h2[col] - h1[col]) / np.maximum(np.abs(h1[col]), atol or 1e-300))
