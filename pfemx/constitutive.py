@@ -6,7 +6,7 @@ and energies) and the two stresses the forms use (seed eqs. 30–35):
 * the Kirchhoff deviator τ_dev(b̄ᵉ): the law's μ dev b̄ᵉ, or the J2 return map's deviator when the
   scene declares plasticity (:meth:`Constitutive.use_deviator`); at small strain
   (``kinematics = "linear"``) the deviator σ_dev(ε) = 2μ dev ε, or with J2 the returned
-  2μ dev(ε − εᵖ) − 2μ Δγ n of the additive split ε = εᵉ + εᵖ (:meth:`Constitutive.use_plastic_strain`
+  2μ dev(ε − εᵖₙ) − 2μ Δγ n of the additive split ε = εᵉ + εᵖ (:meth:`Constitutive.use_plastic_strain`
   holds εᵖ for the output stress and the stored energy);
 * the volumetric Kirchhoff stress τ_vol(J) = J U'(J), minus the thermal pressure 3ακ(θ − θ_ref) of
   the coupling energy M(θ, J) = −3ακ(θ − θ_ref) ln J (seed eq. 31) when the scene declares heat

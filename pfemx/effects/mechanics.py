@@ -128,7 +128,8 @@ class Mechanics(Effect):
         under plasticity bᵉₙ is already the returned state, and the plastic ``tau_dev`` would return
         it a second time with the multiplier linearized around the last Newton iterate's trial
         state (exact only at that trial; 35 % too high after a step with a large trial, e.g. the
-        first one on a regenerated mesh).
+        first one on a regenerated mesh). At small strain it is likewise 2μ dev(ε − εᵖₙ₊₁) of the
+        committed plastic strain (:meth:`pfemx.constitutive.Constitutive.elastic_strain`).
         """
         _du, s = self.split(self.w)
         zero = fem.Function(self.Vu)  # Δu = 0: the state just committed
