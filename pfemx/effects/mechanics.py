@@ -128,7 +128,8 @@ class Mechanics(Effect):
         under plasticity bᵉₙ is already the returned state, and the plastic ``tau_dev`` would return
         it a second time with the multiplier linearized around the last Newton iterate's trial
         state (exact only at that trial; 35 % too high after a step with a large trial, e.g. the
-        first one on a regenerated mesh).
+        first one on a regenerated mesh). At small strain it is likewise 2μ dev(ε − εᵖₙ₊₁) of the
+        committed plastic strain (:meth:`pfemx.constitutive.Constitutive.elastic_strain`).
         """
         _du, s = self.split(self.w)
         zero = fem.Function(self.Vu)  # Δu = 0: the state just committed
@@ -268,7 +269,9 @@ class Mechanics(Effect):
         return tuple(n for n in ("b_n", "J_n") if n in self.registry)
 
     def columns(self) -> list[str]:
-        return ["J_min"] if self.J_n is not None else []
+        if self.J_n is None:
+            return []
+        return ["J_min"] + (["J_mixed_min", "J_mixed_max"] if self.scalar_name is not None else [])
 
     def begin_step(self, t_new: float, dt: float) -> None:
         self.update_bcs(t_new, dt)
@@ -291,12 +294,36 @@ class Mechanics(Effect):
             return f"strain increment {worst:.3g} > time.max_strain_increment = {bound:.3g}"
         return None
 
+    def converged(self) -> dict[str, float]:
+        """With a mixed field (finite kinematics): the range of its volume ratio (:meth:`J_mixed_cells`),
+        taken at the converged iterate, where the temperature is the one the step was solved with
+        (the heat step of the isothermal split comes after the move)."""
+        if self.J_n is None or self.scalar_name is None:
+            return {}
+        comm = self.mesh.comm
+        Jm = self.J_mixed_cells()
+        return {"J_mixed_min": comm.allreduce(float(Jm.min()) if Jm.size else np.inf, op=MPI.MIN),
+                "J_mixed_max": comm.allreduce(float(Jm.max()) if Jm.size else -np.inf, op=MPI.MAX)}
+
     def measure(self) -> dict[str, float]:
         """J_min: every element positively oriented, J > 0 (promise 2)."""
         if self.J_n is None:
             return {}
         Jc = self.J_cells()
         return {"J_min": self.mesh.comm.allreduce(float(Jc.min()) if Jc.size else np.inf, op=MPI.MIN)}
+
+    def J_mixed_cells(self) -> np.ndarray:
+        """The mixed field's volume ratio per local cell, at the cell centroid (finite kinematics):
+        φ for u–φ (the element mean Π₀φ of the P1 field), and for u–p the J_p whose constitutive
+        pressure is p, τ_vol(J_p)/J_p = p (:meth:`pfemx.constitutive.Constitutive.volume_ratio`;
+        Neo-Hookean: J_p = p/κ + √((p/κ)² + 1) without thermal pressure). Element J = det F of a
+        P1/P1 solution may oscillate from cell to cell while the mixed field stays smooth."""
+        if not hasattr(self, "_J_mixed"):  # compiled once per mesh
+            _du, s = self.split(self.w)
+            ratio = s if self.scalar_name == "phi" else self.material.volume_ratio(s)
+            self._J_mixed = fem.Expression(ratio, self.J_n.function_space.element.interpolation_points)
+        ncell = self.mesh.topology.index_map(3).size_local
+        return self._J_mixed.eval(self.mesh, np.arange(ncell, dtype=np.int32)).reshape(-1)
 
     def J_cells(self) -> np.ndarray:
         """Jₙ per local cell."""
@@ -400,7 +427,7 @@ class Mechanics(Effect):
         law = self.material.law
         if self.kinematics == "linear":
             eps = k.small_strain(self.U)
-            dev_part = law.energy_dev(eps) * self.dx1
+            dev_part = law.energy_dev(self.material.elastic_strain(eps)) * self.dx1  # εᵉ = ε − εᵖ under J2
             if name == "p":  # κ/2 (p/κ)²
                 return dev_part + 0.5 * s**2 / self.kappa * self.dx2
             if name == "phi":
