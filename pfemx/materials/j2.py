@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ReturnMap", "deviator_norm", "radial_return"]
+__all__ = ["ReturnMap", "consistency", "deviator_norm", "radial_return"]
 
 SQ23 = np.sqrt(2.0 / 3.0)
 
@@ -62,20 +62,16 @@ def _unit_det_spherical(A: np.ndarray, x0: np.ndarray) -> np.ndarray:
     return x
 
 
-def radial_return(b_bar_tr: np.ndarray, ep_n: np.ndarray, *, mu: float, law, theta, dt: float,
-                  tol: float = 1e-12, max_it: int = 50) -> ReturnMap:
-    """Return map at every point; ``law(ep_n, dep, dt, theta) -> (σ_y, dσ_y/dΔē)``, θ in K, dt in s."""
-    n = b_bar_tr.shape[0]
-    eye = np.eye(3)
-    I_bar = np.trace(b_bar_tr, axis1=1, axis2=2) / 3.0
-    s_tr = mu * (b_bar_tr - I_bar[:, None, None] * eye)
-    S = deviator_norm(s_tr, mu)
-    M = mu * I_bar
-    theta = np.broadcast_to(np.asarray(theta, float), (n,))
-    zero = np.zeros(n)
-    sy0, _ = law(ep_n, zero, dt, theta)
-    f_trial = S - SQ23 * sy0
-    plastic = f_trial > tol * np.maximum(sy0, 1.0)
+def consistency(S: np.ndarray, M, plastic: np.ndarray, ep_n: np.ndarray, theta: np.ndarray, *, law, dt: float,
+                tol: float, max_it: int) -> tuple[np.ndarray, int]:
+    """Δγ ≥ 0 of every ``plastic`` point from the consistency condition ‖s_tr‖ − 2M Δγ = √(2/3) σ_y(ēᵖₙ + √(2/3) Δγ),
+    by a safeguarded Newton iteration on the bracket [0, ‖s_tr‖/2M] (bisection when a step leaves it).
+
+    ``M`` [MPa]: the shear modulus of the return — μ̄ = μ tr b̄ᵉ_tr/3 per point at finite strain, μ at
+    small strain (a number or an array). Returns (Δγ per point, 0 elsewhere; the iterations taken).
+    """
+    n = S.shape[0]
+    M = np.broadcast_to(np.asarray(M, float), (n,))
     dgamma = np.zeros(n)
     it = 0
     if np.any(plastic):
@@ -83,7 +79,7 @@ def radial_return(b_bar_tr: np.ndarray, ep_n: np.ndarray, *, mu: float, law, the
         Sp, Mp, ep_p, th_p = S[idx], M[idx], ep_n[idx], theta[idx]
         lo, hi = np.zeros(idx.size), Sp / (2.0 * Mp)  # R(lo) > 0 ≥ R(hi): a bracket for Δγ
         g = np.zeros(idx.size)
-        for it in range(1, max_it + 1):  # noqa: B007 (used after the loop: ReturnMap.iterations)
+        for it in range(1, max_it + 1):  # noqa: B007 (returned: the iterations taken)
             sy, dsy = law(ep_p, SQ23 * g, dt, th_p)
             R = Sp - 2.0 * Mp * g - SQ23 * sy
             lo = np.where(R > 0, g, lo)
@@ -98,6 +94,24 @@ def radial_return(b_bar_tr: np.ndarray, ep_n: np.ndarray, *, mu: float, law, the
             if np.all(done):
                 break
         dgamma[idx] = g
+    return dgamma, it
+
+
+def radial_return(b_bar_tr: np.ndarray, ep_n: np.ndarray, *, mu: float, law, theta, dt: float,
+                  tol: float = 1e-12, max_it: int = 50) -> ReturnMap:
+    """Return map at every point; ``law(ep_n, dep, dt, theta) -> (σ_y, dσ_y/dΔē)``, θ in K, dt in s."""
+    n = b_bar_tr.shape[0]
+    eye = np.eye(3)
+    I_bar = np.trace(b_bar_tr, axis1=1, axis2=2) / 3.0
+    s_tr = mu * (b_bar_tr - I_bar[:, None, None] * eye)
+    S = deviator_norm(s_tr, mu)
+    M = mu * I_bar
+    theta = np.broadcast_to(np.asarray(theta, float), (n,))
+    zero = np.zeros(n)
+    sy0, _ = law(ep_n, zero, dt, theta)
+    f_trial = S - SQ23 * sy0
+    plastic = f_trial > tol * np.maximum(sy0, 1.0)
+    dgamma, it = consistency(S, M, plastic, ep_n, theta, law=law, dt=dt, tol=tol, max_it=max_it)
     dep = SQ23 * dgamma
     sy_end, dsy_end = law(ep_n, dep, dt, theta)
     denom = 2.0 * M + (2.0 / 3.0) * dsy_end

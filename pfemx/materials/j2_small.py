@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .j2 import SQ23, deviator_norm
+from .j2 import SQ23, consistency, deviator_norm
 
 __all__ = ["SmallReturnMap", "small_strain_return"]
 
@@ -61,26 +61,7 @@ def small_strain_return(eps: np.ndarray, eps_p_n: np.ndarray, ep_n: np.ndarray, 
     zero = np.zeros(n)
     sy0, _ = law(ep_n, zero, dt, theta)
     plastic = S - SQ23 * sy0 > tol * np.maximum(sy0, 1.0)
-    dgamma = np.zeros(n)
-    it = 0
-    if np.any(plastic):
-        idx = np.flatnonzero(plastic)
-        Sp, ep_p, th_p = S[idx], ep_n[idx], theta[idx]
-        lo, hi = np.zeros(idx.size), Sp / (2.0 * mu)  # R(lo) > 0 ≥ R(hi) for σ_y ≥ 0: a bracket for Δγ
-        g = np.zeros(idx.size)
-        for it in range(1, max_it + 1):  # noqa: B007 (used after the loop: SmallReturnMap.iterations)
-            sy, dsy = law(ep_p, SQ23 * g, dt, th_p)
-            R = Sp - 2.0 * mu * g - SQ23 * sy
-            lo = np.where(R > 0, g, lo)
-            hi = np.where(R <= 0, g, hi)
-            g_new = g - R / (-2.0 * mu - (2.0 / 3.0) * dsy)
-            outside = (g_new <= lo) | (g_new >= hi) | ~np.isfinite(g_new)
-            g_new = np.where(outside, 0.5 * (lo + hi), g_new)  # safeguarded Newton (bisection)
-            done = np.abs(R) <= tol * np.maximum(Sp, 1.0)
-            g = np.where(done, g, g_new)
-            if np.all(done):
-                break
-        dgamma[idx] = g
+    dgamma, it = consistency(S, mu, plastic, ep_n, theta, law=law, dt=dt, tol=tol, max_it=max_it)
     dep = SQ23 * dgamma
     sy_end, dsy_end = law(ep_n, dep, dt, theta)
     dg_dS = np.where(plastic, 1.0 / (2.0 * mu + (2.0 / 3.0) * dsy_end), 0.0)
