@@ -5,11 +5,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import ufl
 from scenes import scene, uniaxial
+from tangent import assert_tangent_matches_fd
 
 import pfemx
-from pfemx._dolfinx import MPI, fem, petsc
+from pfemx._dolfinx import MPI
 from pfemx.effects import Mechanics
 from pfemx.effects.plasticity import J2Plasticity
 from pfemx.geometry import create_body
@@ -82,31 +82,13 @@ def test_assembled_tangent_equals_finite_differences(formulation):
     rng = np.random.default_rng(3)
     # a pre-strained history: ēᵖ > 0 and an elastic b with some shear
     plast.f["ep_n"].x.array[:] = rng.uniform(0.05, 0.3, plast.f["ep_n"].x.array.size)
-    F = mech.residual()
-    Ff, Jf = fem.form(F), fem.form(ufl.derivative(F, mech.w))
     scale = np.full(mech.w.x.array.size, 0.02)  # displacements [mm]; p [MPa] much larger
     if mech.scalar_name == "p":
         scale[mech.s_map] = 200.0
     w0 = scale * rng.standard_normal(scale.size)
     if mech.scalar_name == "phi":
         w0[mech.s_map] += 1.0
-
-    def residual(w):
-        mech.w.x.array[:] = w
-        plast.update()
-        return petsc.assemble_vector(Ff).getArray().copy()
-
-    residual(w0)
-    assert plast.f["plastic"].x.array.sum() >= 10  # most cells yield
-    A = petsc.assemble_matrix(Jf)
-    A.assemble()
-    dw = scale * rng.standard_normal(w0.size)
-    x, y = A.createVecs()
-    x.setArray(dw)
-    A.mult(x, y)
-    h = 1e-6
-    fd = (residual(w0 + h * dw) - residual(w0 - h * dw)) / (2 * h)
-    assert np.linalg.norm(fd - y.getArray()) <= 1e-6 * np.linalg.norm(fd)
+    assert_tangent_matches_fd(mech, plast, w0, scale, rng)
 
 
 def test_elastic_unloading_keeps_plastic_strain():

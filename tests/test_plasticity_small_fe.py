@@ -7,13 +7,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import ufl
 from scenes import scene, uniaxial
 from scipy.optimize import brentq
+from tangent import assert_tangent_matches_fd
 from test_dynamics import _bar
 
 import pfemx
-from pfemx._dolfinx import MPI, fem, petsc
+from pfemx._dolfinx import MPI
 from pfemx.effects import Mechanics
 from pfemx.effects.plasticity import SmallStrainJ2
 from pfemx.geometry import create_body
@@ -118,29 +118,11 @@ def test_assembled_tangent_equals_finite_differences(formulation):
     ep = 0.5 * (ep + ep.transpose(0, 2, 1))
     ep -= np.trace(ep, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
     plast.eps_p_n.x.array[:] = ep.ravel()
-    F = mech.residual()
-    Ff, Jf = fem.form(F), fem.form(ufl.derivative(F, mech.w))
     scale = np.full(mech.w.x.array.size, 0.01)  # displacements [mm] of a unit cube; p [MPa] much larger
     if mech.scalar_name == "p":
         scale[mech.s_map] = 1000.0
     w0 = scale * rng.standard_normal(scale.size)
-
-    def residual(w):
-        mech.w.x.array[:] = w
-        plast.update()
-        return petsc.assemble_vector(Ff).getArray().copy()
-
-    residual(w0)
-    assert plast.f["plastic"].x.array.sum() >= 10  # most cells yield
-    A = petsc.assemble_matrix(Jf)
-    A.assemble()
-    dw = scale * rng.standard_normal(w0.size)
-    x, y = A.createVecs()
-    x.setArray(dw)
-    A.mult(x, y)
-    h = 1e-6
-    fd = (residual(w0 + h * dw) - residual(w0 - h * dw)) / (2 * h)
-    assert np.linalg.norm(fd - y.getArray()) <= 1e-6 * np.linalg.norm(fd)
+    assert_tangent_matches_fd(mech, plast, w0, scale, rng)
 
 
 def test_unloading_is_elastic_and_the_state_round_trips(tmp_path):

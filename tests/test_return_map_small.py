@@ -67,15 +67,19 @@ def test_uniaxial_stress_follows_the_closed_form(name):
         np.testing.assert_allclose(sig[on], SY + H * ep[on], rtol=1e-12)
 
 
+def _symmetric(rng, n: int, size: float) -> np.ndarray:
+    """``n`` random symmetric 3×3 strains of entries ~ ``size``."""
+    a = size * rng.standard_normal((n, 3, 3))
+    return 0.5 * (a + a.transpose(0, 2, 1))
+
+
 @pytest.mark.parametrize("name", list(LAWS))
 def test_consistency_and_deviatoric_flow(name):
     law = LAWS[name]
     rng = np.random.default_rng(1)
     n = 400
-    eps = 0.004 * rng.standard_normal((n, 3, 3))
-    eps = 0.5 * (eps + eps.transpose(0, 2, 1))
-    eps_p_n = 0.002 * rng.standard_normal((n, 3, 3))
-    eps_p_n = 0.5 * (eps_p_n + eps_p_n.transpose(0, 2, 1))
+    eps = _symmetric(rng, n, 0.004)
+    eps_p_n = _symmetric(rng, n, 0.002)
     eps_p_n -= np.trace(eps_p_n, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
     ep_n = rng.uniform(0, 0.5, n)
     rm = small_strain_return(eps, eps_p_n, ep_n, mu=MU, law=law, theta=THETA, dt=DT)
@@ -101,8 +105,7 @@ def test_multiplier_derivative_matches_finite_differences(name):
     law = LAWS[name]
     rng = np.random.default_rng(2)
     n = 200
-    eps = 0.01 * rng.standard_normal((n, 3, 3))
-    eps = 0.5 * (eps + eps.transpose(0, 2, 1))
+    eps = _symmetric(rng, n, 0.01)
     ep_n = rng.uniform(0.01, 0.4, n)
     zero = np.zeros((n, 3, 3))
     rm = small_strain_return(eps, zero, ep_n, mu=MU, law=law, theta=THETA, dt=DT, tol=1e-14)

@@ -1,0 +1,32 @@
+"""The tangent check shared by the J2 tests: the assembled Jacobian of the mechanical residual
+against central differences of it, at a plastic state."""
+
+import numpy as np
+import ufl
+
+from pfemx._dolfinx import fem, petsc
+
+
+def assert_tangent_matches_fd(mech, plast, w0: np.ndarray, scale: np.ndarray, rng, *, h: float = 1e-6,
+                              rtol: float = 1e-6, min_plastic: int = 10) -> None:
+    """J·δw equals (R(w₀ + h δw) − R(w₀ − h δw))/2h to ``rtol`` for a random δw scaled by ``scale``,
+    with the return map (``plast.update``) refreshed at every evaluation; at least ``min_plastic``
+    cells yield at w₀."""
+    F = mech.residual()
+    Ff, Jf = fem.form(F), fem.form(ufl.derivative(F, mech.w))
+
+    def residual(w):
+        mech.w.x.array[:] = w
+        plast.update()
+        return petsc.assemble_vector(Ff).getArray().copy()
+
+    residual(w0)
+    assert plast.f["plastic"].x.array.sum() >= min_plastic  # most cells yield
+    A = petsc.assemble_matrix(Jf)
+    A.assemble()
+    dw = scale * rng.standard_normal(w0.size)
+    x, y = A.createVecs()
+    x.setArray(dw)
+    A.mult(x, y)
+    fd = (residual(w0 + h * dw) - residual(w0 - h * dw)) / (2 * h)
+    assert np.linalg.norm(fd - y.getArray()) <= rtol * np.linalg.norm(fd)
