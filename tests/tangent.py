@@ -1,10 +1,25 @@
 """The tangent check shared by the J2 tests: the assembled Jacobian of the mechanical residual
 against central differences of it, at a plastic state."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import ufl
 
-from pfemx._dolfinx import fem, petsc
+from pfemx._dolfinx import MPI, fem, petsc
+from pfemx.effects import Mechanics
+from pfemx.geometry import create_body
+
+
+def plastic_state(scene, effect, rng, dt: float = 1e-3):
+    """(mechanics, plasticity effect ``effect``) of ``scene`` on one process, built alone (no model),
+    with a pre-strained history ēᵖ ~ U(0.05, 0.3) drawn from ``rng``."""
+    registry = {}
+    mech = Mechanics(scene, create_body(MPI.COMM_SELF, scene.geometry), registry)
+    plast = effect(mech, SimpleNamespace(registry=registry))
+    plast.dt = dt
+    plast.f["ep_n"].x.array[:] = rng.uniform(0.05, 0.3, plast.f["ep_n"].x.array.size)
+    return mech, plast
 
 
 def assert_tangent_matches_fd(mech, plast, w0: np.ndarray, scale: np.ndarray, rng, *, h: float = 1e-6,

@@ -1,18 +1,14 @@
 """J2 plasticity through the finite-element solver: homogeneous tension follows the law,
 the assembled tangent is the derivative of the assembled residual, Newton is quadratic."""
 
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from scenes import scene, uniaxial
-from tangent import assert_tangent_matches_fd
+from tangent import assert_tangent_matches_fd, plastic_state
 
 import pfemx
-from pfemx._dolfinx import MPI
-from pfemx.effects import Mechanics
 from pfemx.effects.plasticity import J2Plasticity
-from pfemx.geometry import create_body
 from pfemx.materials.hardening import hardening_law
 
 # tier (tests/conftest.py): every test here runs a scene or assembles forms
@@ -73,15 +69,9 @@ def test_assembled_tangent_equals_finite_differences(formulation):
     """On a random plastic state the Jacobian matches central differences of the residual to 1e-6."""
     d = _plastic_bar(formulation, "johnson_cook")
     d["geometry"]["divisions"] = [2, 2, 2]
-    s = scene(d)
-    registry = {}
-    body = create_body(MPI.COMM_SELF, s.geometry)
-    mech = Mechanics(s, body, registry)
-    plast = J2Plasticity(mech, SimpleNamespace(registry=registry))
-    plast.dt = 1e-3
     rng = np.random.default_rng(3)
-    # a pre-strained history: ēᵖ > 0 and an elastic b with some shear
-    plast.f["ep_n"].x.array[:] = rng.uniform(0.05, 0.3, plast.f["ep_n"].x.array.size)
+    mech, plast = plastic_state(scene(d), J2Plasticity, rng)
+    # plastic_state: a pre-strained history ēᵖ > 0 (and an elastic b with some shear)
     scale = np.full(mech.w.x.array.size, 0.02)  # displacements [mm]; p [MPa] much larger
     if mech.scalar_name == "p":
         scale[mech.s_map] = 200.0

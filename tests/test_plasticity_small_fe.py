@@ -3,20 +3,16 @@ homogeneous tension cube follows the 1D elasto-plastic closed form, the assemble
 derivative of the assembled residual, Newton is quadratic, εᵖ survives a state round trip, and a
 vibrating bar that yields keeps its energy balance."""
 
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from scenes import scene, uniaxial
 from scipy.optimize import brentq
-from tangent import assert_tangent_matches_fd
+from tangent import assert_tangent_matches_fd, plastic_state
 from test_dynamics import _bar
 
 import pfemx
-from pfemx._dolfinx import MPI
-from pfemx.effects import Mechanics
 from pfemx.effects.plasticity import SmallStrainJ2
-from pfemx.geometry import create_body
 from pfemx.materials.hardening import hardening_law
 
 # tier (tests/conftest.py): every test here runs a scene or assembles forms
@@ -105,15 +101,9 @@ def test_assembled_tangent_equals_finite_differences(formulation):
     """On a random plastic state the Jacobian matches central differences of the residual to 1e-6."""
     d = _plastic_cube(formulation, "johnson_cook")
     d["geometry"]["divisions"] = [2, 2, 2]
-    s = scene(d)
-    registry = {}
-    body = create_body(MPI.COMM_SELF, s.geometry)
-    mech = Mechanics(s, body, registry)
-    plast = SmallStrainJ2(mech, SimpleNamespace(registry=registry))
-    plast.dt = 1e-3
     rng = np.random.default_rng(3)
-    # a pre-strained history: ēᵖ > 0 and a traceless εᵖ
-    plast.f["ep_n"].x.array[:] = rng.uniform(0.05, 0.3, plast.f["ep_n"].x.array.size)
+    mech, plast = plastic_state(scene(d), SmallStrainJ2, rng)
+    # plastic_state: ēᵖ > 0; here also a traceless εᵖ
     ep = 0.002 * rng.standard_normal((plast.eps_p_n.x.array.size // 9, 3, 3))
     ep = 0.5 * (ep + ep.transpose(0, 2, 1))
     ep -= np.trace(ep, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
