@@ -59,7 +59,8 @@ def _run(scene: Path, out: Path, args: list[str], ranks: int = 1, restart: bool 
 
 
 def _run_and_kill(scene: Path, out: Path, args: list[str], after_rows: int, ranks: int = 1) -> int:
-    """Start the run and SIGKILL it (every process of it) once history.csv holds ``after_rows`` rows."""
+    """Start the run and SIGKILL every process of it (launcher and ranks) once history.csv holds
+    ``after_rows`` rows."""
     cmd = [*_cmd(ranks), "run", str(scene), "--out", str(out), "--quiet", *args]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(),
                          start_new_session=True)
@@ -70,7 +71,48 @@ def _run_and_kill(scene: Path, out: Path, args: list[str], after_rows: int, rank
         time.sleep(0.05)
     os.killpg(p.pid, signal.SIGKILL)
     p.wait()
+    for pid in _running_into(out):  # MPI ranks live in sessions of their own (MPICH's launcher)
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    _wait_until_gone(out)
     return _rows(out / "history.csv")
+
+
+def _wait_until_gone(out: Path, timeout: float = 60.0) -> None:
+    """Wait until no live process runs into ``out`` (a killed rank dies asynchronously; rank 0's lock
+    names it until then)."""
+    t0 = time.monotonic()
+    while True:
+        live = _running_into(out)
+        if not live:
+            return
+        assert time.monotonic() - t0 < timeout, f"processes {live} of the killed run are still alive"
+        time.sleep(0.1)
+
+
+def _running_into(out: Path) -> list[int]:
+    """Live (not zombie) processes whose command line names ``out``."""
+    return [pid for pid, cmd in _processes() if str(out) in cmd and _state(pid) not in ("Z", None)]
+
+
+def _processes() -> list[tuple[int, str]]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                out.append((int(d.name), (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()))
+            except OSError:
+                pass
+    return out
+
+
+def _state(pid: int) -> str | None:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
 
 
 def _compare(a: dict, b: dict, rtol: float, skip=()) -> None:

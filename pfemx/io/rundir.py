@@ -56,13 +56,19 @@ def check_out_path(out) -> Path:
 
 
 def _pid_alive(pid: int) -> bool:
+    """True while process ``pid`` of this host runs; a zombie (killed, not yet reaped: e.g. an MPI
+    rank whose launcher was killed) holds nothing."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:  # someone else's live process
         return True
-    return True
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):  # no /proc (not Linux): the signal test is all there is
+        return True
 
 
 class RunLock:
