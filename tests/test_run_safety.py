@@ -497,3 +497,21 @@ def test_an_unforeseen_error_on_one_rank_never_hangs_the_others(tmp_path):
     assert p.returncode != 0
     assert "an unforeseen bug on rank 0" in p.stdout + p.stderr
     assert _summary(tmp_path / "d")["status"] == "failed"
+
+
+@pytest.mark.unit
+def test_a_zombie_holds_no_lock():
+    """A run killed but not yet reaped (an MPI rank whose launcher died) is not alive for the lock."""
+    from pfemx.io.rundir import _pid_alive
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    stat = Path(f"/proc/{p.pid}/stat")
+    for _ in range(200):  # exited, not reaped: a zombie
+        if stat.read_text().rsplit(")", 1)[1].split()[0] == "Z":
+            break
+        time.sleep(0.05)
+    try:
+        assert not _pid_alive(p.pid)
+        assert _pid_alive(os.getpid())
+    finally:
+        p.wait()
