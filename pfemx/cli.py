@@ -94,8 +94,10 @@ def _cmd_check(a) -> int:
           + (f" and {len(s.thermal.bcs)} thermal" if s.thermal else "") + f" conditions on {len(s.regions)} regions")
     print(_size_line(s))
     if not a.no_mesh:
-        for line in _region_lines(s):
-            print(line)
+        lines = _region_lines(s)  # collective under mpiexec; the counts are global, rank 0 prints them
+        if _rank() == 0:
+            for line in lines:
+                print(line)
     if s.study is not None:  # every run of the sweep is validated too
         from .study import resolve_runs
 
@@ -132,6 +134,15 @@ def _region_lines(s) -> list[str]:
     return [f"region {name:<{width}}  " + (f"{_count(p, 'particle')} (point)" if s.regions[name].kind == "point"
                                            else f"{_count(f, 'boundary facet')}, {_count(p, 'particle')}")
             for name, (f, p) in counts.items()]
+
+
+def _rank() -> int:
+    """This process's rank in MPI_COMM_WORLD (0 without MPI running)."""
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return 0
+    return MPI.COMM_WORLD.rank if MPI.Is_initialized() else 0
 
 
 def _count(n: int, noun: str) -> str:
