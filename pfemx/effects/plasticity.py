@@ -39,6 +39,11 @@ class _J2(Effect):
     (``refreshed``: attributes of its return map copied before every assembly) and supplies
     ``_return_map`` and ``work_form``."""
 
+    def _norm(self, s_tr):
+        """‖s_tr‖ regularized by (1e-12 μ)², the norm the numpy return map uses (deviator_norm) [MPa]."""
+        mu = self.mech.mu
+        return ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)
+
     key = "plasticity"
     column_names = ("ep_max", "plastic_work")
     history_fields = ("ep",)
@@ -167,7 +172,7 @@ class J2Plasticity(_J2):
         c = self.f
         mu = self.mech.mu
         s_tr = mu * dev(b_bar)
-        S = ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)  # same regularized norm as numpy
+        S = self._norm(s_tr)
         M = mu * ufl.tr(b_bar) / 3
         dgamma = c["plastic"] * (c["dgamma"] + c["dg_dS"] * (S - c["S"]) + c["dg_dM"] * (M - c["M"]))
         return s_tr * (1 - 2 * M * dgamma / S)
@@ -219,7 +224,7 @@ class SmallStrainJ2(_J2):
         c = self.f
         mu = self.mech.mu
         s_tr = 2 * mu * dev(eps - self.eps_p_n)
-        S = ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)  # same regularized norm as numpy
+        S = self._norm(s_tr)
         dgamma = c["plastic"] * (c["dgamma"] + c["dg_dS"] * (S - c["S"]))
         return s_tr * (1 - 2 * mu * dgamma / S)
 
