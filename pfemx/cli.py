@@ -61,6 +61,8 @@ def exit_code(summary: dict) -> int:
 
     if summary["status"] == "completed":
         return 0
+    if summary["status"] == "limit reached":
+        return 5
     if summary["status"] == "interrupted":
         return 128 + int(signal.Signals[summary.get("signal", "SIGINT")])
     return 3
@@ -190,8 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pfemx`` command; returns the exit status.
 
     0 completed; 2 user error (bad scene, option or output folder); 3 failed run (no step size
-    converged); 4 environment (an OSError while writing, e.g. a full disk); 130 and 143 stopped by
-    SIGINT and SIGTERM after a whole step (``summary.json`` says "interrupted").
+    converged); 4 environment (an OSError while writing, e.g. a full disk); 5 limit reached (no
+    step size converged because the structure is at a limit load: ``summary.json`` "limit" holds
+    the load factor); 130 and 143 stopped by SIGINT and SIGTERM after a whole step
+    (``summary.json`` says "interrupted").
     """
     from .io.rundir import OutputError
     from .scene import SceneError

@@ -162,6 +162,14 @@ class Model:
         cols = [c for e in self.effects for c in e.columns()]
         return cols + (["penetration_max"] if self.h_min is not None else [])
 
+    def load_columns(self) -> list[str]:
+        """History columns of the prescribed loads and their resultants, in effect order."""
+        return [c for e in self.effects for c in e.load_columns()]
+
+    def limit(self) -> dict | None:
+        """The first effect's evidence that the structure has reached a limit load, or None."""
+        return next((lim for e in self.effects if (lim := e.limit()) is not None), None)
+
     # ---------------------------------------------------------------- state
     def state(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """Nodal and cell arrays of every effect (what a regeneration or a checkpoint carries)."""

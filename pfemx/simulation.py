@@ -5,7 +5,8 @@ the mesh of the last converged state, and on success commit (history update, par
 move), measure (reactions, probes, energy) and write. On failure the step is cut back
 (:class:`~pfemx.solver.StepControl`); when no cutback is left the run stops cleanly, with
 ``history.csv``, ``fields.pvd`` and ``summary.json`` holding everything up to the last
-converged step.
+converged step: status "limit reached" when an effect's load path shows the structure at a limit
+load (:meth:`Model.limit`), else "failed".
 """
 
 from __future__ import annotations
@@ -37,7 +38,10 @@ from .scene.errors import printable
 from .solver import StepControl, StepFailure
 from .solver.snes import reason_name
 
-__all__ = ["PHASES", "Model", "Result", "regenerate", "run"]
+__all__ = ["LIMIT_REACHED", "PHASES", "Model", "Result", "regenerate", "run"]
+
+#: summary status of a run that stopped at a limit load of the structure
+LIMIT_REACHED = "limit reached"
 
 _Model = Model  # the name the tests and bench scripts used
 
@@ -57,6 +61,11 @@ class Result:
     def completed(self) -> bool:
         """True when the run reached the end time."""
         return self.summary["status"] == "completed"
+
+    @property
+    def limit_reached(self) -> bool:
+        """True when the run stopped at a limit load (``summary["limit"]`` holds the load factor)."""
+        return self.summary["status"] == LIMIT_REACHED
 
 
 class _ProgressHandler(logging.Handler):
@@ -291,6 +300,7 @@ class _Run:
         self.rows: list[dict] = []
         self.control = StepControl(scene.time)
         self.status, self.message = "completed", ""
+        self.limit = None  # the limit load reached (summary "limit"), when the run ends on one
         self.step, self.dt_prev, self.newton = 0, None, 0
         self.counts = dict.fromkeys(("remesh_failures", "remesh_rollbacks", "remesh_fallbacks"), 0)
         self.continued = self.soft_left = 0  # steps that start with the penalty continuation
@@ -491,6 +501,24 @@ class _Run:
         return out | {"particles": self.model.n_particles, "cells": self.model.n_cells}
 
     # ---------------------------------------------------------------- the end
+    def judge_limit(self, failure: StepFailure) -> None:
+        """No cutback left: "limit reached" when an effect's load path shows the structure at a limit
+        load (:meth:`Model.limit`) at the last converged step; the load factor λ is the fraction of
+        the time axis reached, (t − time.start)/(time.end − time.start) — of the final load, for
+        loads proportional to t from 0 —, with the load and reaction columns of that step."""
+        evidence = self.model.limit() if self.rows else None
+        if evidence is None:
+            return
+        last, ts = self.rows[-1], self.scene.time
+        lam = (last["time"] - ts.start) / (ts.end - ts.start)
+        columns = self.model.load_columns() + [f"R_{n}_{c}" for n in self.scene.output.reactions for c in "xyz"]
+        self.limit = {"load_factor": lam, "time": last["time"], "step": last["step"], **evidence,
+                      "loads": {c: last[c] for c in columns if c in last}}
+        self.status = LIMIT_REACHED
+        self.message = (f"limit load reached at t = {last['time']:.6g} s, load factor {lam:.6g}: stiffness "
+                        f"parameter {evidence['stiffness_parameter']:.3g} < time.limit_stiffness = "
+                        f"{evidence['limit_stiffness']:g} at the last converged step; then {failure}")
+
     def close(self, destroy: bool = True) -> None:
         """Close the history; free the models' PETSc objects unless ``destroy`` is False."""
         if self.history is not None:
@@ -506,7 +534,8 @@ class _Run:
         last = self.rows[-1] if self.rows else {}
         return {
             "pfemx": __version__, "title": scene.title, "source": scene.source, "status": self.status,
-            "message": self.message, "time_reached": control.t, "end_time": scene.time.end, "steps": self.step,
+            "message": self.message, "limit": self.limit, "time_reached": control.t, "end_time": scene.time.end,
+            "steps": self.step,
             "cutbacks": control.total_cutbacks, "newton_iterations": self.newton,
             "formulation": scene.formulation.type, "kinematics": scene.formulation.kinematics,
             "effects": initial["effects"], "spaces": initial["spaces"],
@@ -542,7 +571,9 @@ def run(scene: Scene, out: str | Path | None = None, *, comm=None, progress: boo
 
     Returns:
         :class:`Result` with the history as arrays. A run that fails after every cutback
-        returns with ``summary["status"] == "failed"`` and the reason in ``summary["message"]``;
+        returns with ``summary["status"] == "failed"`` and the reason in ``summary["message"]``,
+        or, when its surface loads' path shows a limit load there, with ``"limit reached"`` and
+        ``summary["limit"]`` (load factor, stiffness parameter, the loads of the last step);
         one stopped by SIGINT/SIGTERM after a whole step with ``"interrupted"`` (and
         ``summary["signal"]``).
 
@@ -585,7 +616,9 @@ def _run(scene: Scene, folder: RunFolder, comm, progress: bool, stop: StopOnSign
         except (StepFailure, Interrupted) as err:  # the model holds the last converged state
             r.status = "interrupted" if isinstance(err, Interrupted) else "failed"
             r.message, signum = str(err), getattr(err, "signum", 0)
-            r.log(f"pfemx: run stopped: {r.message}", logging.ERROR)
+            if isinstance(err, StepFailure):
+                r.judge_limit(err)
+            r.log(f"pfemx: run stopped: {r.message}", logging.INFO if r.limit else logging.ERROR)
             r.write_last_fields()
         if out is not None:  # resumable: at the end, after a failure, after an interrupt
             r.checkpoint(time.perf_counter() - r.wall0, rebuild_model=False)

@@ -20,6 +20,10 @@ residual is the sum of the effects' :meth:`Effect.residual` terms, and its Jacob
    configuration reached (the heat equation of the isothermal split);
 5. :meth:`Effect.measure` — history columns of the committed state.
 
+When the step control has no cutback left, :meth:`Effect.limit` tells whether the structure has
+reached a limit load (the run then ends "limit reached" rather than "failed"), with the history
+columns of :meth:`Effect.load_columns` as the loads there.
+
 A PFEM regeneration or a restart rebuilds every effect on the new mesh: :meth:`Effect.state`
 and :meth:`Effect.load` carry the per-particle and per-cell arrays, :meth:`Effect.memo` and
 :meth:`Effect.restore` the few scalars (times, accumulated sums) as a JSON-able dict.
@@ -111,6 +115,15 @@ class Effect:
     def measure(self) -> dict[str, float]:
         """History values of the committed state (all ranks)."""
         return {}
+
+    def load_columns(self) -> list[str]:
+        """The history columns of this effect that hold prescribed loads or their resultants."""
+        return []
+
+    def limit(self) -> dict | None:
+        """After the run ran out of cutbacks: the evidence (JSON-able) that the structure has reached
+        a limit load on this effect's load path, or None (then the run failed)."""
+        return None
 
     def obstacles(self) -> tuple:
         """Rigid bodies at their current place that a regeneration's new particles must avoid."""

@@ -185,6 +185,8 @@ class Mechanics(Effect):
                 self.bcs.append(fem.dirichletbc(g, dofs, sub))
                 self._bc_updates.append((g, i, fn, bc.type))
         self.registry["bc_spaces"] = len(self._bc_updates)
+        self.prescribed = prescribed_columns(s)
+        self._t_new = None
 
     def _initial_node_regions(self) -> dict[str, np.ndarray]:
         """Which geometry nodes each region holds at t = 0 (the particles carry it from then on)."""
@@ -269,11 +271,18 @@ class Mechanics(Effect):
         return tuple(n for n in ("b_n", "J_n") if n in self.registry)
 
     def columns(self) -> list[str]:
+        """The prescribed values (:func:`prescribed_columns`), then J_min (and the mixed field's range)."""
+        cols = list(self.prescribed)
         if self.J_n is None:
-            return []
-        return ["J_min"] + (["J_mixed_min", "J_mixed_max"] if self.scalar_name is not None else [])
+            return cols
+        return cols + ["J_min"] + (["J_mixed_min", "J_mixed_max"] if self.scalar_name is not None else [])
+
+    def load_columns(self) -> list[str]:
+        """The prescribed displacement and velocity columns."""
+        return list(self.prescribed)
 
     def begin_step(self, t_new: float, dt: float) -> None:
+        self._t_new = t_new
         self.update_bcs(t_new, dt)
 
     def judge(self, dt: float) -> str | None:
@@ -295,15 +304,17 @@ class Mechanics(Effect):
         return None
 
     def converged(self) -> dict[str, float]:
-        """With a mixed field (finite kinematics): the range of its volume ratio (:meth:`J_mixed_cells`),
-        taken at the converged iterate, where the temperature is the one the step was solved with
-        (the heat step of the isothermal split comes after the move)."""
+        """The prescribed values at the step's end time (:func:`prescribed_columns`) and, with a mixed
+        field (finite kinematics), the range of its volume ratio (:meth:`J_mixed_cells`), taken at the
+        converged iterate, where the temperature is the one the step was solved with (the heat step
+        of the isothermal split comes after the move)."""
+        out = {name: float(fn(self._t_new)) for name, fn in self.prescribed.items()}
         if self.J_n is None or self.scalar_name is None:
-            return {}
+            return out
         comm = self.mesh.comm
         Jm = self.J_mixed_cells()
-        return {"J_mixed_min": comm.allreduce(float(Jm.min()) if Jm.size else np.inf, op=MPI.MIN),
-                "J_mixed_max": comm.allreduce(float(Jm.max()) if Jm.size else -np.inf, op=MPI.MAX)}
+        return out | {"J_mixed_min": comm.allreduce(float(Jm.min()) if Jm.size else np.inf, op=MPI.MIN),
+                      "J_mixed_max": comm.allreduce(float(Jm.max()) if Jm.size else -np.inf, op=MPI.MAX)}
 
     def measure(self) -> dict[str, float]:
         """J_min: every element positively oriented, J > 0 (promise 2)."""
@@ -441,6 +452,29 @@ class Mechanics(Effect):
         if name == "phi":
             return iso + law.U(s) / J * self.dx2
         return iso + law.U(J) / J * self.dx1
+
+
+def prescribed_columns(scene: Scene) -> dict:
+    """History columns of the prescribed Dirichlet values: column name → function of t [s].
+
+    ``ux_<region>``, ``uy_<region>``, ``uz_<region>`` [mm] for each component a ``displacement``
+    condition gives, ``vx_<region>``, … [mm/s] for a ``velocity`` one: the value prescribed at the
+    row's time t. Left out: the number 0 (a clamp: its value is no news, its force is
+    ``R_<region>_*``), symmetry conditions (u_n = 0) and functions of x, y, z (no one value for
+    the region). Two conditions giving one component of one region the same value (the scene
+    reader refuses different ones) share the column.
+    """
+    from ..scene.schema import _COMPONENTS
+
+    out = {}
+    for bc in scene.bcs:
+        if bc.type not in _COMPONENTS:
+            continue
+        for i, fn in bc.components.items():
+            if fn.uses_space or fn.constant == 0.0:
+                continue
+            out.setdefault(f"{_COMPONENTS[bc.type][i]}_{bc.region}", fn)
+    return out
 
 
 def cell_count(m: mesh.Mesh) -> int:

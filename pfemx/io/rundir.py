@@ -5,7 +5,7 @@ second run (``.pfemx.lock`` holding the pid and host), refused if it holds anoth
 results (unless ``overwrite``, which deletes pfemx's own outputs only), and given the
 resolved ``scene.toml``, ``run.json`` (command, versions, host, ranks) and a ``summary.json``
 with status ``"running"``. The run ends by writing the final summary (``"completed"``,
-``"failed"`` or ``"interrupted"``) with :meth:`RunFolder.write_summary` and
+``"failed"``, ``"limit reached"`` or ``"interrupted"``) with :meth:`RunFolder.write_summary` and
 :meth:`RunFolder.close`. Only rank 0 touches these files; errors reach every rank
 (:func:`pfemx.parallel.collective`).
 """
@@ -34,7 +34,7 @@ OWN_OUTPUTS = ("summary.json", "summary.json.tmp", "history.csv", "fields.pvd", 
 RESULTS = ("summary.json", "history.csv", "fields.pvd", "fields", "checkpoint")
 LOCK_NAME = ".pfemx.lock"
 #: summary statuses of a run that ended by itself (a cache may reuse it)
-FINISHED = ("completed", "failed")
+FINISHED = ("completed", "failed", "limit reached")
 
 # the OSErrors of setting up a folder that are the user's choice of path, not the machine's state
 _USER_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EEXIST, errno.EISDIR,

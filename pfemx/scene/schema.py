@@ -303,6 +303,10 @@ class TimeStepping:
     equivalent plastic strain grows by more than ``max_plastic_increment`` [-] or its step
     deformation gradient f = I + ∇Δu departs from I by more than ``max_strain_increment`` [-]
     (‖f − I‖₂, the largest stretch or rotation of the step); None: no bound.
+
+    A run that stops after its cutbacks has reached a limit load (status "limit reached") when the
+    current stiffness parameter of its last converged step along the surface loads' path is below
+    ``limit_stiffness`` [-] (:mod:`pfemx.solver.limit`); 0 turns the detection off.
     """
 
     end: float
@@ -315,6 +319,7 @@ class TimeStepping:
     start: float = 0.0
     max_plastic_increment: float | None = None
     max_strain_increment: float | None = None
+    limit_stiffness: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -800,10 +805,13 @@ def _time(r: _Reader, d: dict) -> TimeStepping:
     easy = r.number(d, key, "easy_iterations", D.easy_iterations, positive=True, integer=True)
     bounds = [r.number(d, key, k, getattr(D, k), positive=True)
               for k in ("max_plastic_increment", "max_strain_increment")]
+    limit = r.number(d, key, "limit_stiffness", D.limit_stiffness, nonneg=True)
+    if limit >= 1.0:
+        r.fail(f"{key}.limit_stiffness", f"must be < 1 (a linear response has the stiffness parameter 1), got {limit}")
     ulps = dt_perturbation()
     if ulps:  # the same shift of every step bound keeps dt_min <= dt <= dt_max
         dt, dt_min, dt_max = (v + ulps * math.ulp(v) for v in (dt, dt_min, dt_max))
-    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start, *bounds)
+    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start, *bounds, limit)
 
 
 #: environment variable: shift every scene's time-step values by this many units in the last place
