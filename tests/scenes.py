@@ -8,6 +8,7 @@ dict from :func:`toml`, so that their scenes are written once too.
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 from pfemx.scene import scene_from_dict
 from pfemx.study import to_toml
@@ -102,3 +103,36 @@ ux = "1.0*t"
 end = 1.0
 dt = 0.25
 """
+
+
+#: a quarter of a thick cylinder (inner radius A, outer B, length L along z, mm) in x, y >= 0, made by gmsh
+RING_A, RING_B, RING_L = 5.0, 10.0, 4.0
+RING_GEO = f"""SetFactory("OpenCASCADE");
+Cylinder(1) = {{0, 0, 0, 0, 0, {RING_L}, {RING_B}, Pi/2}};
+Cylinder(2) = {{0, 0, 0, 0, 0, {RING_L}, {RING_A}, Pi/2}};
+BooleanDifference(3) = {{ Volume{{1}}; Delete; }}{{ Volume{{2}}; Delete; }};
+"""
+
+
+def ring(size: float = 1.0, E: float = 1000.0, nu: float = 0.3) -> dict:
+    """The quarter ring of :data:`RING_GEO` in plane strain, linear elastic, small strain: symmetry
+    planes x = 0, y = 0 and both ends z = 0, z = L; region ``bore`` (the inner surface without the end
+    planes) carries no condition yet. Its geometry is the file ``ring.geo`` (:func:`write_ring`)."""
+    d = copy.deepcopy(BLOCK)
+    d["geometry"] = {"type": "gmsh", "file": "ring.geo", "size": size}
+    d["regions"] = {"x0": {"plane": {"axis": "x", "value": 0.0}}, "y0": {"plane": {"axis": "y", "value": 0.0}},
+                    "z0": {"plane": {"axis": "z", "value": 0.0}}, "z1": {"plane": {"axis": "z", "value": RING_L}},
+                    "bore": {"cylinder": {"axis": "z", "point": [0, 0, 0], "radius": RING_A}, "tol": 1e-6,
+                             "none_of": ["z0", "z1"]}}
+    d["material"] = {"law": "linear_elastic", "E": E, "nu": nu}
+    d["formulation"] = {"type": "u", "kinematics": "linear"}
+    d["bc"] = [{"region": r, "type": "symmetry"} for r in ("x0", "y0", "z0", "z1")]
+    return d
+
+
+def write_ring(folder, d: dict, name: str = "ring.toml") -> Path:
+    """Write ``ring.geo`` and the scene ``d`` as TOML into ``folder``; the scene file's path."""
+    folder = Path(folder)
+    (folder / "ring.geo").write_text(RING_GEO)
+    (folder / name).write_text(toml(d))
+    return folder / name

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenes import BLOCK, scene, toml
+from scenes import BLOCK, RING_A, RING_B, RING_GEO, RING_L, scene, toml
 
 import pfemx
 from pfemx.cli import main
@@ -23,12 +23,7 @@ from pfemx.scene import SceneError
 ROOT = Path(__file__).resolve().parents[1]
 
 #: a quarter of a thick cylinder (inner radius A, outer B, length L along z) in x, y >= 0, made by gmsh
-A, B, L = 5.0, 10.0, 4.0
-HOLLOW_GEO = f"""SetFactory("OpenCASCADE");
-Cylinder(1) = {{0, 0, 0, 0, 0, {L}, {B}, Pi/2}};
-Cylinder(2) = {{0, 0, 0, 0, 0, {L}, {A}, Pi/2}};
-BooleanDifference(3) = {{ Volume{{1}}; Delete; }}{{ Volume{{2}}; Delete; }};
-"""
+A, B, L, HOLLOW_GEO = RING_A, RING_B, RING_L, RING_GEO
 
 
 def _scene(regions: dict, geometry: dict | None = None) -> pfemx.Scene:

@@ -33,7 +33,7 @@ class SurfaceLoads(Effect):
     """Residual terms −∫ q·η dAₙ of the regions that carry a load (q from :func:`loads.density`)."""
 
     key = "surface_loads"
-    forms = ("surface_loads", "load_resultants")
+    forms = ("surface_loads", "load_resultants", "load_conjugates")
 
     def __init__(self, mech, model):
         super().__init__(mech, model)

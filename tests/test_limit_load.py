@@ -1,0 +1,192 @@
+"""Load factor and limit loads: the history columns of the prescribed values, the current stiffness
+parameter of the surface loads' path (pfemx.solver.limit), status "limit reached" (exit 5) for a
+load-controlled run that meets a limit load, and the displacement-controlled recipe whose reaction
+plateaus at it. The limit problem: a thick-walled cylinder (inner radius a, outer b) in plane strain
+under bore pressure, elastic–perfectly plastic (J2, small strain), whose limit pressure is
+p_L = (2/√3) σ_y ln(b/a) (Hill, The Mathematical Theory of Plasticity, 1950, ch. V).
+Lengths in mm, stresses and pressures in MPa, forces in N, times in s."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+from scenes import BLOCK, RING_A, RING_B, RING_L, ring, scene, write_ring
+
+import pfemx
+from pfemx.cli import exit_code, main
+from pfemx.io.history import read_history
+from pfemx.io.rundir import check_results
+from pfemx.scene import SceneError
+from pfemx.solver.limit import stiffness_parameter
+
+SIGMA_Y = 1.0  # MPa
+P_LIMIT = 2.0 / math.sqrt(3.0) * SIGMA_Y * math.log(RING_B / RING_A)  # Hill, plane strain [MPa]
+
+
+# ---------------------------------------------------------------------------------------- the kernel
+@pytest.mark.unit
+def test_a_linear_path_has_the_stiffness_parameter_one():
+    rng = np.random.default_rng(0)
+    k_max = 0.0
+    for _ in range(5):
+        dd = rng.uniform(0.1, 1.0, 3)
+        S, k_max = stiffness_parameter(2.5 * dd, dd, k_max)  # ΔP = 2.5 Δδ: the same stiffness every step
+        assert S == pytest.approx(1.0, abs=1e-14)
+    assert k_max == pytest.approx(2.5, rel=1e-14)
+
+
+@pytest.mark.unit
+def test_the_stiffness_parameter_of_a_saturating_path_is_the_secant_ratio():
+    """P(δ) = P_L (1 − e^(−δ/δ₀)): each step's S is its secant slope over the first (stiffest) one's,
+    it falls below the threshold as P nears P_L, and a perturbation of the inputs by 1e-12 in their
+    last digits does not change that decision (the values are far from the threshold there)."""
+    PL, d0 = 3.0, 0.2
+    delta = np.linspace(0.0, 3.0, 31)
+    P = PL * (1.0 - np.exp(-delta / d0))
+    secant = np.diff(P) / np.diff(delta)
+    k_max, S = 0.0, []
+    for i in range(30):
+        s, k_max = stiffness_parameter([P[i + 1] - P[i]], [delta[i + 1] - delta[i]], k_max)
+        S.append(s)
+    assert np.allclose(S, secant / secant[0], rtol=1e-12)
+    assert np.all(np.diff(S) < 0)
+    rng = np.random.default_rng(1)
+    k_max, flipped = 0.0, []
+    for i in range(30):
+        noise = 1.0 + 1e-12 * rng.standard_normal(2)
+        s, k_max = stiffness_parameter([(P[i + 1] - P[i]) * noise[0]], [(delta[i + 1] - delta[i]) * noise[1]], k_max)
+        flipped.append((s < 0.01) != (S[i] < 0.01))
+    assert not any(flipped)
+    assert S[-1] < 1e-4  # the last step, at P = P_L (1 − e^(−15))
+
+
+@pytest.mark.unit
+def test_steps_that_tell_nothing_give_nan_and_a_softening_step_a_negative_parameter():
+    assert math.isnan(stiffness_parameter([0.0], [1.0], 2.0)[0])  # no load change
+    assert math.isnan(stiffness_parameter([1.0], [0.0], 2.0)[0])  # no motion
+    assert stiffness_parameter([1.0], [0.0], 2.0)[1] == 2.0
+    S, k = stiffness_parameter([-0.1], [1.0], 2.0)  # the load falls while the body moves on: past a limit
+    assert S == pytest.approx(-0.05) and k == 2.0
+    # two loads: the change of the first does no work on the motion conjugate to the second
+    assert stiffness_parameter([1.0, 0.0], [0.0, 5.0], 1.0)[0] == 0.0
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(("value", "message"), [(1.5, "must be < 1"), (-0.1, "must be >= 0"),
+                                                ("x", "expected a number")])
+def test_a_bad_limit_stiffness_is_one_line_naming_the_key(value, message):
+    d = copy.deepcopy(BLOCK)
+    d["time"]["limit_stiffness"] = value
+    with pytest.raises(SceneError, match=message) as e:
+        scene(d)
+    assert e.value.key == "time.limit_stiffness" and "\n" not in str(e.value)
+
+
+@pytest.mark.unit
+def test_limit_reached_has_its_own_exit_code_and_is_a_finished_run(tmp_path):
+    assert [exit_code({"status": s}) for s in ("completed", "limit reached", "failed")] == [0, 5, 3]
+    (tmp_path / "summary.json").write_text(json.dumps({"status": "limit reached"}))
+    (tmp_path / "history.csv").write_text("step,time\n1,0.5\n")
+    assert check_results(tmp_path) is None  # a study may reuse it
+
+
+# ---------------------------------------------------------------------------------------- the columns
+def test_prescribed_values_are_columns_equal_to_their_expressions_at_the_row_time():
+    """Each displacement, velocity, traction and pressure given as a function of t is a column equal
+    to that function at the row's time; clamps (the number 0), symmetry conditions and functions of
+    x, y, z get none."""
+    d = copy.deepcopy(BLOCK)
+    d["regions"] |= {"y1": {"plane": {"axis": "y", "value": 1.0}}, "z1": {"plane": {"axis": "z", "value": 1.0}}}
+    d["material"] = {"law": "linear_elastic", "E": 1000.0, "nu": 0.3}
+    d["formulation"] = {"type": "u", "kinematics": "linear"}
+    table = {"t": [0.0, 0.5, 1.0], "value": [0.0, 2.0, 1.0]}
+    d["bc"] = [{"region": "x0", "type": "symmetry"}, {"region": "y0", "type": "symmetry"},
+               {"region": "z0", "type": "symmetry"},
+               {"region": "x1", "type": "displacement", "ux": "0.1*t + 0.05*t**2", "uy": 0.0, "uz": "0.01*t*y"},
+               {"region": "y1", "type": "velocity", "vy": "0.02*cos(3*t)"},
+               {"region": "z1", "type": "pressure", "value": table},
+               {"region": "z1", "type": "traction", "value": ["0.5*t", 0.0, "-0.25*sin(t)"]}]
+    d["time"] = {"end": 1.0, "dt": 0.3}
+    r = pfemx.run(scene(d), None, progress=False)
+    assert r.completed
+    t = r.history["time"]
+    assert len(t) == 4 and t[-1] == 1.0
+    expected = {"ux_x1": 0.1 * t + 0.05 * t**2, "vy_y1": 0.02 * np.cos(3 * t), "p_z1": np.interp(t, *table.values()),
+                "tx_z1": 0.5 * t, "ty_z1": 0.0 * t, "tz_z1": -0.25 * np.sin(t)}
+    for name, values in expected.items():
+        assert r.history[name] == pytest.approx(values, rel=1e-14, abs=1e-300), name
+    columns = set(r.history)
+    assert not {"uy_x1", "uz_x1", "ux_x0", "uy_y0", "uz_z0"} & columns
+    # the resultant of the pressure and the traction on the unit face z = 1 (outward normal +z)
+    assert r.history["load_z1_z"] == pytest.approx(-r.history["p_z1"] + r.history["tz_z1"], rel=1e-12, abs=1e-15)
+    assert r.history["load_z1_x"] == pytest.approx(r.history["tx_z1"], rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------- the limit
+def _plastic_ring(tmp_path, bore: dict, **time) -> str:
+    """The quarter ring, u–p (no volumetric locking of the isochoric plastic flow), J2 without
+    hardening; ``bore`` the bore's condition (besides its region)."""
+    d = ring(size=1.0)
+    d["formulation"] = {"type": "u-p", "kinematics": "linear"}
+    d["plasticity"] = {"hardening": "linear", "sigma_y": SIGMA_Y}
+    d["bc"].append({"region": "bore", **bore})
+    d["time"] = {"end": 1.0, **time}
+    # near the limit MUMPS's pivoting outgrows its default workspace estimate (FACTOR_OUTMEMORY)
+    d["solver"] = {"max_it": 12, "petsc": {"mat_mumps_icntl_14": 200}}
+    d["output"] = {"fields": False, "reactions": ["bore"], "probes": {"bore": [RING_A, 0.0, RING_L / 2]}}
+    return str(write_ring(tmp_path, d))
+
+
+def test_pressure_control_ends_limit_reached_at_hills_limit_pressure(tmp_path):
+    """The bore pressure rises to 1.2 p_L: the run stops when no step converges and says "limit
+    reached" (exit 5), with the load factor and the pressure of its last converged step within 3 %
+    of p_L; there the stiffness parameter is far below the threshold while the elastic steps have
+    S = 1 (a linear response), and the bore has moved by many times its elastic displacement."""
+    f = _plastic_ring(tmp_path, {"type": "pressure", "value": f"{1.2 * P_LIMIT}*t"},
+                      dt=0.1, dt_min=2.5e-4, max_cutbacks=12)
+    assert main(["run", f, "--out", str(tmp_path / "out"), "--quiet"]) == 5
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "limit reached" and "limit load reached" in summary["message"]
+    lim = summary["limit"]
+    p = lim["loads"]["p_bore"]
+    assert p == pytest.approx(P_LIMIT, rel=0.03)
+    assert p == pytest.approx(1.2 * P_LIMIT * lim["load_factor"], rel=1e-12)
+    assert lim["time"] == summary["time_reached"] == summary["final"]["time"]
+    assert lim["stiffness_parameter"] < 1e-3 < lim["limit_stiffness"]
+    # the resultant of p on the quarter bore: p a L in x and in y (exact for the faceted bore too)
+    assert lim["loads"]["load_bore_x"] == pytest.approx(p * RING_A * RING_L, rel=2e-3)
+    h = read_history(tmp_path / "out" / "history.csv")
+    elastic = h["p_bore"] < 0.4 * P_LIMIT  # first yield at the bore: p ≈ 0.54 p_L for b/a = 2
+    assert elastic.sum() >= 3 and h["stiffness_parameter"][elastic] == pytest.approx(1.0, abs=1e-9)
+    assert h["bore_ux"][-1] > 20 * h["bore_ux"][0] / h["p_bore"][0] * p
+
+
+def test_a_failure_far_from_a_limit_still_fails(tmp_path):
+    """One Newton iteration per step solves the elastic steps exactly but no plastic one: the run
+    runs out of cutbacks with the stiffness parameter near 1, far from a limit: "failed", exit 3."""
+    f = _plastic_ring(tmp_path, {"type": "pressure", "value": f"{1.2 * P_LIMIT}*t"}, dt=0.1, max_cutbacks=2)
+    d = pfemx.load_scene(f).replace(**{"solver.max_it": 1})
+    r = pfemx.run(d, tmp_path / "out", progress=False)
+    assert r.summary["status"] == "failed" and r.summary["limit"] is None
+    assert exit_code(r.summary) == 3
+    assert r.history["stiffness_parameter"][-1] > 0.5
+    assert r.history["p_bore"][-1] < 0.8 * P_LIMIT
+
+
+def test_displacement_control_gives_a_reaction_plateau_at_hills_limit_pressure(tmp_path):
+    """The recipe of docs/scenes.md: the bore's radial displacement prescribed, u = δ(t) X/a; the
+    reaction of the bore, R_x = R_y = p a L for the quarter, rises and levels off at p_L a L (within
+    3 %), its last increment a small fraction of a % while the displacement grew by a quarter."""
+    c = 0.04 / RING_A  # δ(1) = 0.04 mm, about five times the bore's displacement at the limit
+    f = _plastic_ring(tmp_path, {"type": "displacement", "ux": f"{c}*t*x", "uy": f"{c}*t*y"}, dt=0.2)
+    r = pfemx.run(pfemx.load_scene(f), None, progress=False)
+    assert r.completed and r.summary["limit"] is None
+    for c in "xy":
+        R = r.history[f"R_bore_{c}"] / (RING_A * RING_L)  # the bore pressure the reaction stands for [MPa]
+        assert R[-1] == pytest.approx(P_LIMIT, rel=0.03)
+        assert abs(R[-1] - R[-2]) < 2e-3 * R[-1]
+        assert R[0] < 0.9 * R[-1]  # it rose to the plateau
