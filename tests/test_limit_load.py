@@ -190,3 +190,24 @@ def test_displacement_control_gives_a_reaction_plateau_at_hills_limit_pressure(t
         assert R[-1] == pytest.approx(P_LIMIT, rel=0.03)
         assert abs(R[-1] - R[-2]) < 2e-3 * R[-1]
         assert R[0] < 0.9 * R[-1]  # it rose to the plateau
+
+
+def test_a_restart_carries_the_load_path(tmp_path):
+    """The stiffness parameter needs the previous step's loads and the stiffest step so far: a run
+    stopped at t = 0.5 and continued to 1 from its checkpoint gives the uninterrupted run's values
+    (a linear elastic ring: S = 1 at every step; the loads of t = 0, not 0.5, would make the
+    step after the restart look 6 times stiffer and every later one 1/6 as stiff)."""
+    d = ring(size=1.5)
+    d["bc"].append({"region": "bore", "type": "pressure", "value": "0.1*t"})
+    d["time"] = {"end": 0.5, "dt": 0.1}
+    d["output"] = {"fields": False}
+    f = write_ring(tmp_path, d)
+    first = pfemx.load_scene(f)
+    pfemx.run(first, tmp_path / "out", progress=False)
+    longer = first.replace(**{"time.end": 1.0})
+    r = pfemx.run(longer, tmp_path / "out", progress=False, restart=True)
+    whole = pfemx.run(longer, None, progress=False)
+    assert r.completed and len(r.history["time"]) == 10
+    assert r.history["stiffness_parameter"] == pytest.approx(1.0, abs=1e-9)
+    assert r.history["stiffness_parameter"] == pytest.approx(whole.history["stiffness_parameter"], abs=1e-12)
+    assert r.history["p_bore"] == pytest.approx(0.1 * r.history["time"], rel=1e-14)
