@@ -84,7 +84,8 @@ def _cmd_study(a) -> int:
     for r in table.rows:
         print("  ".join(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in shown))
     print(f"pfemx study: {table.csv}" + (f", {table.png}" if table.png else " (no [[study.quantity]]: no PNG)"))
-    return 0 if all(r["status"] == "completed" for r in table.rows) else 3
+    status = {r["status"] for r in table.rows}
+    return 0 if status <= {"completed"} else 5 if status <= {"completed", "limit reached"} else 3
 
 
 def _cmd_check(a) -> int:

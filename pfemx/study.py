@@ -734,7 +734,8 @@ def _table(runs: list[Run], spec: StudySpec, out: Path, executed: set[str]) -> S
                     phases.append(p)
             row["t_other"] = summary["wall_time"] - sum(summary.get("wall_time_phases", {}).values())
         row["process_wall"] = extra.get("process_wall")
-        history = _read_history(d / "history.csv") if row["status"] == "completed" else {}
+        # a run at a limit load holds its answer (the limit) in its history, as a completed one does
+        history = _read_history(d / "history.csv") if row["status"] in ("completed", "limit reached") else {}
         for q in spec.quantities:
             v = q.value(history) if history else math.nan
             row[q.name], row[f"{q.name}_error"] = v, q.error(v)

@@ -211,3 +211,23 @@ def test_a_restart_carries_the_load_path(tmp_path):
     assert r.history["stiffness_parameter"] == pytest.approx(1.0, abs=1e-9)
     assert r.history["stiffness_parameter"] == pytest.approx(whole.history["stiffness_parameter"], abs=1e-12)
     assert r.history["p_bore"] == pytest.approx(0.1 * r.history["time"], rel=1e-14)
+
+
+@pytest.mark.unit
+def test_a_study_takes_the_quantities_of_a_run_at_a_limit_load(tmp_path):
+    """The limit pressure is a run's answer: a study reads it from a "limit reached" run's history
+    as from a completed one's, and from a failed one reads nothing."""
+    from pfemx.study import Run, _table, parse_study_table
+
+    spec = parse_study_table({"quantity": [{"name": "pL", "kind": "history_final", "column": "p_bore",
+                                            "reference": P_LIMIT, "source": "Hill 1950, plane strain"}]})
+    runs = []
+    for name, status in (("a", "limit reached"), ("b", "failed")):
+        d = tmp_path / "runs" / name
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps({"status": status, "wall_time": 1.0}))
+        (d / "history.csv").write_text("step,time,p_bore\n1,0.5,0.4\n2,0.84,0.8076\n")
+        runs.append(Run({}, None, name))
+    limit, failed = _table(runs, spec, tmp_path, set()).rows
+    assert limit["pL"] == 0.8076 and limit["pL_error"] == pytest.approx(abs(0.8076 - P_LIMIT) / P_LIMIT, rel=1e-12)
+    assert math.isnan(failed["pL"])
