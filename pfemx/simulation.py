@@ -255,6 +255,10 @@ def _plain(row: dict | None) -> dict | None:
     return None if row is None else {k: v for k, v in row.items() if k != "residual_history"}
 
 
+class LimitPassed(RuntimeError):
+    """An arc-length run has reached a limit load with a converged step: it ends there."""
+
+
 class _Run:
     """One run's bookkeeping around the model of the current mesh: step control, counters, the model
     before the last regeneration (until a step converges on the new one), history and fields."""
@@ -301,6 +305,7 @@ class _Run:
         self.control = StepControl(scene.time)
         self.status, self.message = "completed", ""
         self.limit = None  # the limit load reached (summary "limit"), when the run ends on one
+        self.arc_ds = None  # arc-length control: the arc of a step time.dt [mm] (from the first step)
         self.step, self.dt_prev, self.newton = 0, None, 0
         self.counts = dict.fromkeys(("remesh_failures", "remesh_rollbacks", "remesh_fallbacks"), 0)
         self.continued = self.soft_left = 0  # steps that start with the penalty continuation
@@ -327,6 +332,7 @@ class _Run:
         self.control.t, self.control.dt = c["t"], c["dt"]
         self.control.consecutive_cutbacks, self.control.total_cutbacks = c["consecutive"], c["total"]
         self.rows, self.last_checkpoint, self.wall_before = st["rows"], self.step, st["wall_time"]
+        self.arc_ds = st.get("arc_ds")
         if st["columns"] != self.columns:
             raise ValueError("the checkpoint's history columns differ from this scene's")
         if self.history is not None:
@@ -342,7 +348,7 @@ class _Run:
         return {k: getattr(self, k) for k in self._COUNTERS} | {
             "scene": self.scene.raw, "columns": self.columns, "initial": self.initial, "h_mean": self.h_mean,
             "fixed_ids": self.fixed_ids, "probes": self.probes.items, "h_min": self.model.h_min,
-            "memo": self.model.memo(), "force_scale": self.model.solver.force_scale,
+            "memo": self.model.memo(), "force_scale": self.model.solver.force_scale, "arc_ds": self.arc_ds,
             "control": {"t": c.t, "dt": c.dt, "consecutive": c.consecutive_cutbacks, "total": c.total_cutbacks},
             "rows": [_plain(r) for r in self.rows],
             "fields": self.series.entries if self.series is not None else [], "timers": self.timers,
@@ -401,7 +407,11 @@ class _Run:
     # ---------------------------------------------------------------- one step
     def advance(self) -> None:
         """One attempt at the next step: accepted (committed, measured, written, the domain
-        regenerated when due) or rejected and cut back."""
+        regenerated when due) or rejected and cut back. With ``time.control = "arc_length"`` the
+        step's load factor is an unknown (:meth:`advance_arc`)."""
+        if self.scene.time.control == "arc_length":
+            self.advance_arc()
+            return
         model, control, timers = self.model, self.control, self.timers
         step_t0, before = time.perf_counter(), dict(timers)
         dt = control.propose()
@@ -420,27 +430,97 @@ class _Run:
             model.mech.w.x.scatter_forward()
             self.reject(dt, why)
             return
+        self.accept(t_new, dt, dt, res.iterations, res.residuals, before, step_t0)
+
+    def accept(self, t_new: float, dt: float, dt_control: float, iterations: int, residuals: np.ndarray,
+               before: dict, step_t0: float) -> None:
+        """The converged step to ``t_new`` (Δt = ``dt`` [s]; ``dt_control`` the step control's): commit,
+        measure, write, regenerate when due."""
+        model, control = self.model, self.control
         if self.fallback is not None:  # the regenerated mesh carried a step: the old one is not needed
             self.fallback.destroy()
             self.fallback = None
         self.step += 1
-        self.newton += res.iterations
-        row = {"step": self.step, "time": t_new, "dt": dt, "newton_iterations": res.iterations,
-               "residual": float(res.residuals[-1]) if res.residuals.size else 0.0,
+        self.newton += iterations
+        row = {"step": self.step, "time": t_new, "dt": dt, "newton_iterations": iterations,
+               "residual": float(residuals[-1]) if residuals.size else 0.0,
                "cutbacks": control.consecutive_cutbacks}
-        row.update(model.commit(t_new, dt))
-        control.accept(dt, res.iterations)
-        self.dt_prev = dt
+        row.update(model.commit(t_new, dt_control))
+        control.accept(dt_control, iterations)
+        if self.scene.time.control == "arc_length":  # the time the load factor reached, not t + Δt of the control
+            control.t = t_new
+        self.dt_prev = dt_control
         row.update(self.probes.values(model.mech))
         measures, S, vm = model.measure()
         row.update(measures)
-        row["residual_history"] = res.residuals
+        row["residual_history"] = residuals
         interval = self.scene.output.interval
         if self.series is not None and ((interval > 0 and self.step % interval == 0) or control.finished):
             model.write_fields(self.series, self.step, t_new, S, vm)
         if self.checkpoint_due():  # before the regeneration: the mesh just carried the step
             self.checkpoint(time.perf_counter() - self.wall0, rebuild_model=True, pending=row)
         self.finish(row, before, step_t0)
+
+    def advance_arc(self) -> None:
+        """One arc-length step (:func:`~pfemx.solver.arclength.arc_length_step`): the arc is Δs =
+        Δs₁ · Δt/time.dt, Δt the step control's step (cut back and grown as for load control) and Δs₁
+        the arc of a load step time.dt along the initial tangent. The time reached is
+        t = start + λ (end − start). A step that would pass ``end`` is taken load-controlled to land
+        on it; a converged step whose stiffness parameter shows a limit load ends the run there
+        (:class:`LimitPassed`)."""
+        from .solver.arclength import arc_length_step
+
+        model, control, timers, ts = self.model, self.control, self.timers, self.scene.time
+        mech = model.mech
+        step_t0, before = time.perf_counter(), dict(timers)
+        span = ts.end - ts.start
+        dt = control.propose()
+        lam0 = (control.t - ts.start) / span
+        n_owned = mech.W.dofmap.index_map.size_local * mech.W.dofmap.index_map_bs
+        owned = mech.u_map < n_owned
+        backup = mech.w.x.array.copy()
+        mech.predict(dt, None)  # Δu = 0: the arc step predicts along its tangent
+        res = arc_length_step(model.solver, lambda lam: model.begin_step(ts.start + lam * span, dt), lam0,
+                              ds=None if self.arc_ds is None else self.arc_ds * dt / ts.dt,
+                              dlam_first=dt / span, u_dofs=mech.u_map[owned],
+                              previous=mech.du_prev[owned] if self.step else None)
+        lam = lam0 + res.dlam
+        why = None if res.converged else f"arc-length Newton: {res.why}"
+        if why is None and lam > 1.0:  # past the end of the load: land on it load-controlled
+            mech.w.x.array[:] = backup
+            mech.w.x.scatter_forward()
+            self.arc_ds = self.arc_ds if self.arc_ds is not None else res.ds * ts.dt / dt
+            self._land(lam0, before, step_t0)
+            return
+        why = why or model.judge(dt)
+        if why is not None:
+            mech.w.x.array[:] = backup
+            mech.w.x.scatter_forward()
+            self.reject(dt, why)
+            return
+        if self.arc_ds is None:
+            self.arc_ds = res.ds * ts.dt / dt
+        t_new = ts.start + lam * span
+        self.accept(t_new, t_new - control.t, dt, res.iterations, res.residuals, before, step_t0)
+        if model.limit() is not None:
+            raise LimitPassed(f"the load factor stopped rising at {lam:.6g} (arc-length control)")
+
+    def _land(self, lam0: float, before: dict, step_t0: float) -> None:
+        """The last step of an arc-length run, load-controlled from λ₀ to 1 (t = end)."""
+        model, control, ts = self.model, self.control, self.scene.time
+        dt = ts.end - control.t
+        model.begin_step(ts.end, dt)
+        backup = model.mech.w.x.array.copy()
+        model.predict(dt, None)
+        res, _ = model.solve(False)
+        why = None if res.converged else f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
+        why = why or model.judge(dt)
+        if why is not None:
+            model.mech.w.x.array[:] = backup
+            model.mech.w.x.scatter_forward()
+            self.reject(min(control.dt, dt), why)
+            return
+        self.accept(ts.end, dt, dt, res.iterations, res.residuals, before, step_t0)
 
     def finish(self, row: dict, before: dict, step_t0: float) -> None:
         """The rest of an accepted step: the regeneration when due, wall times, the history row."""
@@ -501,7 +581,7 @@ class _Run:
         return out | {"particles": self.model.n_particles, "cells": self.model.n_cells}
 
     # ---------------------------------------------------------------- the end
-    def judge_limit(self, failure: StepFailure) -> None:
+    def judge_limit(self, failure: Exception) -> None:
         """No cutback left: "limit reached" when an effect's load path shows the structure at a limit
         load (:meth:`Model.limit`) at the last converged step; the load factor λ is the fraction of
         the time axis reached, (t − time.start)/(time.end − time.start) — of the final load, for
@@ -613,10 +693,10 @@ def _run(scene: Scene, folder: RunFolder, comm, progress: bool, stop: StopOnSign
             while not r.control.finished:
                 stop.check(comm)  # a signal stops the run here, after the last step's writes (all ranks)
                 r.advance()
-        except (StepFailure, Interrupted) as err:  # the model holds the last converged state
+        except (StepFailure, Interrupted, LimitPassed) as err:  # the model holds the last converged state
             r.status = "interrupted" if isinstance(err, Interrupted) else "failed"
             r.message, signum = str(err), getattr(err, "signum", 0)
-            if isinstance(err, StepFailure):
+            if not isinstance(err, Interrupted):
                 r.judge_limit(err)
             r.log(f"pfemx: run stopped: {r.message}", logging.INFO if r.limit else logging.ERROR)
             r.write_last_fields()

@@ -231,3 +231,59 @@ def test_a_study_takes_the_quantities_of_a_run_at_a_limit_load(tmp_path):
     limit, failed = _table(runs, spec, tmp_path, set()).rows
     assert limit["pL"] == 0.8076 and limit["pL_error"] == pytest.approx(abs(0.8076 - P_LIMIT) / P_LIMIT, rel=1e-12)
     assert math.isnan(failed["pL"])
+
+
+# ---------------------------------------------------------------------------------------- arc length
+def test_arc_length_on_a_linear_problem_takes_the_load_steps_and_lands_on_the_end(tmp_path):
+    """Linear elasticity: the tangent is the secant, so every arc ‖Δu‖ = Δs (the arc of the first load
+    step time.dt) is a load step of time.dt; the run ends on time.end with the whole load, and the
+    bore's displacement is proportional to the pressure (Lamé) at every step."""
+    d = ring(size=1.5)
+    d["bc"].append({"region": "bore", "type": "pressure", "value": "0.1*t"})
+    d["time"] = {"end": 1.0, "dt": 0.25, "control": "arc_length"}
+    d["output"] = {"fields": False, "probes": {"bore": [RING_A, 0.0, RING_L / 2]}}
+    r = pfemx.run(pfemx.load_scene(write_ring(tmp_path, d)), None, progress=False)
+    assert r.completed and r.summary["limit"] is None
+    assert r.history["time"] == pytest.approx([0.25, 0.5, 0.75, 1.0], abs=1e-9)
+    assert r.history["time"][-1] == 1.0 and r.history["p_bore"][-1] == pytest.approx(0.1, rel=1e-15)
+    compliance = r.history["bore_ux"] / r.history["p_bore"]
+    assert compliance == pytest.approx(compliance[0], rel=1e-9)
+
+
+def test_arc_length_follows_the_path_to_hills_limit_with_converged_steps(tmp_path):
+    """Arc-length control on the elastic–perfectly plastic ring: the steps keep converging while the
+    load factor levels off (its last increment a few % of the first, the bore's displacement
+    increment not shrinking), and the run ends "limit reached" (exit 5) within 3 % of p_L."""
+    f = _plastic_ring(tmp_path, {"type": "pressure", "value": f"{1.2 * P_LIMIT}*t"}, dt=0.1,
+                      control="arc_length")
+    assert main(["run", f, "--out", str(tmp_path / "out"), "--quiet"]) == 5
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "limit reached" and "arc-length" in summary["message"]
+    lim = summary["limit"]
+    assert lim["loads"]["p_bore"] == pytest.approx(P_LIMIT, rel=0.03)
+    assert lim["loads"]["p_bore"] == pytest.approx(1.2 * P_LIMIT * lim["load_factor"], rel=1e-12)
+    h = read_history(tmp_path / "out" / "history.csv")
+    dlam, du = np.diff(h["time"]), np.diff(h["bore_ux"])
+    assert dlam[-1] < 0.1 * dlam[0] and du[-1] > 0.5 * du[0]
+    assert h["stiffness_parameter"][-1] < lim["limit_stiffness"] <= h["stiffness_parameter"][-2]
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(("change", "key", "message"), [
+    ({"bc": [{"region": "x1", "type": "displacement", "ux": "0.1*t"}]}, "bc[0].ux", "must be the number 0"),
+    ({"bc": [{"region": "x1", "type": "pressure", "value": "t*t"}]}, "bc[0].value", "proportional to t - time.start"),
+    ({"bc": [{"region": "x0", "type": "symmetry"}]}, "time.control", "the scene has none"),
+    ({"dynamics": {}}, "time.control", r"\[dynamics\] is not supported"),
+    ({"time": {"end": 1.0, "dt": 0.5, "control": "arc_length", "limit_stiffness": 0.0}}, "time.limit_stiffness",
+     "must be > 0"),
+    ({"time": {"end": 1.0, "dt": 0.5, "control": "arcs"}}, "time.control", "expected one of"),
+])
+def test_arc_length_refuses_what_it_cannot_scale(change, key, message):
+    d = copy.deepcopy(BLOCK)
+    d["material"]["density"] = 1e-9
+    d["time"] = {"end": 1.0, "dt": 0.5, "control": "arc_length"}
+    d["bc"] = [{"region": "x1", "type": "pressure", "value": "2*t"}]
+    d.update(copy.deepcopy(change))
+    with pytest.raises(SceneError, match=message) as e:
+        scene(d)
+    assert e.value.key == key and "\n" not in str(e.value)

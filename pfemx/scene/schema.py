@@ -307,6 +307,11 @@ class TimeStepping:
     A run that stops after its cutbacks has reached a limit load (status "limit reached") when the
     current stiffness parameter of its last converged step along the surface loads' path is below
     ``limit_stiffness`` [-] (:mod:`pfemx.solver.limit`); 0 turns the detection off.
+
+    ``control``: "load" — each step prescribes the loads of its end time; "arc_length" — the
+    load factor λ = (t − start)/(end − start) is an unknown of each step, found with the
+    displacement increment on a cylindrical arc ‖Δu‖ = Δs (Crisfield), so the run follows the
+    response to a limit load and ends there, "limit reached" (:mod:`pfemx.solver.arclength`).
     """
 
     end: float
@@ -320,6 +325,7 @@ class TimeStepping:
     max_plastic_increment: float | None = None
     max_strain_increment: float | None = None
     limit_stiffness: float = 0.01
+    control: str = "load"
 
 
 @dataclass(frozen=True)
@@ -808,10 +814,14 @@ def _time(r: _Reader, d: dict) -> TimeStepping:
     limit = r.number(d, key, "limit_stiffness", D.limit_stiffness, nonneg=True)
     if limit >= 1.0:
         r.fail(f"{key}.limit_stiffness", f"must be < 1 (a linear response has the stiffness parameter 1), got {limit}")
+    control = r.choice(d, key, "control", ("load", "arc_length"), D.control)
+    if control == "arc_length" and limit == 0.0:
+        r.fail(f"{key}.limit_stiffness", "must be > 0 with time.control = 'arc_length' (an arc-length run ends "
+               "at the first step past a limit load, found by this bound), got 0")
     ulps = dt_perturbation()
     if ulps:  # the same shift of every step bound keeps dt_min <= dt <= dt_max
         dt, dt_min, dt_max = (v + ulps * math.ulp(v) for v in (dt, dt_min, dt_max))
-    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start, *bounds, limit)
+    return TimeStepping(end, dt, dt_min, dt_max, max_cut, growth, easy, start, *bounds, limit, control)
 
 
 #: environment variable: shift every scene's time-step values by this many units in the last place
@@ -1136,9 +1146,44 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
     sections = {name: parse(raw[name], fail=r.fail) for name, parse in SECTIONS.items() if name in raw}
     _check_functions(r, geometry, time)
+    if time.control == "arc_length":
+        _check_arc_length(r, raw, bcs, time)
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
                  plasticity, thermal, dynamics, walls, remesh, tools=tools, sections=sections, raw=copy.deepcopy(raw),
                  source=source, base_dir=base_dir)
+
+
+# ---------------------------------------------------------------------------------------- arc-length control
+def _check_arc_length(r: _Reader, raw: dict, bcs: tuple[BoundaryCondition, ...], time: TimeStepping) -> None:
+    """``time.control = "arc_length"`` scales one load pattern by the factor λ, so: every traction and
+    pressure is proportional to t − time.start (checked at the run's sample times to 1e-12 of its
+    largest value), at least one exists, every displacement or velocity is the number 0 (a clamp)
+    or a symmetry, and no section gives the time a physical meaning ([dynamics], [thermal]) or
+    changes the mesh or the contact set ([remesh], [contact])."""
+    for name in ("dynamics", "thermal", "remesh", "contact"):
+        if name in raw:
+            r.fail("time.control", f"'arc_length' scales the loads by an unknown factor; [{name}] is not supported "
+                   "with it (use time.control = 'load')")
+    times = _sample_times(time)
+    span = time.end - time.start
+    loads = 0
+    for i, bc in enumerate(bcs):
+        if bc.type in _COMPONENTS:
+            for j, fn in bc.components.items():
+                if fn.constant != 0.0:
+                    r.fail(f"bc[{i}].{_COMPONENTS[bc.type][j]}", "with time.control = 'arc_length' a prescribed "
+                           "displacement or velocity must be the number 0 (scale a load instead), got "
+                           f"{fn.text!r}")
+        elif bc.type in ("traction", "pressure"):
+            loads += 1
+            for fn in (bc.vector if bc.type == "traction" else (bc.scalar,)):
+                values = np.array([fn(t) for t in times])
+                pattern = fn(time.end) * (times - time.start) / span
+                if np.max(np.abs(values - pattern)) > 1e-12 * max(np.max(np.abs(values)), 1e-300):
+                    r.fail(f"bc[{i}].value", "with time.control = 'arc_length' a load must be proportional to "
+                           f"t - time.start (one pattern scaled by the load factor), got {fn.text!r}")
+    if loads == 0:
+        r.fail("time.control", "'arc_length' scales the traction and pressure loads; the scene has none")
 
 
 # ---------------------------------------------------------------------------------------- Dirichlet overlaps
