@@ -287,3 +287,16 @@ def test_arc_length_refuses_what_it_cannot_scale(change, key, message):
     with pytest.raises(SceneError, match=message) as e:
         scene(d)
     assert e.value.key == key and "\n" not in str(e.value)
+
+
+def test_a_constant_load_has_no_load_path(tmp_path):
+    """A pressure given as a number acts in full from time.start: no step changes it, so no step
+    has a stiffness parameter (empty cells, NaN in the arrays, none in summary.json's last row)."""
+    d = ring(size=1.5)
+    d["bc"].append({"region": "bore", "type": "pressure", "value": 0.05})
+    d["time"] = {"end": 1.0, "dt": 0.5}
+    d["output"] = {"fields": False}
+    r = pfemx.run(pfemx.load_scene(write_ring(tmp_path, d)), tmp_path / "out", progress=False)
+    assert r.completed and np.all(r.history["p_bore"] == 0.05)
+    assert np.all(np.isnan(r.history["stiffness_parameter"])) and "stiffness_parameter" not in r.summary["final"]
+    assert json.loads((tmp_path / "out" / "summary.json").read_text(), parse_constant=pytest.fail)["limit"] is None

@@ -173,7 +173,8 @@ class SurfaceLoads(Effect):
                 i += 1
         out.update({f"load_{name}_{c}": float(v) for name, f in self.resultants().items()
                     for c, v in zip("xyz", f, strict=True)})
-        out["stiffness_parameter"] = S
+        if np.isfinite(S):  # else the cell stays empty: the step tells nothing (summary.json stays strict JSON)
+            out["stiffness_parameter"] = S
         return out
 
     def _values_now(self) -> np.ndarray:
