@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from launch import run_mpi
 from scenes import BLOCK, RING_A, RING_B, RING_L, ring, scene, write_ring
 
 import pfemx
@@ -300,3 +301,20 @@ def test_a_constant_load_has_no_load_path(tmp_path):
     assert r.completed and np.all(r.history["p_bore"] == 0.05)
     assert np.all(np.isnan(r.history["stiffness_parameter"])) and "stiffness_parameter" not in r.summary["final"]
     assert json.loads((tmp_path / "out" / "summary.json").read_text(), parse_constant=pytest.fail)["limit"] is None
+
+
+@pytest.mark.mpi
+def test_arc_length_on_two_ranks_gives_the_serial_limit(tmp_path):
+    """The arc's dot products and the bordered solves are global: on 2 ranks the run takes the same
+    steps to the same limit (solver tolerance)."""
+    f = _plastic_ring(tmp_path, {"type": "pressure", "value": f"{1.2 * P_LIMIT}*t"}, dt=0.1,
+                      control="arc_length")
+    assert main(["run", f, "--out", str(tmp_path / "serial"), "--quiet"]) == 5
+    code = ("import sys, pfemx; r = pfemx.run(pfemx.load_scene(sys.argv[1]), sys.argv[2], progress=False); "
+            "sys.exit(0 if r.limit_reached else 1)")
+    run_mpi(2, ["-c", code, f, str(tmp_path / "np2")])
+    s1, s2 = (json.loads((tmp_path / k / "summary.json").read_text()) for k in ("serial", "np2"))
+    assert s2["ranks"] == 2 and s2["status"] == "limit reached" and s2["steps"] == s1["steps"]
+    assert s2["limit"]["load_factor"] == pytest.approx(s1["limit"]["load_factor"], rel=1e-8)
+    h1, h2 = (read_history(tmp_path / k / "history.csv") for k in ("serial", "np2"))
+    np.testing.assert_allclose(h2["bore_ux"], h1["bore_ux"], rtol=1e-8)
