@@ -164,6 +164,11 @@ def test_pressure_control_ends_limit_reached_at_hills_limit_pressure(tmp_path):
     elastic = h["p_bore"] < 0.4 * P_LIMIT  # first yield at the bore: p ≈ 0.54 p_L for b/a = 2
     assert elastic.sum() >= 3 and h["stiffness_parameter"][elastic] == pytest.approx(1.0, abs=1e-9)
     assert h["bore_ux"][-1] > 20 * h["bore_ux"][0] / h["p_bore"][0] * p
+    # time.limit_stiffness = 0 turns the detection off: continued from the checkpoint at the limit,
+    # the run fails there
+    assert main(["run", f, "--out", str(tmp_path / "out"), "--quiet", "--restart",
+                 "--set", "time.limit_stiffness=0"]) == 3
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["status"] == "failed"
 
 
 def test_a_failure_far_from_a_limit_still_fails(tmp_path):

@@ -135,13 +135,14 @@ class SurfaceLoads(Effect):
         comm = self.mech.mesh.comm
         return np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in self._conjugates])
 
+    @staticmethod
+    def _names(bc) -> list[str]:
+        """The columns of one load's prescribed values: ``tx_/ty_/tz_<region>`` or ``p_<region>``."""
+        return [f"{c}_{bc.region}" for c in ("tx", "ty", "tz")] if bc.type == "traction" else [f"p_{bc.region}"]
+
     def _prescribed_columns(self) -> list[str]:
-        """``tx_/ty_/tz_<region>`` and ``p_<region>`` of the loaded regions, in scene order."""
-        cols = []
-        for bc, _c, _k in self.terms:
-            names = [f"{c}_{bc.region}" for c in ("tx", "ty", "tz")] if bc.type == "traction" else [f"p_{bc.region}"]
-            cols += [n for n in names if n not in cols]
-        return cols
+        """The prescribed-value columns of the loaded regions, in scene order."""
+        return list(dict.fromkeys(n for bc, _c, _k in self.terms for n in self._names(bc)))
 
     def columns(self) -> list[str]:
         """The prescribed values, ``load_<region>_x/y/z`` [N] per loaded region, ``stiffness_parameter``."""
@@ -165,12 +166,9 @@ class SurfaceLoads(Effect):
         S, k_max = stiffness_parameter(P - self.P_prev, self.conjugates(), self.k_max)
         self._pending = (P, k_max, S)
         out = dict.fromkeys(self._prescribed_columns(), 0.0)
-        i = 0
-        for bc, _c, _k in self.terms:
-            names = [f"{c}_{bc.region}" for c in ("tx", "ty", "tz")] if bc.type == "traction" else [f"p_{bc.region}"]
-            for n in names:
-                out[n] += float(P[i])
-                i += 1
+        names = [n for bc, _c, _k in self.terms for n in self._names(bc)]  # in the order of P
+        for n, v in zip(names, P, strict=True):
+            out[n] += float(v)  # two loads of a type on one region: their sum
         out.update({f"load_{name}_{c}": float(v) for name, f in self.resultants().items()
                     for c, v in zip("xyz", f, strict=True)})
         if np.isfinite(S):  # else the cell stays empty: the step tells nothing (summary.json stays strict JSON)
@@ -191,7 +189,7 @@ class SurfaceLoads(Effect):
         """The structure is at a limit load when the last converged step's stiffness parameter is
         below ``time.limit_stiffness`` (:mod:`pfemx.solver.limit`)."""
         tol = self.mech.scene.time.limit_stiffness
-        if self.S < tol:  # False for NaN: a path that tells nothing is no limit
+        if tol > 0.0 and self.S < tol:  # False for NaN: a path that tells nothing is no limit; 0: off
             return {"stiffness_parameter": self.S, "limit_stiffness": tol}
         return None
 
