@@ -323,3 +323,19 @@ def test_arc_length_on_two_ranks_gives_the_serial_limit(tmp_path):
     assert s2["limit"]["load_factor"] == pytest.approx(s1["limit"]["load_factor"], rel=1e-8)
     h1, h2 = (read_history(tmp_path / k / "history.csv") for k in ("serial", "np2"))
     np.testing.assert_allclose(h2["bore_ux"], h1["bore_ux"], rtol=1e-8)
+
+
+def test_an_arc_length_run_restarts_on_its_arc(tmp_path):
+    """A restart continues on the run's path: stopped early by a loose bound (limit_stiffness = 0.5)
+    and continued with the default one from its checkpoint (step control, arc, last increment), the
+    run takes the uninterrupted run's steps to the same limit (round-off: the restart rebuilds the
+    mesh from the checkpoint's cloud)."""
+    f = _plastic_ring(tmp_path, {"type": "pressure", "value": f"{1.2 * P_LIMIT}*t"}, dt=0.1,
+                      control="arc_length")
+    whole = pfemx.run(pfemx.load_scene(f), None, progress=False)
+    early = pfemx.run(pfemx.load_scene(f).replace(**{"time.limit_stiffness": 0.5}), tmp_path / "out", progress=False)
+    assert early.limit_reached and len(early.history["time"]) < len(whole.history["time"]) - 5
+    r = pfemx.run(pfemx.load_scene(f), tmp_path / "out", progress=False, restart=True)
+    assert r.limit_reached and len(r.history["time"]) == len(whole.history["time"])
+    for c in ("time", "bore_ux", "p_bore"):
+        np.testing.assert_allclose(r.history[c], whole.history[c], rtol=1e-8, err_msg=c)
