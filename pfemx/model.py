@@ -26,6 +26,8 @@ __all__ = ["PHASES", "Model", "von_mises"]
 #: wall-time phases every run books (effects add their own, e.g. "thermal")
 PHASES = ("assembly", "solve", "constitutive", "output")
 
+MAX_AUGMENTATIONS = 10  # Uzawa updates of the contact multipliers within one step
+
 
 def von_mises(S: np.ndarray) -> np.ndarray:
     """σ_vM = √(3/2 s:s) per cell of a (cells, 3, 3) stress [MPa]."""
@@ -214,6 +216,11 @@ class Model:
         """Newton for the step from the predictor in ``w``: (:class:`~pfemx.solver.NewtonResult`,
         whether the penalty continuation was used).
 
+        After a converged solve, an effect with multipliers (augmented-Lagrangian contact with a
+        penetration bound) may update them (:meth:`Effect.augment`): the step is solved again
+        from the converged iterate, at most ``MAX_AUGMENTATIONS`` times; the iterations of every
+        solve are counted, and a step still over the bound is cut back by the effect's ``judge``.
+
         With ``solver.penalty_continuation`` = (f₁ < f₂ < … < 1) and contact, a failed solve is
         retried from the same predictor as a sequence of solves with every contact penalty scaled
         by f₁, f₂, …, 1, each started from the last. A stiff penalty makes Newton cycle as particles
@@ -221,6 +228,18 @@ class Model:
         push the particles out of the tool by the small difference of the penetrations.
         ``soft_first`` goes to the continuation at once. The iterations of every attempt are counted.
         """
+        res, used = self._solve_continued(soft_first)
+        iterations = res.iterations
+        for _ in range(MAX_AUGMENTATIONS):
+            # every effect updates its multipliers (no short-circuit), then one more solve if any did
+            if not res.converged or sum(e.augment() for e in self.effects) == 0:
+                break
+            res = self.solver.solve()
+            iterations += res.iterations
+        return dataclasses.replace(res, iterations=iterations), used
+
+    def _solve_continued(self, soft_first: bool):
+        """One Newton solve, or the penalty continuation's sequence of solves (see :meth:`solve`)."""
         factors = self.scene.solver.penalty_continuation
         penalties = self.penalties
         if not factors or not penalties:

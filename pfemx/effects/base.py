@@ -105,6 +105,11 @@ class Effect:
         ``R_<region>_*`` (a surface load's applied resultant)."""
         return {}
 
+    def augment(self) -> bool:
+        """After a converged Newton solve: update this effect's multipliers (an augmented-Lagrangian
+        contact whose penetration exceeds its bound) and return True to have the step solved again."""
+        return False
+
     def commit(self, dt: float) -> None:
         """Accept the step at the converged iterate, before the particles move."""
 

@@ -10,6 +10,11 @@ integrated with the vertex rule on each boundary facet, so the constraint acts p
 particle, as in the seed, and the tangent (from ``ufl.derivative``) is exact. The default
 penalty is κ = ``penalty_factor`` · E / h_min [N/mm³] (seed eq. 41 with the contributory area
 folded into the facet integral), so penetration at a pressure p is p·h_min/(1000 E).
+
+``augmented = true``: the pressure is ⟨λ − κ g_N⟩ with a multiplier λ [MPa] per particle, the
+converged pressure of the last step (Uzawa update at the commit; with ``max_penetration`` also
+within the step until no particle is deeper), so the penetration is that of the step's pressure
+change, (p − λ)/κ (docs/scenes.md, "Augmented-Lagrangian contact").
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
+from ..geometry import node_dofs
 from .base import Effect
 
 __all__ = ["Walls"]
@@ -61,6 +67,9 @@ class Walls(Effect):
         du, _ = mech.split(mech.w)
         self.terms = []
         self.penalties = []  # (κ constant, κ [N/mm³]): scaled by a penalty continuation
+        self.V1 = fem.functionspace(m, ("Lagrange", 1))
+        self._kc, self._lam_n = {}, {}
+        self.multipliers = {}  # wall name → λ [MPa] at the particles (augmented walls)
         for k, w in zip(groups, mech.scene.walls, strict=True):
             n = np.asarray(w.normal) / np.linalg.norm(w.normal)
             kappa = w.penalty if w.penalty is not None else w.penalty_factor * E / self.h_min
@@ -70,11 +79,16 @@ class Walls(Effect):
             # current position: the mesh follows the particles only under finite kinematics
             pos = x + du if mech.kinematics == "finite" else x + mech.U + du
             gap = ufl.dot(nc, pos - c)
+            if w.augmented:  # ⟨λ − κ g⟩ = κ⟨λ/κ − g⟩: the penalty acts on the gap shifted by λ/κ
+                lam = self.multipliers[w.name] = fem.Function(self.V1, name=f"contact_multiplier_{w.name}")
+                self._lam_n[w.name] = lam.x.array.copy()
+                gap = gap - lam / kc
             # active at g = 0 as well (as the tools): a particle resting on the wall keeps its
             # contact stiffness in the tangent (max_value's derivative is zero there)
             pressure = kc * ufl.conditional(ufl.le(gap, 0.0), -gap, 0.0)
             self.terms.append((w, nc, pressure, k, kappa))
             self.penalties.append((kc, kappa))
+            self._kc[w.name] = kc
         self._force_forms = None
         registry["contact_walls"] = len(self.terms)
 
@@ -87,6 +101,75 @@ class Walls(Effect):
 
     def converged(self) -> dict[str, float]:
         return self.forces()
+
+    def _gaps(self, w) -> np.ndarray:
+        """Normal gap n·(x − c) of every geometry node at the iterate [mm]."""
+        mech = self.mech
+        x = mech.mesh.geometry.x
+        if mech.kinematics == "linear":
+            x = x + mech.nodal(mech.U.x.array, 3)
+        x = x + mech.nodal(mech.w.x.array[mech.u_map], 3)
+        n = np.asarray(w.normal) / np.linalg.norm(w.normal)
+        return (x - np.asarray(w.point)) @ n
+
+    def _augmented(self, bounded: bool = False) -> list:
+        """(wall, λ, κ constant) of the augmented walls (with a ``max_penetration`` if ``bounded``)."""
+        return [(w, self.multipliers[w.name], self._kc[w.name]) for w, *_ in self.terms
+                if w.augmented and (not bounded or w.max_penetration is not None)]
+
+    def begin_step(self, t_new: float, dt: float) -> None:
+        for w, lam, _kc in self._augmented():  # an attempt starts from the committed multipliers
+            lam.x.array[:] = self._lam_n[w.name]
+
+    def _update(self, walls) -> None:
+        """λ ← ⟨λ − κ g⟩ at every particle (Uzawa), g the gap at the iterate."""
+        d = node_dofs(self.V1)
+        for w, lam, kc in walls:
+            lam.x.array[d] = np.maximum(lam.x.array[d] - float(kc.value) * self._gaps(w), 0.0)
+            lam.x.scatter_forward()
+
+    def _too_deep(self, w) -> float | None:
+        """The penetration [mm] of a wall with a ``max_penetration`` when it exceeds it, else None."""
+        pen = float(-self._gaps(w).min()) if self.mech.mesh.geometry.x.size else 0.0
+        pen = self.mech.mesh.comm.allreduce(pen, op=MPI.MAX)
+        return pen if pen > w.max_penetration else None
+
+    def augment(self) -> bool:
+        """Uzawa update within the step when a particle is deeper than a wall's ``max_penetration``."""
+        walls = self._augmented(bounded=True)
+        if not any(self._too_deep(w) is not None for w, *_ in walls):
+            return False
+        self._update(walls)
+        return True
+
+    def judge(self, dt: float) -> str | None:
+        """A converged step still deeper than a wall's ``max_penetration`` is cut back."""
+        for w, *_ in self._augmented(bounded=True):
+            pen = self._too_deep(w)
+            if pen is not None:
+                return f"penetration {pen:.3g} mm into wall {w.name!r} > max_penetration {w.max_penetration:.3g} mm"
+        return None
+
+    def commit(self, dt: float | None = None) -> None:
+        """Augmented walls: the multiplier becomes the converged pressure, λ ← ⟨λ − κ g⟩ (the
+        Uzawa update; call at the converged iterate, before the particles move)."""
+        walls = self._augmented()
+        self._update(walls)
+        for w, lam, _kc in walls:
+            self._lam_n[w.name] = lam.x.array.copy()
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The multiplier λ [MPa] of each augmented wall at the geometry nodes."""
+        d = node_dofs(self.V1)
+        return {f"multiplier_{name}": lam.x.array[d].copy() for name, lam in self.multipliers.items()}, {}
+
+    def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
+        """Restore :meth:`state` on a new mesh."""
+        d = node_dofs(self.V1)
+        for name, lam in self.multipliers.items():
+            lam.x.array[d] = nodal[f"multiplier_{name}"]
+            lam.x.scatter_forward()
+            self._lam_n[name] = lam.x.array.copy()
 
     def residual(self):
         """Σ −∫ κ⟨−g_N⟩ n·η dA over the walls."""

@@ -35,6 +35,11 @@ dissipation per unit area d = μ p_N (‖t_tr‖ − μ p_N)/ε_T of each slidin
 the workpiece through :meth:`Tools.heat_sources` (a vertex-rule boundary source of the heat
 equation), the rest goes into the tool and is only reported.
 
+**Augmented Lagrangian** (``augmented = true``): the pressure is ⟨λ − κ g⟩ = κ⟨λ/κ − g⟩ with a
+multiplier λ [MPa] per particle, the converged pressure of the last step (Uzawa, λ ← ⟨λ − κ g⟩ at
+the commit; with ``max_penetration`` also within the step, :meth:`Tools.augment`). The kernel
+stores the shifted gap g − λ/κ in g_k, so everything above holds with it (docs/contact.md).
+
 The tool is rigid and defined by the scene (its tip moves as tip + velocity·t): after a PFEM
 regeneration the effect is rebuilt with the same h_min (κ must not jump) and
 :meth:`Tools.memo` / :meth:`Tools.restore` put it back at the time it had, with its accumulated heat.
@@ -80,6 +85,10 @@ class _Term:
         self.f = np.asarray(self.shape.feed_direction)
         self.mu = tool.friction
         self.friction = tool.friction > 0.0
+        self.augmented = tool.augmented
+        if self.augmented:  # λ at the particles [MPa], the converged pressure of the last step
+            self.lam = fem.Function(V1, name=f"contact_multiplier_{tool.name}")
+            self.lam_n = self.lam.x.array.copy()  # committed: the start of every attempt
         if self.friction:  # frictionless tools build nothing of this
             self.eps_t = tool.tangential_penalty if tool.tangential_penalty is not None else kappa
             self.t_n = fem.Function(V3, name=f"traction_history_{tool.name}")  # t_T,n [MPa]
@@ -140,6 +149,46 @@ class Tools(Effect):
 
     def begin_step(self, t_new: float, dt: float) -> None:
         self.update(t_new)
+        for term in self.terms:  # an attempt starts from the committed multipliers
+            if term.augmented:
+                term.lam.x.array[:] = term.lam_n
+
+    def augment(self) -> bool:
+        """Uzawa update within the step, λ ← ⟨λ − κ g⟩, when a particle penetrates an augmented
+        tool deeper than its ``max_penetration``; True when a multiplier changed (solve again)."""
+        terms = [term for term in self.terms if term.augmented and term.tool.max_penetration is not None]
+        if not terms:
+            return False
+        self.refresh()
+        x = self.positions()
+        deep = 0
+        for term in terms:
+            if len(term.nodes):
+                deep += int(np.any(term.now.signed_distance(x[term.nodes]) < -term.tool.max_penetration))
+        if not self.mech.mesh.comm.allreduce(deep, op=MPI.SUM):
+            return False
+        self._update_multipliers(terms)
+        return True
+
+    def judge(self, dt: float) -> str | None:
+        """A converged step whose penetration still exceeds a tool's ``max_penetration`` is cut back."""
+        x = self.positions()
+        for term in self.terms:
+            tol = term.tool.max_penetration
+            if tol is None or not term.augmented:
+                continue
+            pen = float(-term.now.signed_distance(x[term.nodes]).min()) if len(term.nodes) else 0.0
+            pen = self.mech.mesh.comm.allreduce(pen, op=MPI.MAX)
+            if pen > tol:
+                return f"penetration {pen:.3g} mm into tool {term.tool.name!r} > max_penetration {tol:.3g} mm"
+        return None
+
+    def _update_multipliers(self, terms) -> None:
+        """λ ← κ⟨λ/κ − g⟩ at the particles of ``terms`` from the last refresh (term.g = g − λ/κ)."""
+        m1 = self._maps[0]
+        for term in terms:
+            nodes = m1[term.nodes]
+            term.lam.x.array[nodes] = float(term.kc.value) * np.maximum(-term.g.x.array[nodes], 0.0)
 
     def iterate(self) -> None:
         self.refresh()
@@ -200,6 +249,8 @@ class Tools(Effect):
         dt = self.t - self.t_start
         for term in self.terms:
             p = term.now.closest_point(x[term.nodes])
+            if term.augmented:  # κ⟨λ/κ − g⟩ = ⟨λ − κ g⟩: the penalty acts on the gap shifted by λ/κ
+                p = p._replace(gap=p.gap - term.lam.x.array[m1[term.nodes]] / float(term.kc.value))
             term.g.x.array[m1[term.nodes]] = p.gap
             term.n.x.array.reshape(-1, 3)[m3[term.nodes]] = p.normal
             term.H.x.array.reshape(-1, 9)[m33[term.nodes]] = p.hessian.reshape(-1, 9)
@@ -261,10 +312,16 @@ class Tools(Effect):
 
     def commit(self, dt: float | None = None):
         """Accept the step (call at the converged iterate, before the particles move): the traction
-        becomes the history, the frictional power the heat flux of the step, the heat accumulates."""
-        if not any(term.friction for term in self.terms):
+        becomes the history, the frictional power the heat flux of the step, the heat accumulates;
+        an augmented tool's multiplier becomes the converged pressure, λ ← ⟨λ − κ g⟩."""
+        if not any(term.friction or term.augmented for term in self.terms):
+            self.t_start = self.t
             return
         self.refresh()
+        self._update_multipliers([term for term in self.terms if term.augmented])
+        for term in self.terms:
+            if term.augmented:
+                term.lam_n = term.lam.x.array.copy()
         dt = self.t - self.t_start
         for term, power in zip(self.terms, self._step_powers(), strict=True):
             if term.friction:
@@ -274,20 +331,28 @@ class Tools(Effect):
         self.t_start = self.t
 
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
-        """Tangential traction history t_T,n at the geometry nodes (n, 3) [MPa], per frictional tool."""
-        return {f"traction_{term.tool.name}": self.mech.nodal(term.t_n.x.array, 3)
-                for term in self.terms if term.friction}, {}
+        """Tangential traction history t_T,n (n, 3) of each frictional tool and the multiplier λ (n,)
+        of each augmented one, at the geometry nodes [MPa]."""
+        out = {f"traction_{term.tool.name}": self.mech.nodal(term.t_n.x.array, 3)
+               for term in self.terms if term.friction}
+        m1 = self._maps[0]
+        out |= {f"multiplier_{term.tool.name}": term.lam.x.array[m1].copy() for term in self.terms if term.augmented}
+        return out, {}
 
     def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
         """Restore :meth:`state` on a new mesh; particles that are not on the checked boundary carry none."""
-        m3 = self._maps[1]
+        m1, m3 = self._maps[0], self._maps[1]
         for term in self.terms:
+            on = np.zeros(len(m3), dtype=bool)
+            on[term.nodes] = True
             if term.friction:
-                on = np.zeros(len(m3), dtype=bool)
-                on[term.nodes] = True
                 values = np.where(on[:, None], nodal[f"traction_{term.tool.name}"], 0.0)
                 term.t_n.x.array.reshape(-1, 3)[m3] = values
                 term.t_n.x.scatter_forward()
+            if term.augmented:
+                term.lam.x.array[m1] = np.where(on, nodal[f"multiplier_{term.tool.name}"], 0.0)
+                term.lam.x.scatter_forward()
+                term.lam_n = term.lam.x.array.copy()
 
     # ---------------------------------------------------------------- measures
     def forces(self) -> dict[str, float]:

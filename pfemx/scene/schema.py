@@ -202,7 +202,10 @@ class Dynamics:
 @dataclass(frozen=True)
 class Wall:
     """Rigid frictionless plane: the body stays on the side n·(x − point) ≥ 0; penalty κ [N/mm³]
-    (``None``: ``penalty_factor`` × E / h_min of the initial mesh)."""
+    (``None``: ``penalty_factor`` × E / h_min of the initial mesh); ``augmented``: carry a contact
+    multiplier per particle from step to step (augmented Lagrangian, :mod:`pfemx.effects.contact`),
+    updated within the step until no particle penetrates deeper than ``max_penetration`` [mm]
+    (``None``: once per step)."""
 
     name: str
     point: tuple[float, float, float]
@@ -210,6 +213,8 @@ class Wall:
     penalty: float | None = None
     penalty_factor: float = 1000.0
     region: str | None = None
+    augmented: bool = False
+    max_penetration: float | None = None
 
 
 @dataclass(frozen=True)
@@ -218,8 +223,11 @@ class Tool:
     cylinder of radius R [mm]; angles in degrees; the tip centre moves as ``tip`` + ``velocity``·t
     [mm, mm/s]. See :class:`pfemx.tools.CuttingTool` for the frame. Penalty κ [N/mm³] (``None``:
     ``penalty_factor`` × E / h_min of the initial mesh, as for walls). Coulomb ``friction`` μ
-    (0: frictionless), ``tangential_penalty`` ε_T [N/mm³] (``None``: the normal κ) and the
-    fraction ``heat_partition`` of the frictional power that heats the workpiece."""
+    (0: frictionless), ``tangential_penalty`` ε_T [N/mm³] (``None``: the normal κ), the
+    fraction ``heat_partition`` of the frictional power that heats the workpiece and
+    ``augmented``: carry a contact multiplier per particle from step to step (augmented
+    Lagrangian, :mod:`pfemx.effects.tools`), updated within the step until no particle penetrates
+    deeper than ``max_penetration`` [mm] (``None``: once per step)."""
 
     name: str
     radius: float
@@ -237,6 +245,8 @@ class Tool:
     friction: float = 0.0
     tangential_penalty: float | None = None
     heat_partition: float = 1.0
+    augmented: bool = False
+    max_penetration: float | None = None
 
     def tip_at(self, t: float) -> tuple[float, float, float]:
         """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
@@ -1013,6 +1023,19 @@ def _contact_penalty(r: _Reader, wkey: str, w: dict, cls) -> tuple[float | None,
     return penalty, r.number(w, wkey, "penalty_factor", D.penalty_factor, positive=True)
 
 
+def _augmentation(r: _Reader, wkey: str, w: dict, cls) -> tuple[bool, float | None]:
+    """``augmented`` and ``max_penetration`` of a wall or tool (``cls``)."""
+    D = _defaults(cls)
+    augmented = r.flag(w, wkey, "augmented", D.augmented)
+    bound = r.number(w, wkey, "max_penetration", D.max_penetration)
+    if bound is not None and bound <= 0:
+        r.fail(f"{wkey}.max_penetration", f"must be > 0 [mm], got {bound}")
+    if bound is not None and not augmented:
+        r.fail(f"{wkey}.max_penetration", "bounds the penetration by updating the contact multipliers: "
+                                          "it needs augmented = true")
+    return augmented, bound
+
+
 def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Wall:
     r.table(w, wkey, _keys(Wall), {"point", "normal"})
     name = _contact_name(r, wkey, w, f"wall{i}")
@@ -1021,7 +1044,8 @@ def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
         r.fail(f"{wkey}.normal", "must not be the zero vector")
     region = _contact_region(r, wkey, w, regions)
     penalty, factor = _contact_penalty(r, wkey, w, Wall)
-    return Wall(name, r.vector(w["point"], f"{wkey}.point"), normal, penalty, factor, region)
+    augmented, bound = _augmentation(r, wkey, w, Wall)
+    return Wall(name, r.vector(w["point"], f"{wkey}.point"), normal, penalty, factor, region, augmented, bound)
 
 
 def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
@@ -1066,7 +1090,8 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
         r.fail(f"{wkey}.heat_partition", f"the fraction of the frictional power that heats the workpiece must lie "
                                          f"in [0, 1], got {share}")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], r.vector(w["tip"], f"{wkey}.tip"), c, f,
-                width, inclination, velocity, penalty, factor, region, mu, eps_t, share)
+                width, inclination, velocity, penalty, factor, region, mu, eps_t, share,
+                *_augmentation(r, wkey, w, Tool))
 
 
 def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
