@@ -158,6 +158,7 @@ class Mechanics(Effect):
         m, s = self.mesh, self.scene
         fdim = m.topology.dim - 1
         self.facets = locate_regions(self.body, s.regions)
+        m.topology.create_connectivity(0, m.topology.dim)  # dofs of the particles of carried regions
         self.bcs, self._bc_updates = [], []
         self._bc_dofs = []  # (region, component, W dofs) of each Dirichlet condition, in scene order
         for bc in s.bcs:
@@ -168,7 +169,10 @@ class Mechanics(Effect):
                 sub = self.Wu.sub(i)
                 Vi, _ = sub.collapse()
                 region = s.regions[bc.region]
-                if region.kind == "point" and self.body.node_regions is not None:  # carried by particles
+                if self.body.node_regions is not None:
+                    # carried by the particles: every particle of the region, also one that a
+                    # regeneration left off the region's boundary facets (inside a slab, or where
+                    # the α-shape cut the facets away): the condition holds particle by particle
                     from ..regions import node_to_vertex
                     verts = node_to_vertex(m)[self.body.node_regions[bc.region]]
                     dofs = fem.locate_dofs_topological((sub, Vi), 0, verts)
