@@ -21,39 +21,50 @@ applied.
 
 With ``kinematics = "linear"`` the mesh never moves and every load acts on the undeformed
 surface (q = t, t₀ or −p N).
+
+In 2D (``plane``, :mod:`pfemx.forms.kinematics`) a facet is an edge: N and the gradients are lifted
+to 3D (N₃ = 0, f₃₃ = 1 or the hoop stretch r/R), so Nanson's formula gives the area ratio of the
+edge's strip of unit thickness (plane strain) or of its ring (axisymmetry, where the measure carries
+the 2π r), and q keeps its two in-plane components.
 """
 
 import ufl
 
-from .kinematics import step_gradient
+from .kinematics import grad3, lift, step_gradient
 
 
-def _current_area(du, N):
+def _current_area(du, N, plane=None):
     """n da / dAₙ = det f · f⁻ᵀ N: the oriented current area per unit mesh area [-] (Nanson)."""
-    f = step_gradient(du)
-    return ufl.det(f) * ufl.inv(f).T * N
+    f = step_gradient(du, plane)
+    return ufl.det(f) * ufl.inv(f).T * lift(N, plane)
 
 
-def reference_area_ratio(U, N):
+def reference_area_ratio(U, N, plane=None):
     """dA₀/dAₙ = det G · |G⁻ᵀ N|, G = I − ∇ₙU: the reference area per unit mesh area [-].
 
     ``U``: the total displacement [mm] on the mesh of configuration n; ``N``: its facet normal.
     """
-    G = ufl.Identity(3) - ufl.grad(U)
-    m = ufl.inv(G).T * N
+    G = ufl.Identity(3) - grad3(U, plane)
+    m = ufl.inv(G).T * lift(N, plane)
     return ufl.det(G) * ufl.sqrt(ufl.dot(m, m))
 
 
-def density(kind, value, du, U, N, kinematics, area="current"):
+def _in_plane(q, plane):
+    """The in-plane components of a lifted 3-vector (2D), or ``q`` itself (3D)."""
+    return q if plane is None else ufl.as_vector([q[0], q[1]])
+
+
+def density(kind, value, du, U, N, kinematics, area="current", plane=None):
     """Force per unit mesh area q [MPa] of a load: ``kind`` "traction" (``value`` a vector [MPa],
-    per ``area`` "current" or "reference") or "pressure" (``value`` a scalar [MPa])."""
+    per ``area`` "current" or "reference") or "pressure" (``value`` a scalar [MPa]); ``plane``:
+    the 2D hypothesis, None in 3D."""
     if kind == "pressure":
-        return -value * (N if kinematics == "linear" else _current_area(du, N))
+        return -value * (N if kinematics == "linear" else _in_plane(_current_area(du, N, plane), plane))
     if kinematics == "linear":
         return value
     if area == "reference":
-        return value * reference_area_ratio(U, N)
-    n_da = _current_area(du, N)
+        return value * reference_area_ratio(U, N, plane)
+    n_da = _current_area(du, N, plane)
     return value * ufl.sqrt(ufl.dot(n_da, n_da))
 
 

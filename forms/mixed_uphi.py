@@ -21,40 +21,40 @@ Note on eq. 23: with p = κφ the stabilization αs/μ of the pressure (eq. 17) 
 
 import ufl
 
-from .kinematics import isochoric, left_cauchy_green, small_strain, step_gradient
+from .kinematics import grad3, isochoric, left_cauchy_green, small_strain, step_gradient
 from .ppp import projection_term
 
 
-def _finite(du, b_n, J_n):
-    f = step_gradient(du)
+def _finite(du, b_n, J_n, plane=None):
+    f = step_gradient(du, plane)
     J = ufl.det(f) * J_n
     return f, J, isochoric(left_cauchy_green(f, b_n), J)
 
 
-def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, dx2):
+def residual(du, phi, v, q, *, kinematics, b_n, J_n, U_n, material, alpha, dx1, dx2, plane=None):
     """Momentum + stabilized volumetric-constraint residual of the step; ``material``:
     :class:`pfemx.constitutive.Constitutive`."""
     mu, kappa = material.mu, material.kappa
     if kinematics == "linear":
-        eps = small_strain(U_n + du)
+        eps = small_strain(U_n + du, plane)
         sigma = material.sigma_dev(eps) + kappa * phi * ufl.Identity(3)
-        R_u = ufl.inner(sigma, small_strain(v)) * dx1
+        R_u = ufl.inner(sigma, small_strain(v, plane)) * dx1
         R_phi = (mu * (ufl.tr(eps) * q * dx1 - phi * q * dx2)
                  - projection_term(phi, q, dx1, dx2, alpha * kappa))
         return R_u + R_phi
-    f, J, b_bar = _finite(du, b_n, J_n)
+    f, J, b_bar = _finite(du, b_n, J_n, plane)
     jf = ufl.det(f)
     sigma = (material.tau_vol(phi) * ufl.Identity(3) + material.tau_dev(b_bar)) / phi
-    R_u = ufl.inner(jf * sigma * ufl.inv(f).T, ufl.grad(v)) * dx1
+    R_u = ufl.inner(jf * sigma * ufl.inv(f).T, grad3(v, plane)) * dx1
     R_phi = (mu * J / J_n * q * dx1 - mu * phi / J_n * q * dx2
              - projection_term(phi - 1, q, dx1, dx2, jf * alpha * kappa))
     return R_u + R_phi
 
 
-def cauchy(du, phi, *, kinematics, b_n, J_n, U_n, material, tau_dev):
+def cauchy(du, phi, *, kinematics, b_n, J_n, U_n, material, tau_dev, plane=None):
     """Cauchy stress σ̆ [MPa] (for output) with the Kirchhoff deviator ``tau_dev``."""
     if kinematics == "linear":
-        eps_e = material.elastic_strain(small_strain(U_n + du))  # ε − εᵖ under J2
+        eps_e = material.elastic_strain(small_strain(U_n + du, plane))  # ε − εᵖ under J2
         return material.law.sigma_dev(eps_e) + material.kappa * phi * ufl.Identity(3)
-    _f, _J, b_bar = _finite(du, b_n, J_n)
+    _f, _J, b_bar = _finite(du, b_n, J_n, plane)
     return (material.tau_vol(phi) * ufl.Identity(3) + tau_dev(b_bar)) / phi

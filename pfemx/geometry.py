@@ -1,7 +1,9 @@
-"""Initial bodies of a scene as DOLFINx tetrahedral meshes (lengths in mm).
+"""Initial bodies of a scene as DOLFINx tetrahedral (3D) or triangular (2D) meshes (lengths in mm).
 
-``box`` and ``mapped_box`` use DOLFINx's structured 6-tetrahedra split of each hexahedron;
-``cylinder`` and ``gmsh`` go through gmsh on rank 0 and are distributed by DOLFINx.
+``box`` and ``mapped_box`` use DOLFINx's structured 6-tetrahedra split of each hexahedron (a 2D
+box: 2 triangles per rectangle); ``cylinder`` and ``gmsh`` go through gmsh on rank 0 and are
+distributed by DOLFINx. A 2D body lies in the x–y plane: its gmsh model is meshed in 2D and its
+facet physical groups are curves.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ._dolfinx import MPI, io, mesh
+from .scene import SceneError
 from .scene.schema import AXES, Geometry
 
 __all__ = ["Body", "create_body", "node_dofs"]
@@ -75,6 +78,9 @@ def create_body(comm: MPI.Comm, g: Geometry, base_dir: str = ".") -> Body:
 
 
 def _create(comm: MPI.Comm, g: Geometry, base_dir: str) -> Body:
+    if g.type == "box" and g.dimension == 2:
+        m = mesh.create_rectangle(comm, [list(g.lower), list(g.upper)], list(g.divisions), mesh.CellType.triangle)
+        return Body(m)
     if g.type == "box":
         m = mesh.create_box(comm, [list(g.lower), list(g.upper)], list(g.divisions), mesh.CellType.tetrahedron)
         return Body(m)
@@ -105,14 +111,18 @@ def _create(comm: MPI.Comm, g: Geometry, base_dir: str) -> Body:
                 if not path.is_file():
                     raise FileNotFoundError(f"scene key 'geometry.file': no file at '{path}'")
                 gmsh.open(str(path))
-                if not gmsh.model.getPhysicalGroups(3):
-                    gmsh.model.addPhysicalGroup(3, [t for _, t in gmsh.model.getEntities(3)], 1, "body")
+                dim = g.dimension
+                if gmsh.model.getDimension() != dim:
+                    raise SceneError("geometry.file", f"'{path}' holds a {gmsh.model.getDimension()}D model, "
+                                     f"but geometry.dimension = {dim}")
+                if not gmsh.model.getPhysicalGroups(dim):
+                    gmsh.model.addPhysicalGroup(dim, [t for _, t in gmsh.model.getEntities(dim)], 1, "body")
             if g.size > 0:
                 gmsh.option.setNumber("Mesh.MeshSizeMax", g.size)
                 gmsh.option.setNumber("Mesh.MeshSizeMin", 0.5 * g.size)
             if gmsh.model.mesh.getNodes()[0].size == 0 or g.type == "cylinder" or g.size > 0:
-                gmsh.model.mesh.generate(3)
-        body = _from_gmsh_model(comm, gmsh)
+                gmsh.model.mesh.generate(g.dimension)
+        body = _from_gmsh_model(comm, gmsh, g.dimension)
     finally:
         if comm.rank == 0 and "pfemx" in gmsh.model.list():
             gmsh.model.remove()

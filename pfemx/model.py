@@ -81,7 +81,7 @@ class Model:
         self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
         self.energy_form = fem.form(mech.strain_energy())
         self.volume_form = fem.form(fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
-        self.ncell = mech.mesh.topology.index_map(3).size_local
+        self.ncell = mech.mesh.topology.index_map(mech.tdim).size_local
         self.cells_local = np.arange(self.ncell, dtype=np.int32)
         Qs = fem.functionspace(mech.mesh, ("DG", 0, (3, 3)))
         self.stress_expr = fem.Expression(mech.cauchy_now(), Qs.element.interpolation_points)
@@ -95,7 +95,7 @@ class Model:
             return None
         Q0 = fem.functionspace(mech.mesh, ("DG", 0))
         det_expr = fem.Expression(mech.step_jacobian_det(), Q0.element.interpolation_points)
-        cells = np.arange(mech.mesh.topology.index_map(3).size_local, dtype=np.int32)
+        cells = np.arange(mech.mesh.topology.index_map(mech.tdim).size_local, dtype=np.int32)
 
         def admissible():
             local = det_expr.eval(mech.mesh, cells)
@@ -138,7 +138,7 @@ class Model:
     # ---------------------------------------------------------------- sizes
     @property
     def n_cells(self) -> int:
-        return self.mech.mesh.topology.index_map(3).size_global
+        return self.mech.mesh.topology.index_map(self.mech.tdim).size_global
 
     @property
     def n_particles(self) -> int:

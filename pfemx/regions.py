@@ -26,10 +26,13 @@ class BoundaryTags:
     Effects ``request`` facet groups while they are built; each facet is tagged by the set of
     groups it belongs to, and ``measure(group)`` integrates over every tag whose set contains the
     group. Call ``measure`` only after all requests (the tags are frozen at the first call).
+    ``radial``: an axisymmetric body (x = r), whose boundary integrals carry 2π r
+    (:class:`pfemx.forms.kinematics.Weighted`: forces over the whole circumference).
     """
 
-    def __init__(self, m: mesh.Mesh):
+    def __init__(self, m: mesh.Mesh, radial: bool = False):
         self.mesh, self.groups, self._ds, self._ids = m, [], None, None
+        self.radial = radial
 
     def request(self, facets: np.ndarray) -> int:
         """Register a facet group; returns its group number."""
@@ -63,7 +66,13 @@ class BoundaryTags:
         if self._ds is None:
             self._freeze()
         ids = self._ids[group]
-        return self._ds(ids if ids else (-1,), metadata=metadata)
+        ds = self._ds(ids if ids else (-1,), metadata=metadata)
+        if self.radial:
+            import ufl
+
+            from .forms.kinematics import Weighted
+            return Weighted(ds, ufl.SpatialCoordinate(self.mesh)[0])
+        return ds
 
 
 def tag_facets(m: mesh.Mesh, groups: list[tuple[np.ndarray, int]]) -> mesh.MeshTags:
@@ -103,10 +112,11 @@ def region_marker(r: Region):
 
 
 def outward_normals(m: mesh.Mesh, facets: np.ndarray) -> np.ndarray:
-    """(n, 3) outward unit normals of exterior facets (dim 2) of a P1 tetrahedral mesh.
+    """(n, 3) outward unit normals of exterior facets of a P1 tetrahedral (facets: triangles) or
+    triangular (facets: edges in z = 0; normals with n_z = 0) mesh.
 
-    A facet's normal is the cross product of two of its edges, turned away from the centroid of
-    the one cell it bounds (its vertex order says nothing about the outside).
+    A facet's normal is the cross product of two of its edges (in 2D: of its edge and e_z), turned
+    away from the centroid of the one cell it bounds (its vertex order says nothing about the outside).
     """
     tdim = m.topology.dim
     m.topology.create_connectivity(tdim - 1, tdim)
@@ -116,7 +126,7 @@ def outward_normals(m: mesh.Mesh, facets: np.ndarray) -> np.ndarray:
     p = x[mesh.entities_to_geometry(m, tdim - 1, facets)]  # (n, 3 vertices, 3)
     cells = f2c.array[f2c.offsets[facets]]
     inside = x[m.geometry.dofmaps[0][cells]].mean(axis=1) - p.mean(axis=1)
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0] if tdim == 3 else np.array([0.0, 0.0, 1.0]))
     n *= -np.sign(np.einsum("ij,ij->i", n, inside))[:, None]
     return n / np.linalg.norm(n, axis=1)[:, None]
 

@@ -78,10 +78,11 @@ def _ensure_progress_handler():
 
 
 def _mean_cell_size(msh) -> float:
-    """Mean cell diameter (longest edge of a tetrahedron) over the whole mesh [mm]."""
-    n = msh.topology.index_map(3).size_local
-    x = msh.geometry.x[msh.geometry.dofmaps[0][:n, :4]]  # (cells, 4 vertices, 3)
-    i, j = np.triu_indices(4, 1)
+    """Mean cell diameter (longest edge of a tetrahedron or triangle) over the whole mesh [mm]."""
+    nv = msh.topology.dim + 1
+    n = msh.topology.index_map(nv - 1).size_local
+    x = msh.geometry.x[msh.geometry.dofmaps[0][:n, :nv]]  # (cells, vertices, 3)
+    i, j = np.triu_indices(nv, 1)
     h = np.linalg.norm(x[:, i] - x[:, j], axis=2).max(axis=1) if n else np.zeros(0)
     total, count = msh.comm.allreduce(np.array([float(h.sum()), float(n)]), op=MPI.SUM)
     return total / max(count, 1.0)
@@ -121,7 +122,7 @@ class _Probes:
     def values(self, mech: Mechanics) -> dict[str, float]:
         comm = mech.mesh.comm
         n_owned = mech.mesh.geometry.index_map().size_local
-        U = mech.nodal(mech.U.x.array, 3)
+        U = mech.nodal_u(mech.U.x.array)
         s = mech.scalar_nodal()
         out = {}
         for name, pid, _ in self.items:
@@ -129,7 +130,7 @@ class _Probes:
             hit = np.flatnonzero(mech.node_ids[:n_owned] == pid)
             if len(hit):
                 i = hit[0]
-                v[:3], v[4] = U[i], 1.0
+                v[: mech.gdim], v[4] = U[i], 1.0
                 if s is not None:
                     v[3] = s[i]
             v = comm.allreduce(v, op=MPI.SUM)  # exactly one rank owns the particle

@@ -5,6 +5,12 @@ Fields on P1 tetrahedra (seed §2.3): the step's displacement increment Δu, plu
 field. History (finite kinematics only): bₙ = Fₙ Fₙᵀ and Jₙ per cell (DG0: P1 gradients are
 constant per cell, so one Gauss point holds them exactly). The particles are the mesh nodes:
 after a converged step they move by Δu (updated Lagrangian, seed §2.1 step 5).
+
+A 2D body (``geometry.dimension = 2``) has P1 triangles and a 2-vector Δu; its kinematics are
+lifted to 3×3 by ``formulation.plane`` (:mod:`pfemx.forms.kinematics`), so bₙ stays 3×3 (it
+carries the out-of-plane stretch) and the forms are the 3D ones. In axisymmetry every integral
+carries 2π r: volumes and forces are those of the whole body of revolution; in plane strain
+they are per unit thickness (mm² and N/mm).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import ufl
 
 from .._dolfinx import MPI, PETSc, fem, mesh
 from ..constitutive import Constitutive
+from ..forms.kinematics import grad3, measures, step_gradient
 from ..geometry import Body, node_dofs
 from ..regions import locate_regions
 from ..scene.schema import Scene
@@ -50,8 +57,10 @@ class Mechanics(Effect):
         f = scene.formulation
         self.kinematics = f.kinematics
         self.scalar_name = _SCALAR[f.type]
+        self.gdim, self.tdim = m.geometry.dim, m.topology.dim
+        self.plane = f.plane if self.gdim == 2 else None  # the 2D hypothesis, None in 3D
         cell = m.basix_cell()
-        Pu = basix.ufl.element("Lagrange", cell, 1, shape=(3,))
+        Pu = basix.ufl.element("Lagrange", cell, 1, shape=(self.gdim,))
         if self.scalar_name is None:
             self.W = fem.functionspace(m, Pu)
         else:
@@ -63,7 +72,7 @@ class Mechanics(Effect):
             self.Vu = self.W
             self.u_map = np.arange(self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts,
                                    dtype=np.int32)
-            self.u_map = np.arange(3 * len(self.u_map), dtype=np.int32)
+            self.u_map = np.arange(self.gdim * len(self.u_map), dtype=np.int32)
         else:
             self.Vu, maps = self.Wu.collapse()
             self.u_map = np.asarray(maps[0] if isinstance(maps, list) else maps)  # Vu (unrolled) → W
@@ -88,8 +97,7 @@ class Mechanics(Effect):
             self.b_n.interpolate(lambda x: np.tile(np.eye(3).reshape(9, 1), x.shape[1]))
             self.J_n = fem.Function(Q0, name="J_n")
             self.J_n.x.array[:] = 1.0
-        self.dx1 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1})
-        self.dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 2})
+        self.dx1, self.dx2 = measures(m, self.plane)  # × 2π r in axisymmetry
         self._geometry_map()
         self.node_ids = body.node_ids if body.node_ids is not None else \
             np.asarray(m.geometry.input_global_indices, dtype=np.int64)
@@ -97,7 +105,8 @@ class Mechanics(Effect):
         self.node_regions = body.node_regions if body.node_regions is not None else self._initial_node_regions()
         from ..regions import BoundaryTags
 
-        self.boundary = BoundaryTags(m)  # one facet tagging shared by every boundary integral
+        # one facet tagging shared by every boundary integral (× 2π r in axisymmetry)
+        self.boundary = BoundaryTags(m, radial=self.plane == "axisymmetric")
 
     # ---------------------------------------------------------------- weak form
     def split(self, w):
@@ -110,7 +119,7 @@ class Mechanics(Effect):
     def _state(self):
         """The converged state and the material, as the forms take them (named arguments)."""
         return {"kinematics": self.kinematics, "b_n": self.b_n, "J_n": self.J_n, "U_n": self.U,
-                "material": self.material}
+                "material": self.material, "plane": self.plane}
 
     def residual(self):
         """Internal-force residual of the step (seed eqs. 11–12 / 18–19 or the displacement form)."""
@@ -142,7 +151,7 @@ class Mechanics(Effect):
     def step_jacobian_det(self):
         """det f of the step, per cell (finite kinematics): must stay > 0."""
         du, _ = self.split(self.w)
-        return ufl.det(ufl.Identity(3) + ufl.grad(du))
+        return ufl.det(step_gradient(du, self.plane))
 
     # ---------------------------------------------------------------- geometry map
     def _geometry_map(self):
@@ -152,6 +161,10 @@ class Mechanics(Effect):
     def nodal(self, array_unrolled: np.ndarray, bs: int) -> np.ndarray:
         """A Vu-ordered array (blocks of ``bs``) as values at geometry nodes, shape (nodes, bs)."""
         return array_unrolled.reshape(-1, bs)[self.g2v]
+
+    def nodal_u(self, array_unrolled: np.ndarray) -> np.ndarray:
+        """A Vu-ordered displacement-like array at the geometry nodes, (nodes, gdim) [mm]."""
+        return self.nodal(array_unrolled, self.gdim)
 
     # ---------------------------------------------------------------- Dirichlet conditions
     def _build_bcs(self):
@@ -210,7 +223,7 @@ class Mechanics(Effect):
     # ---------------------------------------------------------------- state (PFEM regeneration)
     def state(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """(nodal, cell) arrays that define the converged state: per geometry node and per cell."""
-        nodal = {"u": self.nodal(self.U.x.array, 3), "du_prev": self.nodal(self.du_prev, 3)}
+        nodal = {"u": self.nodal_u(self.U.x.array), "du_prev": self.nodal_u(self.du_prev)}
         if self.scalar_name is not None:
             nodal["s"] = self.scalar_nodal()
         for name, flags in self.node_regions.items():
@@ -223,9 +236,9 @@ class Mechanics(Effect):
 
     def load(self, nodal: dict[str, np.ndarray], cells: dict[str, np.ndarray]) -> None:
         """Set the state from :meth:`state`-shaped arrays of this mesh's nodes and cells."""
-        self.U.x.array.reshape(-1, 3)[self.g2v] = nodal["u"]
+        self.U.x.array.reshape(-1, self.gdim)[self.g2v] = nodal["u"]
         self.du_prev = np.zeros_like(self.U.x.array)
-        self.du_prev.reshape(-1, 3)[self.g2v] = nodal["du_prev"]
+        self.du_prev.reshape(-1, self.gdim)[self.g2v] = nodal["du_prev"]
         if self.scalar_name is not None:
             self.w.x.array[self.s_map[node_dofs(self.Vs)]] = nodal["s"]
         if self.kinematics == "finite":
@@ -242,14 +255,17 @@ class Mechanics(Effect):
                 g.x.array[:] = 0.0
                 continue
             Vi = g.function_space
-            x = Vi.tabulate_dof_coordinates().T  # mesh positions (3, n)
+            x = Vi.tabulate_dof_coordinates().T  # mesh positions (3, n); z = 0 in 2D
             tmp = fem.Function(Vi)
             Ucomp = []
-            for j in range(3):
+            for j in range(self.gdim):
                 tmp.interpolate(self.U.sub(j))
                 Ucomp.append(tmp.x.array.copy())
             # reference positions: the mesh moves with the particles only under finite kinematics
-            X = x - np.array(Ucomp) if self.kinematics == "finite" else x
+            X = x
+            if self.kinematics == "finite":
+                X = x.copy()
+                X[: self.gdim] -= np.array(Ucomp)
             if kind == "displacement":
                 g.x.array[:] = fn(t_new, X) - Ucomp[i]
             else:  # velocity [mm/s]: midpoint rule, exact for v linear in t
@@ -285,8 +301,8 @@ class Mechanics(Effect):
         if not hasattr(self, "_grad_du"):  # compiled once per mesh
             du, _ = self.split(self.w)
             Q = fem.functionspace(self.mesh, ("DG", 0, (3, 3)))
-            self._grad_du = fem.Expression(ufl.grad(du), Q.element.interpolation_points)
-        ncell = self.mesh.topology.index_map(3).size_local
+            self._grad_du = fem.Expression(grad3(du, self.plane), Q.element.interpolation_points)
+        ncell = self.mesh.topology.index_map(self.tdim).size_local
         g = self._grad_du.eval(self.mesh, np.arange(ncell, dtype=np.int32)).reshape(-1, 3, 3)
         norm = np.linalg.norm(g, ord=2, axis=(1, 2)) if ncell else np.zeros(0)
         worst = self.mesh.comm.allreduce(float(norm.max()) if norm.size else 0.0, op=MPI.MAX)
@@ -322,16 +338,16 @@ class Mechanics(Effect):
             _du, s = self.split(self.w)
             ratio = s if self.scalar_name == "phi" else self.material.volume_ratio(s)
             self._J_mixed = fem.Expression(ratio, self.J_n.function_space.element.interpolation_points)
-        ncell = self.mesh.topology.index_map(3).size_local
+        ncell = self.mesh.topology.index_map(self.tdim).size_local
         return self._J_mixed.eval(self.mesh, np.arange(ncell, dtype=np.int32)).reshape(-1)
 
     def J_cells(self) -> np.ndarray:
         """Jₙ per local cell."""
-        ncell = self.mesh.topology.index_map(3).size_local
+        ncell = self.mesh.topology.index_map(self.tdim).size_local
         return self.J_n.x.array[self.J_n.function_space.dofmap.list[:ncell, 0]]
 
     def point_data(self) -> dict[str, np.ndarray]:
-        out = {"u": self.nodal(self.U.x.array, 3), "particle_id": self.node_ids.astype(float)}
+        out = {"u": self.nodal_u(self.U.x.array), "particle_id": self.node_ids.astype(float)}
         if self.scalar_name is not None:
             out[self.scalar_name] = self.scalar_nodal()
         return out
@@ -361,7 +377,7 @@ class Mechanics(Effect):
         du = self.w.x.array[self.u_map].copy()
         if self.kinematics == "finite":
             if not hasattr(self, "_history_update"):  # compiled once per mesh
-                f = ufl.Identity(3) + ufl.grad(self.split(self.w)[0])
+                f = step_gradient(self.split(self.w)[0], self.plane)
                 pts = self.b_n.function_space.element.interpolation_points
                 self._history_update = (
                     fem.Expression(f * self.b_n * f.T, pts), fem.Expression(ufl.det(f) * self.J_n, pts),
@@ -373,7 +389,7 @@ class Mechanics(Effect):
             tmpj.interpolate(ej)
             self.J_n_old = self.J_n.x.array.copy()
             self.J_n.x.array[:] = tmpj.x.array
-            self.mesh.geometry.x[:, :3] += self.nodal(du, 3)
+            self.mesh.geometry.x[:, : self.gdim] += self.nodal_u(du)
         self.U.x.array[:] += du
         self.U.x.scatter_forward()
         self.du_prev = du
@@ -426,7 +442,7 @@ class Mechanics(Effect):
         name = self.scalar_name
         law = self.material.law
         if self.kinematics == "linear":
-            eps = k.small_strain(self.U)
+            eps = k.small_strain(self.U, self.plane)
             dev_part = law.energy_dev(self.material.elastic_strain(eps)) * self.dx1  # εᵉ = ε − εᵖ under J2
             if name == "p":  # κ/2 (p/κ)²
                 return dev_part + 0.5 * s**2 / self.kappa * self.dx2

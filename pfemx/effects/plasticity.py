@@ -16,6 +16,9 @@ Small strain (:class:`SmallStrainJ2`, ``kinematics = "linear"``): the additive s
 s_tr = 2μ dev(εₙ₊₁ − εᵖₙ) and the numpy map :mod:`pfemx.materials.j2_small`; there Δγ depends on
 the strain through S = ‖s_tr‖ alone, Δγ(u) = Δγₖ + ∂Δγ/∂S (S(u) − Sₖ), by the same argument.
 The volumetric stress of the formulation (κ tr ε, p or κφ) is untouched: tr εᵖ = 0.
+
+A 2D body returns the same 3×3 tensors (:mod:`pfemx.forms.kinematics`): the out-of-plane
+components of bᵉ (or εᵖ) are carried in the history, so plane-strain plastic flow along z is kept.
 """
 
 from __future__ import annotations
@@ -59,7 +62,7 @@ class _J2(Effect):
         names = ("ep_n",) + self.refreshed
         self.f = {n: fem.Function(Q0, name=n) for n in names}
         registry["plastic_state"] = len(names)
-        self.ncell = mech.mesh.topology.index_map(3).size_local
+        self.ncell = mech.mesh.topology.index_map(mech.tdim).size_local
         self.cell_dofs = Q0.dofmap.list[: self.ncell, 0]
         self.dt = 1.0
         self.theta_cell = None  # DG0 temperature (set by the thermal effect), else θ_ref
@@ -155,7 +158,7 @@ class J2Plasticity(_J2):
         # ∫ W dV₀ on the committed configuration (mesh moved, Jₙ updated): [N·mm]
         self.work_form = fem.form(self.work_fn / mech.J_n * mech.dx1)
         du, _ = mech.split(mech.w)
-        f = step_gradient(du)
+        f = step_gradient(du, mech.plane)
         J = ufl.det(f) * mech.J_n
         pts = mech.J_n.function_space.element.interpolation_points
         self._trial = fem.Expression(isochoric(left_cauchy_green(f, mech.b_n), J), pts)
@@ -210,7 +213,7 @@ class SmallStrainJ2(_J2):
         self.eps_p_n = fem.Function(Qt, name="eps_p_n")
         self._tensor_dofs = Qt.dofmap.list[: self.ncell, 0]
         du, _ = mech.split(mech.w)
-        self._eps = fem.Expression(small_strain(mech.U + du), Qt.element.interpolation_points)
+        self._eps = fem.Expression(small_strain(mech.U + du, mech.plane), Qt.element.interpolation_points)
         mech.material.use_plastic_strain(self.eps_p_n)
         mech.material.use_deviator(self.sigma_dev)
 

@@ -39,7 +39,7 @@ class SurfaceLoads(Effect):
         for bc in items:
             k = mech.boundary.request(mech.facets[bc.region])
             if bc.type == "traction":
-                c = fem.Constant(m, np.zeros(3, dtype=PETSc.ScalarType))
+                c = fem.Constant(m, np.zeros(mech.gdim, dtype=PETSc.ScalarType))
             else:
                 c = fem.Constant(m, PETSc.ScalarType(0.0))
             self.terms.append((bc, c, k))
@@ -51,7 +51,7 @@ class SurfaceLoads(Effect):
         """The force per unit mesh area q [MPa] of one load, at the current iterate."""
         du, _ = self.mech.split(self.mech.w)
         N = ufl.FacetNormal(self.mech.mesh)
-        return loads.density(bc.type, c, du, self.mech.U, N, self.mech.kinematics, bc.area)
+        return loads.density(bc.type, c, du, self.mech.U, N, self.mech.kinematics, bc.area, self.mech.plane)
 
     def residual(self):
         """Sum of the load terms −∫ q·η dAₙ (residual sign: internal − external)."""
@@ -84,7 +84,7 @@ class SurfaceLoads(Effect):
             self._resultants = {}
             for name in self.regions:
                 forms = []
-                for i in range(3):
+                for i in range(self.mech.gdim):
                     integrand = 0
                     for bc, c, k in self.terms:
                         if bc.region == name:
@@ -93,7 +93,9 @@ class SurfaceLoads(Effect):
                     forms.append(fem.form(integrand))
                 self._resultants[name] = forms
         comm = self.mech.mesh.comm
-        return {name: np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in forms])
+        # a 2D body's resultants have z = 0 (the history keeps its x, y, z columns)
+        return {name: np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in forms]
+                               + [0.0] * (3 - len(forms)))
                 for name, forms in self._resultants.items()}
 
     def columns(self) -> list[str]:

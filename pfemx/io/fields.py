@@ -39,10 +39,14 @@ class FieldSeries:
         collective(self.comm, finite)  # on every rank, also when one rank's part holds the NaN
         stem = f"step_{step:06d}"
         piece = f"{stem}_r{self.comm.rank}.vtu"
+        kind = "triangle" if tets.shape[1] == 3 else "tetra"  # a 2D body: triangles in z = 0
+        # ParaView draws 3-vectors: a 2D body's vectors get a zero z component
+        point_data = {k: np.pad(v, ((0, 0), (0, 1))) if v.ndim == 2 and v.shape[1] == 2 else v
+                      for k, v in point_data.items()}
         # every rank's piece, then rank 0's index files; an error on any rank (a full disk) is
         # raised on all of them instead of leaving the others waiting
         collective(self.comm, meshio.write, self.dir / piece, meshio.Mesh(
-            points.astype(np.float64), [("tetra", tets.astype(np.int64))],
+            points.astype(np.float64), [(kind, tets.astype(np.int64))],
             point_data={k: np.ascontiguousarray(v, dtype=np.float64) for k, v in point_data.items()},
             cell_data={k: [np.ascontiguousarray(v, dtype=np.float64)] for k, v in cell_data.items()}),
             binary=True)
@@ -96,7 +100,7 @@ def read_last_snapshot(out: Path):
     for piece in sorted((out / last).parent.glob(Path(last).stem + "_r*.vtu")):
         m = meshio.read(piece)
         pts.append(m.points)
-        tets.append(m.cells_dict["tetra"] + off)
+        tets.append(m.cells_dict.get("tetra", m.cells_dict.get("triangle")) + off)
         off += len(m.points)
         for k, v in m.point_data.items():
             pdata.setdefault(k, []).append(v)

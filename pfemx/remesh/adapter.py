@@ -45,7 +45,7 @@ def gather_cloud(m: mesh.Mesh, ids: np.ndarray, nodal: dict[str, np.ndarray],
     """
     comm = m.comm
     n_own = m.geometry.index_map().size_local
-    n_cells = m.topology.index_map(3).size_local
+    n_cells = m.topology.index_map(m.topology.dim).size_local  # tetrahedra, or triangles of a 2D body
     cells = ids[m.geometry.dofmaps[0][:n_cells]]
     send = (ids[:n_own], m.geometry.x[:n_own, :3], {k: v[:n_own] for k, v in nodal.items()},
             cells, {k: v[:n_cells] for k, v in cell_data.items()})

@@ -60,9 +60,14 @@ AXES = {"x": 0, "y": 1, "z": 2}
 
 @dataclass(frozen=True)
 class Geometry:
-    """Initial body. ``type``: box | mapped_box | cylinder | gmsh. Lengths in mm."""
+    """Initial body. ``type``: box | mapped_box | cylinder | gmsh. Lengths in mm.
+
+    ``dimension`` 2: a plane body meshed with triangles in the x–y plane (box or gmsh; ``lower``,
+    ``upper`` and ``divisions`` have 2 entries), under the hypothesis ``formulation.plane``.
+    """
 
     type: str
+    dimension: int = 3
     lower: tuple[float, float, float] = (0.0, 0.0, 0.0)
     upper: tuple[float, float, float] = (1.0, 1.0, 1.0)
     divisions: tuple[int, int, int] = (1, 1, 1)
@@ -145,11 +150,13 @@ class Material:
 @dataclass(frozen=True)
 class Formulation:
     """``type``: u | u-p | u-phi (seed eqs. 1–4, 11–23); ``kinematics``: finite | linear;
-    ``stabilization``: αs of the PPP term (seed eq. 10)."""
+    ``stabilization``: αs of the PPP term (seed eq. 10); ``plane`` (2D bodies only): strain |
+    axisymmetric, the out-of-plane kinematics (F₃₃ = 1, or r/R about the axis x = 0)."""
 
     type: str = "u-p"
     kinematics: str = "finite"
     stabilization: float = 1.0
+    plane: str | None = None
 
 
 @dataclass(frozen=True)
@@ -543,25 +550,31 @@ def _defaults(cls) -> SimpleNamespace:
 def _geometry(r: _Reader, d: dict) -> Geometry:
     key = "geometry"
     kind = r.choice(r.table(d, key, _keys(Geometry), {"type"}), key, "type", ("box", "mapped_box", "cylinder", "gmsh"))
-    g = _geometry_kind(r, d, key, kind)
+    dim = r.number(d, key, "dimension", _defaults(Geometry).dimension, integer=True)
+    if dim not in (2, 3):
+        r.fail(f"{key}.dimension", f"expected 2 (a plane body of triangles) or 3, got {dim}")
+    if dim == 2 and kind not in ("box", "gmsh"):
+        r.fail(f"{key}.type", f"a 2D body (geometry.dimension = 2) is a 'box' or a 'gmsh' file, not {kind!r}")
+    g = _geometry_kind(r, d, key, kind, dim)
     if "transform" in d:
         t = d["transform"]
-        if not isinstance(t, list) or len(t) != 3:
-            r.fail(f"{key}.transform", f"expected three formulas [x', y', z'] in x, y, z, got {t!r}")
+        names = "[x', y', z'] in x, y, z" if dim == 3 else "[x', y'] in x, y"
+        if not isinstance(t, list) or len(t) != dim:
+            r.fail(f"{key}.transform", f"expected {dim} formulas {names}, got {t!r}")
         fns = tuple(r.function(c, f"{key}.transform", allow_space=True, role="transform") for c in t)
         g = Geometry(**{**g.__dict__, "transform": fns})
     return g
 
 
-def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
+def _geometry_kind(r: _Reader, d: dict, key: str, kind: str, dim: int = 3) -> Geometry:
     if kind in ("box", "mapped_box"):
-        divisions = r.vector(d.get("divisions"), f"{key}.divisions", integer=True, positive=True)
+        divisions = r.vector(d.get("divisions"), f"{key}.divisions", dim, integer=True, positive=True)
         if kind == "box":
-            lower = r.vector(d.get("lower"), f"{key}.lower")
-            upper = r.vector(d.get("upper"), f"{key}.upper")
+            lower = r.vector(d.get("lower"), f"{key}.lower", dim)
+            upper = r.vector(d.get("upper"), f"{key}.upper", dim)
             if any(u <= lo for lo, u in zip(lower, upper, strict=True)):
                 r.fail(f"{key}.upper", f"must exceed 'lower' in every axis, got lower={lower} upper={upper}")
-            return Geometry(kind, lower=lower, upper=upper, divisions=divisions)
+            return Geometry(kind, dim, lower=lower, upper=upper, divisions=divisions)
         c = d.get("corners")
         if not isinstance(c, list) or len(c) != 8:
             r.fail(f"{key}.corners", "expected 8 corner points [[x,y,z], ...] ordered like a unit cube's "
@@ -582,7 +595,7 @@ def _geometry_kind(r: _Reader, d: dict, key: str, kind: str) -> Geometry:
     if not isinstance(f, str) or not f.endswith((".geo", ".msh")):
         r.fail(f"{key}.file", f"expected a path to a .geo or .msh file, got {f!r}")
     size = r.number(d, key, "size", D.size, nonneg=True)
-    return Geometry(kind, file=f, size=size)
+    return Geometry(kind, dim, file=f, size=size)
 
 
 def _check_hexahedron(r: _Reader, key: str, corners: np.ndarray) -> None:
@@ -606,6 +619,16 @@ def _check_hexahedron(r: _Reader, key: str, corners: np.ndarray) -> None:
                "order the corners like a unit cube's, x fastest, then y, then z")
 
 
+def _position(r: _Reader, v, full: str, dim: int) -> tuple[float, float, float]:
+    """A point or direction of ``dim`` entries as its 3 coordinates (a 2D body lies in z = 0) [mm]."""
+    return r.vector(v, full, dim) + (0.0,) * (3 - dim)
+
+
+def _axes(dim: int) -> tuple[str, ...]:
+    """The axis names of a body of dimension ``dim``: x, y (2D) or x, y, z."""
+    return tuple(AXES)[:dim]
+
+
 def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
     key = f"regions.{name}"
     r.table(d, key, {*REGION_SELECTORS, *REGION_FILTERS, "tol"})
@@ -623,7 +646,7 @@ def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
     extra = {}
     if "normal" in d:
         v = r.table(d["normal"], f"{key}.normal", {"direction", "angle"}, {"direction"})
-        direction = np.array(r.vector(v["direction"], f"{key}.normal.direction"))
+        direction = np.array(_position(r, v["direction"], f"{key}.normal.direction", geometry.dimension))
         length = float(np.linalg.norm(direction))
         if length < 1e-12:
             r.fail(f"{key}.normal.direction", "must not be the zero vector")
@@ -641,17 +664,21 @@ def _region(r: _Reader, name: str, d: dict, geometry: Geometry) -> Region:
 
 
 def _region_selector(r: _Reader, name: str, key: str, kind: str, v, geometry: Geometry, tol: float) -> Region:
-    """The region of a geometric selector ``kind`` with the table or value ``v``."""
+    """The region of a geometric selector ``kind`` with the table or value ``v`` (points of a 2D body:
+    2 entries; its plane selectors are lines x = value or y = value, its sphere a circle)."""
+    dim = geometry.dimension
     if kind == "plane":
         r.table(v, f"{key}.plane", {"axis", "value"}, {"axis", "value"})
-        axis = r.choice(v, f"{key}.plane", "axis", tuple(AXES))
+        axis = r.choice(v, f"{key}.plane", "axis", _axes(dim))
         return Region(name, kind, axis=axis, value=r.number(v, f"{key}.plane", "value"), tol=tol)
     if kind == "box":
         r.table(v, f"{key}.box", {"lower", "upper"}, {"lower", "upper"})
-        return Region(name, kind, lower=r.vector(v["lower"], f"{key}.box.lower"),
-                      upper=r.vector(v["upper"], f"{key}.box.upper"), tol=tol)
+        return Region(name, kind, lower=_position(r, v["lower"], f"{key}.box.lower", dim),
+                      upper=_position(r, v["upper"], f"{key}.box.upper", dim), tol=tol)
     if kind == "cylinder":
         k = f"{key}.cylinder"
+        if dim == 2:
+            r.fail(k, "a 2D body (geometry.dimension = 2) has no cylinder selector: use 'sphere' (a circle)")
         r.table(v, k, {"axis", "point", "radius"}, {"axis", "point", "radius"})
         return Region(name, kind, axis=r.choice(v, k, "axis", tuple(AXES)), point=r.vector(v["point"], f"{k}.point"),
                       radius=r.number(v, k, "radius", positive=True), tol=tol)
@@ -660,7 +687,7 @@ def _region_selector(r: _Reader, name: str, key: str, kind: str, v, geometry: Ge
         if isinstance(v, dict) and "center" in v:
             r.fail(f"{k}.center", "write 'centre' (the scene keys use British spelling)")
         r.table(v, k, {"centre", "radius"}, {"centre", "radius"})
-        return Region(name, kind, centre=r.vector(v["centre"], f"{k}.centre"),
+        return Region(name, kind, centre=_position(r, v["centre"], f"{k}.centre", dim),
                       radius=r.number(v, k, "radius", positive=True), tol=tol)
     if kind == "physical":
         if geometry.type != "gmsh":
@@ -669,7 +696,7 @@ def _region_selector(r: _Reader, name: str, key: str, kind: str, v, geometry: Ge
             r.fail(f"{key}.physical", f"expected a physical group name or tag, got {v!r}")
         return Region(name, kind, physical=v, tol=tol)
     if kind == "point":
-        return Region(name, kind, point=r.vector(v, f"{key}.point"), tol=tol)
+        return Region(name, kind, point=_position(r, v, f"{key}.point", dim), tol=tol)
     if v is not True:
         r.fail(f"{key}.all", f"expected true, got {v!r}")
     return Region(name, kind, tol=tol)
@@ -721,7 +748,7 @@ def _material(r: _Reader, d: dict) -> Material:
     return Material(law, E, nu, density)
 
 
-def _formulation(r: _Reader, d: dict, material: Material) -> Formulation:
+def _formulation(r: _Reader, d: dict, material: Material, dim: int = 3) -> Formulation:
     key = "formulation"
     r.table(d, key, _keys(Formulation), {"type"})
     D = _defaults(Formulation)
@@ -731,13 +758,16 @@ def _formulation(r: _Reader, d: dict, material: Material) -> Formulation:
         r.fail(f"{key}.kinematics", "the law 'linear_elastic' is the small-strain limit: "
                "use kinematics = 'linear', or material.law = 'neo_hookean' for finite strain")
     alpha = r.number(d, key, "stabilization", D.stabilization, nonneg=True)
-    return Formulation(kind, kin, alpha)
+    if dim == 3 and "plane" in d:
+        r.fail(f"{key}.plane", "only a 2D body (geometry.dimension = 2) has a plane hypothesis")
+    plane = r.choice(d, key, "plane", ("strain", "axisymmetric"), "strain") if dim == 2 else D.plane
+    return Formulation(kind, kin, alpha, plane)
 
 
 _COMPONENTS = {"displacement": ("ux", "uy", "uz"), "velocity": ("vx", "vy", "vz")}
 
 
-def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCondition:
+def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region], dim: int = 3) -> BoundaryCondition:
     key = f"bc[{i}]"
     r.table(d, key, {"region", "type", "ux", "uy", "uz", "vx", "vy", "vz", "value", "normal", "area"},
             {"region", "type"})
@@ -751,6 +781,9 @@ def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCond
     for k in d:
         if k not in allowed:
             r.fail(f"{key}.{k}", f"not a key of a '{kind}' condition; expected {sorted(allowed - {'region', 'type'})}")
+    if kind in _COMPONENTS and dim == 2 and _COMPONENTS[kind][2] in d:
+        c = _COMPONENTS[kind][2]
+        r.fail(f"{key}.{c}", f"a 2D body (geometry.dimension = 2) has the components {list(_COMPONENTS[kind][:2])}")
     if kind in _COMPONENTS:
         comps = {j: r.function(d[c], f"{key}.{c}", allow_space=True)
                  for j, c in enumerate(_COMPONENTS[kind]) if c in d}
@@ -760,11 +793,12 @@ def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCond
     if kind == "symmetry":
         reg = regions[region]
         if "normal" in d:
-            normal = AXES[r.choice(d, key, "normal", tuple(AXES))]
+            normal = AXES[r.choice(d, key, "normal", _axes(dim))]
         elif reg.kind == "plane":
             normal = AXES[reg.axis]
         else:
-            r.fail(f"{key}.normal", f"region '{region}' is not a plane: give normal = 'x', 'y' or 'z'")
+            r.fail(f"{key}.normal", f"region '{region}' is not a plane: give normal = "
+                   + ("'x', 'y' or 'z'" if dim == 3 else "'x' or 'y'"))
         return BoundaryCondition(region, kind, normal=normal)
     if "value" not in d:
         r.fail(f"{key}.value", "is required but missing")
@@ -772,8 +806,9 @@ def _bc(r: _Reader, i: int, d: dict, regions: dict[str, Region]) -> BoundaryCond
         r.fail(f"{key}.region", f"a {kind} acts on a surface; region '{region}' is a point")
     if kind == "traction":
         v = d["value"]
-        if not isinstance(v, list) or len(v) != 3:
-            r.fail(f"{key}.value", f"a traction needs [tx, ty, tz] (numbers or formulas in t) [MPa], got {v!r}")
+        if not isinstance(v, list) or len(v) != dim:
+            names = "[tx, ty, tz]" if dim == 3 else "[tx, ty] (a 2D body)"
+            r.fail(f"{key}.value", f"a traction needs {names} (numbers or formulas in t) [MPa], got {v!r}")
         vec = tuple(r.function(c, f"{key}.value", allow_space=False) for c in v)
         area = r.choice(d, key, "area", ("current", "reference"), "current")
         return BoundaryCondition(region, kind, vector=vec, area=area)
@@ -859,14 +894,14 @@ def _continuation(r: _Reader, d: dict, key: str, default: tuple) -> tuple:
     return tuple(float(f) for f in v)
 
 
-def _output(r: _Reader, d: dict, regions: dict[str, Region]) -> Output:
+def _output(r: _Reader, d: dict, regions: dict[str, Region], dim: int = 3) -> Output:
     key = "output"
     r.table(d, key, _keys(Output))
     D = _defaults(Output)
     fields = r.flag(d, key, "fields", D.fields)
     probes = d.get("probes", D.probes)
     r.table(probes, f"{key}.probes", set(probes) if isinstance(probes, dict) else set())
-    pr = {n: r.vector(p, f"{key}.probes.{n}") for n, p in probes.items()}
+    pr = {n: _position(r, p, f"{key}.probes.{n}", dim) for n, p in probes.items()}
     reactions = d.get("reactions", list(D.reactions))
     if not isinstance(reactions, list):
         r.fail(f"{key}.reactions", f"expected a list of region names, got {reactions!r}")
@@ -1109,18 +1144,20 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     regions = {n: _region(r, n, v, geometry) for n, v in regions_raw.items()}
     _check_combinations(r, regions)
     material = _material(r, raw["material"])
-    formulation = _formulation(r, raw["formulation"], material)
+    formulation = _formulation(r, raw["formulation"], material, geometry.dimension)
     bcs_raw = raw.get("bc", [])
     if not isinstance(bcs_raw, list):
         r.fail("bc", "expected an array of tables [[bc]]")
-    bcs = tuple(_bc(r, i, b, regions) for i, b in enumerate(bcs_raw))
+    bcs = tuple(_bc(r, i, b, regions, geometry.dimension) for i, b in enumerate(bcs_raw))
     _check_dirichlet(r, bcs_raw, bcs, regions)
     time = _time(r, raw["time"])
     solver = _solver(r, raw.get("solver", {}))
     if solver.linear == "fieldsplit" and formulation.type != "u-p":
         r.fail("solver.linear", f"'fieldsplit' splits the u-p saddle point; formulation.type is {formulation.type!r}")
+    if geometry.dimension == 2:
+        _check_2d(r, raw, solver)
     _check_size(r, geometry, formulation, solver)
-    output = _output(r, raw.get("output", {}), regions)
+    output = _output(r, raw.get("output", {}), regions, geometry.dimension)
     plasticity = _plasticity(r, raw["plasticity"]) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
@@ -1131,6 +1168,22 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
                  plasticity, thermal, dynamics, walls, remesh, tools=tools, sections=sections, raw=copy.deepcopy(raw),
                  source=source, base_dir=base_dir)
+
+
+#: the sections a 2D body does not support yet, and why
+UNSUPPORTED_2D = {"thermal": "heat conduction", "dynamics": "inertia", "contact": "contact with walls and tools",
+                  "remesh": "PFEM regeneration"}
+
+
+def _check_2d(r: _Reader, raw: dict, solver: Solver) -> None:
+    """Refuse what a 2D body (``geometry.dimension = 2``) does not support yet, on the key that asks for it."""
+    for k, what in UNSUPPORTED_2D.items():
+        if k in raw:
+            r.fail(k, f"{what} is not supported for a 2D body (geometry.dimension = 2) yet; "
+                   "remove the section or use a 3D body")
+    if solver.linear == "fieldsplit":
+        r.fail("solver.linear", "'fieldsplit' (3D rigid-body modes) is not supported for a 2D body "
+               "(geometry.dimension = 2) yet; use 'mumps'")
 
 
 # ---------------------------------------------------------------------------------------- Dirichlet overlaps
@@ -1229,7 +1282,8 @@ def _sample_points(g: Geometry) -> np.ndarray | None:
     of a box or mapped box; the axis and the rim of a cylinder (sector) at both ends and at mid-length.
     All are mesh nodes or inside the body. ``None`` for a gmsh file, which is not read at load."""
     if g.type == "box":
-        lo, up = np.array(g.lower), np.array(g.upper)
+        pad = (0.0,) * (3 - g.dimension)  # a 2D body lies in z = 0
+        lo, up = np.array(g.lower + pad), np.array(g.upper + pad)
         corners = [[(lo, up)[(k >> a) & 1][a] for a in range(3)] for k in range(8)]
         return np.array([*corners, 0.5 * (lo + up)]).T
     if g.type == "mapped_box":
@@ -1264,7 +1318,9 @@ def _check_functions(r: _Reader, geometry: Geometry, time: TimeStepping) -> None
     initial = generated
     for key, fn, role in order:
         if role != "transform" and initial is generated and geometry.transform is not None and generated is not None:
-            initial = np.vstack([f(0.0, generated) for f in geometry.transform])
+            # a 2D body's transform gives x', y' (z stays 0)
+            initial = np.vstack([f(0.0, generated) for f in geometry.transform]
+                                + [generated[len(geometry.transform):]])
         points = generated if role == "transform" else initial
         at = times if role == "run" else np.zeros(1)
         judged = points is not None or not fn.uses_space
@@ -1313,13 +1369,16 @@ def estimate_size(geometry: Geometry, formulation: Formulation, linear: str = "m
     """Size of the initial mesh of ``geometry`` and memory of the run; ``None`` for a gmsh file.
 
     A box of n_x × n_y × n_z divisions has 6 n_x n_y n_z tetrahedra and (n_x+1)(n_y+1)(n_z+1)
-    particles; a cylinder (sector) of volume V and surface A meshed by gmsh with size h about 5 V / h³
+    particles (2D: 2 n_x n_y triangles and (n_x+1)(n_y+1) particles); a cylinder (sector) of volume V and surface A meshed by gmsh with size h about 5 V / h³
     tetrahedra and 1/6 of them + 0.6 A / h² particles (gmsh 4.15, h ≤ radius / 4: within 12 %; a
     coarser mesh has more tetrahedra than that, gmsh resolving the curvature).
-    Dofs: 3 per particle for ``u``, 4 for ``u-p`` and ``u-phi``. The memory is that of the mechanical
+    Dofs: 3 per particle for ``u``, 4 for ``u-p`` and ``u-phi`` (one less in 2D). The memory is that of the mechanical
     system (a thermal field adds its own scalar system, ~1/16 of the u-p matrix).
     """
-    if geometry.type in ("box", "mapped_box"):
+    if geometry.type == "box" and geometry.dimension == 2:
+        nx, ny = geometry.divisions
+        cells, particles, exact = 2 * nx * ny, (nx + 1) * (ny + 1), True
+    elif geometry.type in ("box", "mapped_box"):
         nx, ny, nz = geometry.divisions
         cells, particles, exact = 6 * nx * ny * nz, (nx + 1) * (ny + 1) * (nz + 1), True
     elif geometry.type == "cylinder":
@@ -1330,7 +1389,7 @@ def estimate_size(geometry: Geometry, formulation: Formulation, linear: str = "m
         particles, exact = max(4, math.ceil(cells / 6 + 0.6 * area / h**2)), False
     else:
         return None
-    dofs = particles * (3 if formulation.type == "u" else 4)
+    dofs = particles * (geometry.dimension + (formulation.type != "u"))
     per_dof = LU_BYTES * float(dofs) ** (1.0 / 3.0) if linear == "mumps" else ITERATIVE_BYTES[linear]
     return SizeEstimate(cells, particles, dofs, BASE_BYTES + per_dof * dofs, exact)
 

@@ -149,9 +149,9 @@ class StepSolver:
         snes.setConvergenceTest(self._converged)
         self.max_step = options.max_step
         if self.max_step is not None and step_dofs is not None:
-            # displacement dofs (x, y, z) per owned node, as indices into the local PETSc array
+            # displacement dofs (x, y, z; x, y in 2D) per owned node, as indices into the local PETSc array
             n_owned = w.function_space.dofmap.index_map.size_local * w.function_space.dofmap.index_map_bs
-            triples = np.asarray(step_dofs).reshape(-1, 3)
+            triples = np.asarray(step_dofs).reshape(-1, w.function_space.mesh.geometry.dim)
             self._step_dofs = triples[np.all(triples < n_owned, axis=1)]
             snes.setLineSearchPreCheck(self._limit_step)
         self.snes = snes
