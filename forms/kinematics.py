@@ -42,13 +42,13 @@ def lift(v, plane=None):
     return ufl.as_vector([v[0], v[1], 0])
 
 
-def measures(mesh, plane=None):
-    """``dx1`` (one point: P1 gradients, DG0 history) and ``dx2`` (P1×P1 products)."""
+def measures(mesh, radius=None):
+    """``dx1`` (one point: P1 gradients, DG0 history) and ``dx2`` (P1×P1 products); with a
+    ``radius`` (axisymmetry) both carry 2π r̄ (:class:`Weighted`)."""
     dx1 = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 1})
     dx2 = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 2})
-    if plane == "axisymmetric":
-        r = ufl.SpatialCoordinate(mesh)[0]
-        return Weighted(dx1, r), Weighted(dx2, r)
+    if radius is not None:
+        return Weighted(dx1, radius), Weighted(dx2, radius)
     return dx1, dx2
 
 
@@ -59,6 +59,13 @@ class Weighted:
     over the body of revolution: volumes in mm³, forces (reactions, load resultants) the total
     over the full circumference [N]. It takes the place of a ``ufl.Measure`` in the forms
     (``integrand * measure`` and ``measure(subdomain, metadata=...)``).
+
+    In the cells the weight is r̄, the radius of the cell's centroid (constant per cell; the
+    mechanics keeps it as a DG0 field): then ∫ 2π r̄ dA is the exact volume of each ring (Pappus),
+    the one-point rule of ``dx1`` is unchanged (it samples r at the centroid anyway), and the
+    P1×P1 terms of ``dx2`` keep their degree, so the PPP projection term still vanishes on
+    piecewise constants and ∫ r̄ q dx₂ = ∫ r̄ q dx₁ (a homogeneous pressure passes the patch test).
+    On the boundary the weight is the exact r (a linear function along an edge).
     """
 
     def __init__(self, measure, r):

@@ -97,7 +97,13 @@ class Mechanics(Effect):
             self.b_n.interpolate(lambda x: np.tile(np.eye(3).reshape(9, 1), x.shape[1]))
             self.J_n = fem.Function(Q0, name="J_n")
             self.J_n.x.array[:] = 1.0
-        self.dx1, self.dx2 = measures(m, self.plane)  # × 2π r in axisymmetry
+        self.r_bar = None  # axisymmetry: the radius of each cell's centroid r̄ [mm] (DG0, follows the mesh)
+        if self.plane == "axisymmetric":
+            Q0 = fem.functionspace(m, basix.ufl.element("DG", cell, 0))
+            self.r_bar = fem.Function(Q0, name="r_bar")
+            self._r_bar = fem.Expression(ufl.SpatialCoordinate(m)[0], Q0.element.interpolation_points)
+            self.r_bar.interpolate(self._r_bar)
+        self.dx1, self.dx2 = measures(m, self.r_bar)  # × 2π r̄ in axisymmetry
         self._geometry_map()
         self.node_ids = body.node_ids if body.node_ids is not None else \
             np.asarray(m.geometry.input_global_indices, dtype=np.int64)
@@ -390,6 +396,8 @@ class Mechanics(Effect):
             self.J_n_old = self.J_n.x.array.copy()
             self.J_n.x.array[:] = tmpj.x.array
             self.mesh.geometry.x[:, : self.gdim] += self.nodal_u(du)
+            if self.r_bar is not None:
+                self.r_bar.interpolate(self._r_bar)
         self.U.x.array[:] += du
         self.U.x.scatter_forward()
         self.du_prev = du

@@ -1369,11 +1369,13 @@ def estimate_size(geometry: Geometry, formulation: Formulation, linear: str = "m
     """Size of the initial mesh of ``geometry`` and memory of the run; ``None`` for a gmsh file.
 
     A box of n_x × n_y × n_z divisions has 6 n_x n_y n_z tetrahedra and (n_x+1)(n_y+1)(n_z+1)
-    particles (2D: 2 n_x n_y triangles and (n_x+1)(n_y+1) particles); a cylinder (sector) of volume V and surface A meshed by gmsh with size h about 5 V / h³
-    tetrahedra and 1/6 of them + 0.6 A / h² particles (gmsh 4.15, h ≤ radius / 4: within 12 %; a
-    coarser mesh has more tetrahedra than that, gmsh resolving the curvature).
-    Dofs: 3 per particle for ``u``, 4 for ``u-p`` and ``u-phi`` (one less in 2D). The memory is that of the mechanical
-    system (a thermal field adds its own scalar system, ~1/16 of the u-p matrix).
+    particles (2D: 2 n_x n_y triangles and (n_x+1)(n_y+1) particles); a cylinder (sector) of
+    volume V and surface A meshed by gmsh with size h about 5 V / h³ tetrahedra and 1/6 of them
+    + 0.6 A / h² particles (gmsh 4.15, h ≤ radius / 4: within 12 %; a coarser mesh has more
+    tetrahedra than that, gmsh resolving the curvature).
+    Dofs: 3 per particle for ``u``, 4 for ``u-p`` and ``u-phi`` (one less in 2D). The memory is
+    that of the mechanical system (a thermal field adds its own scalar system, ~1/16 of the u-p
+    matrix).
     """
     if geometry.type == "box" and geometry.dimension == 2:
         nx, ny = geometry.divisions
