@@ -14,6 +14,7 @@
 """
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +26,8 @@ from pfemx.io.fields import read_last_snapshot
 from pfemx.materials.hardening import hardening_law
 from pfemx.materials.hyperelastic import uniaxial_stress_neo_hookean
 from pfemx.scene import SceneError
+
+DATA = Path(__file__).parent / "data"
 
 # tier (tests/conftest.py): integration, but for the scene-reader tests marked unit
 
@@ -320,3 +323,30 @@ def test_plane_key_needs_a_2d_body():
         scene(d)
     d["formulation"].pop("plane")
     assert scene(d).formulation.plane is None
+
+
+@pytest.mark.parametrize("formulation", ["u", "u-p"])
+def test_gmsh_quarter_annulus_lame(formulation):
+    """Plane strain: a quarter annulus from a .geo file (physical curves name the edges), symmetric on
+    the lines x = 0 and y = 0, under inner pressure: u_r at r = a and r = b against Lamé, and the
+    resultant of the pressure on the inner arc, p a (1, 1) per unit thickness [N/mm]."""
+    a, b, p = 1.0, 2.0, 10.0
+    d = copy.deepcopy(SQUARE)
+    d["geometry"] = {"type": "gmsh", "dimension": 2, "file": str(DATA / "quarter_annulus.geo"), "size": 0.05}
+    d["regions"] = {n: {"physical": n} for n in ("bottom", "left", "inner")}
+    d["material"]["law"] = "linear_elastic"
+    d["formulation"] = {"type": formulation, "kinematics": "linear", "plane": "strain"}
+    d["bc"] = [{"region": "bottom", "type": "symmetry", "normal": "y"},
+               {"region": "left", "type": "symmetry", "normal": "x"},
+               {"region": "inner", "type": "pressure", "value": f"{p}*t"}]
+    d["time"] = {"end": 1.0, "dt": 1.0}
+    d["output"] = {"fields": False, "probes": {"in": [a, 0.0], "out": [0.0, b]}, "reactions": ["inner"]}
+    r = pfemx.run(scene(d), progress=False)
+    assert r.completed
+    h = r.history
+    assert h["in_ux"][-1] == pytest.approx(_lame_ur(a, a, b, p), rel=5e-3)
+    assert h["out_uy"][-1] == pytest.approx(_lame_ur(b, a, b, p), rel=5e-3)
+    # the body's outward normal on the hole is −e_r, so the load is q = p e_r and its resultant over the
+    # quarter arc ∫ p e_r a dθ = p a (1, 1)
+    assert h["R_inner_x"][-1] == pytest.approx(p * a, rel=5e-3)
+    assert h["R_inner_y"][-1] == pytest.approx(p * a, rel=5e-3)

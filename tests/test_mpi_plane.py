@@ -1,0 +1,41 @@
+"""A 2D body (geometry.dimension = 2) on ``mpiexec -n 2`` gives the serial answer (MUMPS direct solve)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from launch import run_mpi
+
+from pfemx.io import read_history
+
+COOK2D = Path(__file__).resolve().parents[1] / "demos" / "cook_membrane" / "cook2d.toml"
+# finite-strain axisymmetric u–φ with J2: the panel revolved about x = 0 (the clamp is on the axis)
+AXI_J2 = ["--set", 'formulation.plane="axisymmetric"', "--set", 'formulation.kinematics="finite"',
+          "--set", 'material.law="neo_hookean"', "--set", 'formulation.type="u-phi"',
+          "--set", 'plasticity={hardening="voce", sigma_y=0.2, K_inf=0.3, delta=20.0, H=1.0}',
+          "--set", "geometry.divisions=[12,12]"]
+
+pytestmark = pytest.mark.mpi
+
+
+@pytest.mark.parametrize("args", [[], AXI_J2], ids=["cook2d-linear-up", "cook2d-axisymmetric-finite-uphi-j2"])
+def test_2d_two_ranks_equal_serial(tmp_path, args):
+    from pfemx.cli import main
+
+    assert main(["run", str(COOK2D), "--out", str(tmp_path / "serial"), "--quiet", *args]) == 0
+    h1 = read_history(tmp_path / "serial" / "history.csv")
+    run_mpi(2, ["-m", "pfemx.cli", "run", str(COOK2D), "--out", str(tmp_path / "np2"), "--quiet", *args])
+    h2 = read_history(tmp_path / "np2" / "history.csv")
+    s2 = json.loads((tmp_path / "np2" / "summary.json").read_text())
+    assert s2["ranks"] == 2 and s2["status"] == "completed"
+    np.testing.assert_array_equal(h1["time"], h2["time"])
+    force = np.abs(h1["R_clamp_y"]).max()
+    assert force > 1.0  # the clamp carries the load (not a vacuous comparison of zeros)
+    plastic = ("ep_max", "plastic_work") if "ep_max" in h1 else ()
+    for col in ("tip_ux", "tip_uy", "R_clamp_x", "R_clamp_y", "strain_energy", "volume", *plastic):
+        atol = 1e-9 * force if col.startswith("R_") else 0.0
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, atol=atol, err_msg=col)
+    if plastic:
+        assert h1["ep_max"][-1] > 0.0  # the J2 case does yield
+    assert (tmp_path / "np2" / "fields" / "step_000004_r1.vtu").exists()
