@@ -10,16 +10,19 @@ from launch import run_mpi
 from pfemx.io import read_history
 
 COOK2D = Path(__file__).resolve().parents[1] / "demos" / "cook_membrane" / "cook2d.toml"
-# finite-strain axisymmetric u–φ with J2: the panel revolved about x = 0 (the clamp is on the axis)
-AXI_J2 = ["--set", 'formulation.plane="axisymmetric"', "--set", 'formulation.kinematics="finite"',
-          "--set", 'material.law="neo_hookean"', "--set", 'formulation.type="u-phi"',
-          "--set", 'plasticity={hardening="voce", sigma_y=0.2, K_inf=0.3, delta=20.0, H=1.0}',
-          "--set", "geometry.divisions=[12,12]"]
+# finite-strain axisymmetric u–φ: the panel revolved about x = 0 (the clamp is on the axis)
+AXI = ["--set", 'formulation.plane="axisymmetric"', "--set", 'formulation.kinematics="finite"',
+       "--set", 'material.law="neo_hookean"', "--set", 'formulation.type="u-phi"',
+       "--set", "geometry.divisions=[12,12]"]
+# small-strain J2 in plane strain: εᵖ (3×3, ε_zz^p included) and ēᵖ per cell, on owned and ghost cells
+PLASTIC = ["--set", 'plasticity={hardening="voce", sigma_y=0.2, K_inf=0.3, delta=20.0, H=1.0}',
+           "--set", "geometry.divisions=[8,8]"]
 
 pytestmark = pytest.mark.mpi
 
 
-@pytest.mark.parametrize("args", [[], AXI_J2], ids=["cook2d-linear-up", "cook2d-axisymmetric-finite-uphi-j2"])
+@pytest.mark.parametrize("args", [[], PLASTIC, AXI], ids=["cook2d-linear-up", "cook2d-linear-up-j2",
+                                                          "cook2d-axisymmetric-finite-uphi"])
 def test_2d_two_ranks_equal_serial(tmp_path, args):
     from pfemx.cli import main
 
