@@ -159,7 +159,8 @@ def _size_line(s) -> str:
         return "size: not known before meshing (a gmsh file)"
     about = "" if est.exact else "about "
     available = physical_memory()
-    return (f"size: {about}{est.cells} tetrahedra, {about}{est.particles} particles, {est.dofs} dofs "
+    cells = "tetrahedra" if s.geometry.dimension == 3 else "triangles"
+    return (f"size: {about}{est.cells} {cells}, {about}{est.particles} particles, {est.dofs} dofs "
             f"({s.formulation.type}); memory about {format_bytes(est.memory)} (serial, {s.solver.linear})"
             + (f" of {format_bytes(available)} available" if available else ""))
 

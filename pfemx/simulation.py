@@ -303,7 +303,8 @@ class _Run:
             S0 = model.cell_stress()
             model.write_fields(self.series, 0, self.control.t, S0, von_mises(S0))
         self.log(f"pfemx {printable(scene.title)}: {scene.formulation.type} ({scene.formulation.kinematics}), "
-                 f"{self.initial['cells']} tets, {self.initial['particles']} particles, {self.initial['dofs']} "
+                 f"{self.initial['cells']} {'tets' if scene.geometry.dimension == 3 else 'triangles'}, "
+                 f"{self.initial['particles']} particles, {self.initial['dofs']} "
                  f"dofs, {comm.size} rank(s), effects: {', '.join(self.initial['effects'])}"
                  + (f"; resumed at step {self.step}, t = {self.control.t:.6g}" if st is not None else ""))
 

@@ -350,3 +350,56 @@ def test_gmsh_quarter_annulus_lame(formulation):
     # quarter arc ∫ p e_r a dθ = p a (1, 1)
     assert h["R_inner_x"][-1] == pytest.approx(p * a, rel=5e-3)
     assert h["R_inner_y"][-1] == pytest.approx(p * a, rel=5e-3)
+
+
+def _loaded(plane, load, upper=(1.0, 1.0)):
+    """A rectangle on the symmetry lines x = 0 and y = 0 (axisymmetric: the axis and the bottom end),
+    loaded on its face y = upper[1] (a homogeneous state); reactions on y0, probe at the far corner."""
+    d = copy.deepcopy(SQUARE)
+    d["geometry"]["upper"] = list(upper)
+    d["regions"] = {"x0": {"plane": {"axis": "x", "value": 0.0}}, "y0": {"plane": {"axis": "y", "value": 0.0}},
+                    "top": {"plane": {"axis": "y", "value": upper[1]}}}
+    d["formulation"] = {"type": "u-p", "plane": plane}
+    d["bc"] = [{"region": "x0", "type": "symmetry"}, {"region": "y0", "type": "symmetry"}, {"region": "top", **load}]
+    d["time"] = {"end": 1.0, "dt": 0.25}
+    d["solver"] = {"rtol": 1e-12}
+    d["output"] = {"fields": False, "reactions": ["y0", "top"], "probes": {"corner": list(upper)}}
+    r = pfemx.run(scene(d), progress=False)
+    assert r.completed
+    return r.history
+
+
+T = 300.0  # MPa: stretches the square by tens of per cent
+
+
+@pytest.mark.parametrize("plane", ["strain", "axisymmetric"])
+def test_2d_traction_per_reference_area_keeps_its_total(plane):
+    """A dead load t₀ on the face y = 1: its resultant is t₀ A₀ at every step however the face
+    stretches — A₀ = 1 mm² per unit thickness, or π R² of the end disk in axisymmetry — and the
+    support at y = 0 balances it."""
+    h = _loaded(plane, {"type": "traction", "value": [0.0, f"{T}*t"], "area": "reference"})
+    A0 = 1.0 if plane == "strain" else np.pi
+    assert h["corner_uy"][-1] > 0.2
+    np.testing.assert_allclose(h["load_top_y"], T * h["time"] * A0, rtol=1e-10)
+    np.testing.assert_allclose(h["R_y0_y"], -T * h["time"] * A0, rtol=1e-8)
+
+
+@pytest.mark.parametrize("plane", ["strain", "axisymmetric"])
+def test_2d_traction_per_current_area_follows_the_face(plane):
+    """t per current area: the resultant is t × the current face, (1 + u_x) per unit thickness, or
+    π (R + u_r)² in axisymmetry (Nanson's formula with the hoop stretch F₃₃ = r/R)."""
+    h = _loaded(plane, {"type": "traction", "value": [0.0, f"{T}*t"]})
+    w = 1.0 + h["corner_ux"]  # current half-width (plane strain) or radius (axisymmetric) [mm]
+    A = w if plane == "strain" else np.pi * w**2
+    assert h["corner_ux"][-1] < -0.05  # the face shrinks: the load is less than T A₀
+    np.testing.assert_allclose(h["load_top_y"], T * h["time"] * A, rtol=1e-10)
+    np.testing.assert_allclose(h["R_y0_y"], -h["load_top_y"], rtol=1e-8)
+
+
+def test_2d_follower_pressure_acts_on_the_current_face():
+    """A pressure p on the face y = 1 (plane strain) compresses the square: its resultant is −p (1 + u_x) [N/mm]."""
+    p = 100.0
+    h = _loaded("strain", {"type": "pressure", "value": f"{p}*t"})
+    assert h["corner_ux"][-1] > 0.02  # the compressed square widens
+    np.testing.assert_allclose(h["load_top_y"], -p * h["time"] * (1.0 + h["corner_ux"]), rtol=1e-10)
+    np.testing.assert_allclose(h["load_top_x"], 0.0, atol=1e-10 * p)

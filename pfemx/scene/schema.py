@@ -1430,7 +1430,8 @@ def _check_size(r: _Reader, geometry: Geometry, formulation: Formulation, solver
     key, what = ("geometry.size", "a larger size") if geometry.type == "cylinder" else \
         ("geometry.divisions", "fewer divisions")
     about = "" if est.exact else "about "
-    r.fail(key, f"the initial mesh would have {about}{est.cells:.3g} tetrahedra, {est.particles:.3g} particles and "
+    cells = "tetrahedra" if geometry.dimension == 3 else "triangles"
+    r.fail(key, f"the initial mesh would have {about}{est.cells:.3g} {cells}, {est.particles:.3g} particles and "
            f"{est.dofs:.3g} dofs ({formulation.type}): a run needs about {format_bytes(est.memory)} "
            f"(docs/scenes.md, 'Size and memory'), more than the {format_bytes(available)} "
            f"{'set by ' + MEMORY_ENV if os.environ.get(MEMORY_ENV, '').strip() else 'of this machine'}; use {what}")
