@@ -17,8 +17,8 @@ import math
 
 import ufl
 
-#: the 2D kinematic hypotheses: plane strain (per unit thickness) and axisymmetry about x = 0
-PLANES = ("strain", "axisymmetric")
+__all__ = ["Weighted", "dev", "grad3", "isochoric", "left_cauchy_green", "lift", "measures", "small_strain",
+           "step_gradient"]
 
 
 def _radius(u):

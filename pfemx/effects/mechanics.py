@@ -99,6 +99,11 @@ class Mechanics(Effect):
             self.J_n.x.array[:] = 1.0
         self.r_bar = None  # axisymmetry: the radius of each cell's centroid r̄ [mm] (DG0, follows the mesh)
         if self.plane == "axisymmetric":
+            x_min = m.comm.allreduce(float(m.geometry.x[:, 0].min()) if len(m.geometry.x) else np.inf, op=MPI.MIN)
+            if x_min < -1e-9 * max(1.0, float(np.abs(m.geometry.x).max(initial=0.0))):
+                from ..scene import SceneError
+                raise SceneError("formulation.plane", f"an axisymmetric body lies in x >= 0 (x is the radius); "
+                                 f"the mesh reaches x = {x_min:.6g} mm")
             Q0 = fem.functionspace(m, basix.ufl.element("DG", cell, 0))
             self.r_bar = fem.Function(Q0, name="r_bar")
             self._r_bar = fem.Expression(ufl.SpatialCoordinate(m)[0], Q0.element.interpolation_points)

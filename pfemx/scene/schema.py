@@ -1155,7 +1155,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     if solver.linear == "fieldsplit" and formulation.type != "u-p":
         r.fail("solver.linear", f"'fieldsplit' splits the u-p saddle point; formulation.type is {formulation.type!r}")
     if geometry.dimension == 2:
-        _check_2d(r, raw, solver)
+        _check_2d(r, raw, solver, geometry, formulation)
     _check_size(r, geometry, formulation, solver)
     output = _output(r, raw.get("output", {}), regions, geometry.dimension)
     plasticity = _plasticity(r, raw["plasticity"]) if "plasticity" in raw else None
@@ -1175,8 +1175,11 @@ UNSUPPORTED_2D = {"thermal": "heat conduction", "dynamics": "inertia", "contact"
                   "remesh": "PFEM regeneration"}
 
 
-def _check_2d(r: _Reader, raw: dict, solver: Solver) -> None:
-    """Refuse what a 2D body (``geometry.dimension = 2``) does not support yet, on the key that asks for it."""
+def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formulation: Formulation) -> None:
+    """Refuse what a 2D body (``geometry.dimension = 2``) does not support yet, on the key that asks for it,
+    and an axisymmetric box reaching x < 0 (x is the radius; a gmsh body is checked once meshed)."""
+    if formulation.plane == "axisymmetric" and geometry.type == "box" and geometry.lower[0] < 0:
+        r.fail("geometry.lower", f"an axisymmetric body lies in x >= 0 (x is the radius), got x = {geometry.lower[0]}")
     for k, what in UNSUPPORTED_2D.items():
         if k in raw:
             r.fail(k, f"{what} is not supported for a 2D body (geometry.dimension = 2) yet; "
