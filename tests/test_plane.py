@@ -346,8 +346,9 @@ def test_gmsh_quarter_annulus_lame(formulation):
     r = pfemx.run(scene(d), progress=False)
     assert r.completed
     h = r.history
-    assert h["in_ux"][-1] == pytest.approx(_lame_ur(a, a, b, p), rel=5e-3)
-    assert h["out_uy"][-1] == pytest.approx(_lame_ur(b, a, b, p), rel=5e-3)
+    # measured relative errors 1.2e-3 (u) and 0.85e-3 (u-p) at size 0.05 mm (2263 triangles)
+    assert h["in_ux"][-1] == pytest.approx(_lame_ur(a, a, b, p), rel=2.5e-3)
+    assert h["out_uy"][-1] == pytest.approx(_lame_ur(b, a, b, p), rel=2.5e-3)
     # the body's outward normal on the hole is −e_r, so the load is q = p e_r and its resultant over the
     # quarter arc ∫ p e_r a dθ = p a (1, 1)
     assert h["R_inner_x"][-1] == pytest.approx(p * a, rel=5e-3)
