@@ -303,7 +303,8 @@ def _bad(edit):
      r"\[tx, ty\]"),
     (lambda d: d["regions"].update(z0={"plane": {"axis": "z", "value": 0.0}}), "regions.z0.plane.axis", "'x', 'y'"),
     (lambda d: d.update(thermal={}), "thermal", "not supported for a 2D body"),
-    (lambda d: d.update(dynamics={}), "dynamics", "not supported for a 2D body"),
+    (lambda d: (d["material"].update(density=1e-9), d.update(dynamics={"initial_velocity": [0, 0, 1]})),
+     "dynamics.initial_velocity", r"\[vx, vy\]"),
     (lambda d: d.update(contact={}), "contact", "not supported for a 2D body"),
     (lambda d: d.update(remesh={}), "remesh", "not supported for a 2D body"),
     (lambda d: d.update(solver={"linear": "fieldsplit"}), "solver.linear", "not supported for a 2D body"),
@@ -406,3 +407,42 @@ def test_2d_follower_pressure_acts_on_the_current_face():
     assert h["corner_ux"][-1] > 0.02  # the compressed square widens
     np.testing.assert_allclose(h["load_top_y"], -p * h["time"] * (1.0 + h["corner_ux"]), rtol=1e-10)
     np.testing.assert_allclose(h["load_top_x"], 0.0, atol=1e-10 * p)
+
+
+RHO = 7.8e-9  # N s²/mm⁴
+
+
+@pytest.mark.parametrize("plane", ["strain", "axisymmetric"])
+def test_2d_axial_vibration_conserves_energy_and_has_the_period(plane):
+    """A bar 0 ≤ y ≤ L (ν = 0: no lateral coupling, so plane strain and the axisymmetric rod are the
+    1D bar) held at y = 0, free at y = L, started in its first axial mode v = v₀ sin(π y / 2L):
+    Newmark's average acceleration conserves kinetic + strain energy, and the tip crosses zero at
+    T/2 = π/ω with ω = π c / 2L, c = √(E/ρ)."""
+    L, v0 = 10.0, 1e3
+    omega = np.pi * np.sqrt(E / RHO) / (2 * L)
+    T = 2 * np.pi / omega
+    d = copy.deepcopy(SQUARE)
+    d["geometry"].update(upper=[1.0, L], divisions=[4, 16])
+    d["regions"] = {"x0": {"plane": {"axis": "x", "value": 0.0}}, "y0": {"plane": {"axis": "y", "value": 0.0}}}
+    d["material"] = {"law": "linear_elastic", "E": E, "nu": 0.0, "density": RHO}
+    d["formulation"] = {"type": "u", "kinematics": "linear", "plane": plane}
+    d["bc"] = [{"region": "x0", "type": "symmetry"}, {"region": "y0", "type": "symmetry"}]
+    d["dynamics"] = {"initial_velocity": [0.0, f"{v0}*sin({np.pi / (2 * L)!r}*y)"]}
+    d["time"] = {"end": T, "dt": T / 40}
+    d["solver"] = {"rtol": 1e-12, "atol": 1e-12}
+    d["output"] = {"probes": {"tip": [0.0, L]}, "fields": False}
+    r = pfemx.run(scene(d), progress=False)
+    assert r.completed
+    h = r.history
+    # the initial kinetic energy of the mode: ½ ρ v₀² A L/2 with A = 1 mm² per unit thickness or π
+    A = 1.0 if plane == "strain" else np.pi
+    E0 = r.summary["initial_kinetic_energy"]
+    # measured −0.16 % (plane strain: the P1 sine) and −0.33 % (axisymmetric: and the 2π r̄ weight)
+    assert E0 == pytest.approx(0.5 * RHO * v0**2 * A * L / 2, rel=5e-3)
+    np.testing.assert_allclose(h["kinetic_energy"] + h["strain_energy"], E0, rtol=1e-9)
+    u = np.r_[0.0, h["tip_uy"]]
+    t = np.r_[0.0, h["time"]]
+    k = np.flatnonzero((u[:-1] > 0) & (u[1:] <= 0))[0]
+    t_cross = t[k] + (t[k + 1] - t[k]) * u[k] / (u[k] - u[k + 1])
+    assert t_cross == pytest.approx(T / 2, rel=0.02)
+    assert u.max() == pytest.approx(v0 / omega, rel=0.02)

@@ -10,7 +10,8 @@ On the mesh of the last converged state (updated Lagrangian), with ρ₀ dV₀ =
 (β = ¼, γ = ½: the average-acceleration rule, unconditionally stable and energy-conserving
 for linear elasticity). v and a are P1 fields carried by the particles. The mass term uses
 two quadrature points per P1×P1 product (consistent mass). Units: ρ₀ in N·s²/mm⁴, v in mm/s,
-a in mm/s², kinetic energy in N·mm.
+a in mm/s², kinetic energy in N·mm. A 2D body has 2-vectors v, a; in axisymmetry the mass
+term carries 2π r̄ like every volume integral (the kinetic energy of the whole body of revolution).
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class Newmark(Effect):
             local = inv[dofs[dofs < len(inv)]]
             local = local[local >= 0]
             if kind == "velocity":
-                x = self.v.function_space.tabulate_dof_coordinates()[local // 3].T
+                x = self.v.function_space.tabulate_dof_coordinates()[local // mech.gdim].T
                 self.v.x.array[local] = fn(0.0, x)
             else:
                 self.v.x.array[local] = 0.0
@@ -85,7 +86,7 @@ class Newmark(Effect):
         return {"kinetic_energy": self.kinetic_energy()}
 
     def point_data(self) -> dict[str, np.ndarray]:
-        return {"v": self.mech.nodal(self.v.x.array, 3)}
+        return {"v": self.mech.nodal_u(self.v.x.array)}
 
     def memo(self) -> dict:
         return {"dt": float(self.dt.value)}
@@ -149,7 +150,8 @@ class Newmark(Effect):
             du, dv = ufl.TrialFunction(Vu), ufl.TestFunction(Vu)
             self._mass = fem.form(self.rho * ufl.dot(du, dv) * mech.dx2)
         im = Vu.dofmap.index_map
-        n_own = im.size_local * 3
+        bs = mech.gdim  # displacement components per node
+        n_own = im.size_local * bs
         # free dofs: not under any Dirichlet condition (Vu unrolled, local)
         inv = np.full(mech.W.dofmap.index_map.size_local * mech.W.dofmap.index_map_bs
                       + mech.W.dofmap.index_map.num_ghosts * mech.W.dofmap.index_map_bs, -1, dtype=np.int64)
@@ -168,7 +170,7 @@ class Newmark(Effect):
         all_m = np.concatenate(comm.allgather(m_own))
         light = m_own < 1e-3 * float(np.median(all_m))
         blocks = im.local_to_global(np.arange(im.size_local, dtype=np.int32))
-        rows_global = (3 * blocks[:, None] + np.arange(3)).ravel()[fixed[:n_own]].astype(np.int32)
+        rows_global = (bs * blocks[:, None] + np.arange(bs)).ravel()[fixed[:n_own]].astype(np.int32)
         M.zeroRowsColumns(rows_global, diag=1.0)
         b = M.createVecRight()
         rhs = residual[mech.u_map[:n_own]].copy()
@@ -185,7 +187,7 @@ class Newmark(Effect):
         a_old = self.a.x.array[:n_own].copy()
         v = self.v.x.array[:n_own]
         a_new0 = -(dt * v + dt**2 * (0.5 - self.beta) * a_old) / (self.beta * dt**2)
-        keep = fixed[:n_own] | np.repeat(light.reshape(-1, 3).any(axis=1), 3)
+        keep = fixed[:n_own] | np.repeat(light.reshape(-1, bs).any(axis=1), bs)
         a_star = np.where(keep, a_old, a_new0 - x.array)
         self.a.x.array[:n_own] = a_star
         self.a.x.scatter_forward()
@@ -197,12 +199,12 @@ class Newmark(Effect):
 
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """Nodal v [mm/s] and a [mm/s²] at the geometry nodes."""
-        return {"v": self.mech.nodal(self.v.x.array, 3), "a": self.mech.nodal(self.a.x.array, 3)}, {}
+        return {"v": self.mech.nodal_u(self.v.x.array), "a": self.mech.nodal_u(self.a.x.array)}, {}
 
     def load(self, nodal: dict[str, np.ndarray], cells: dict) -> None:
         """Restore :meth:`state` on a new mesh (replaces the initial velocity)."""
         for f, k in ((self.v, "v"), (self.a, "a")):
-            f.x.array.reshape(-1, 3)[self.mech.g2v] = nodal[k]
+            f.x.array.reshape(-1, self.mech.gdim)[self.mech.g2v] = nodal[k]
             f.x.scatter_forward()
 
     def kinetic_energy(self) -> float:

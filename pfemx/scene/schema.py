@@ -969,7 +969,7 @@ def _thermal(r: _Reader, d: dict, regions: dict[str, Region], material: Material
     return Thermal(k, c, alpha, chi, t0, tref, tuple(bcs), lumped, volume)
 
 
-def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
+def _dynamics(r: _Reader, d: dict, material: Material, dim: int = 3) -> Dynamics:
     key = "dynamics"
     r.table(d, key, _keys(Dynamics))
     if material.density is None:
@@ -983,9 +983,10 @@ def _dynamics(r: _Reader, d: dict, material: Material) -> Dynamics:
     v0 = D.initial_velocity
     if "initial_velocity" in d:
         v = d["initial_velocity"]
-        if not isinstance(v, list) or len(v) != 3:
+        if not isinstance(v, list) or len(v) != dim:
+            names = "[vx, vy, vz]" if dim == 3 else "[vx, vy] (a 2D body)"
             r.fail(f"{key}.initial_velocity",
-                   f"expected [vx, vy, vz] (numbers or formulas in x, y, z) [mm/s], got {v!r}")
+                   f"expected {names} (numbers or formulas in x, y, z) [mm/s], got {v!r}")
         v0 = tuple(r.function(c, f"{key}.initial_velocity", allow_space=True, role="initial") for c in v)
     return Dynamics(beta, gamma, v0)
 
@@ -1160,7 +1161,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     output = _output(r, raw.get("output", {}), regions, geometry.dimension)
     plasticity = _plasticity(r, raw["plasticity"]) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
-    dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
+    dynamics = _dynamics(r, raw["dynamics"], material, geometry.dimension) if "dynamics" in raw else None
     walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
     remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
     sections = {name: parse(raw[name], fail=r.fail) for name, parse in SECTIONS.items() if name in raw}
@@ -1171,7 +1172,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
 
 
 #: the sections a 2D body does not support yet, and why
-UNSUPPORTED_2D = {"thermal": "heat conduction", "dynamics": "inertia", "contact": "contact with walls and tools",
+UNSUPPORTED_2D = {"thermal": "heat conduction", "contact": "contact with walls and tools",
                   "remesh": "PFEM regeneration"}
 
 
