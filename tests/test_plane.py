@@ -247,11 +247,10 @@ def test_cook_triangles_compressible():
 VOCE = {"hardening": "voce", "sigma_y": 450.0, "K_inf": 715.0, "delta": 16.93, "H": 129.24}
 
 
-def test_j2_plane_strain_tension_equals_3d(tmp_path):
-    """A square pulled to λ = 1.3 (x = 0, y = 0 symmetric, y free) is homogeneous: the 2D plane-strain
-    run equals the 3D cube with u_z = 0 on both z faces to round-off (out-of-plane plastic flow
-    included), and the Kirchhoff von Mises stress is the Voce flow stress of ēᵖ."""
-    steel = {"law": "neo_hookean", "E": 206.9e3, "nu": 0.29}
+def _j2_pair(**sections):
+    """The homogeneous plane-strain J2 tension of a unit square (x = 0, y = 0 symmetric, y free, pulled to
+    λ = 1.3) as a 2D scene and as the 3D cube with u_z = 0 on both z faces; ``sections`` added to both."""
+    steel = {"law": "neo_hookean", "E": 206.9e3, "nu": 0.29, "density": 7.8e-9}
     d2 = copy.deepcopy(SQUARE)
     d2["geometry"]["divisions"] = [2, 2]
     d2["material"] = dict(steel)
@@ -261,6 +260,7 @@ def test_j2_plane_strain_tension_equals_3d(tmp_path):
     d2["time"] = {"end": 1.0, "dt": 0.05}
     d2["solver"] = {"rtol": 1e-12}
     d2["output"] = {"fields": False, "reactions": ["x1"], "probes": {"corner": [1.0, 1.0]}}
+    d2.update(copy.deepcopy(sections))
     d3 = copy.deepcopy(d2)
     d3["geometry"] = {"type": "box", "lower": [0, 0, 0], "upper": [1, 1, 1], "divisions": [2, 2, 2]}
     d3["regions"] = {**d2["regions"], "z0": {"plane": {"axis": "z", "value": 0.0}},
@@ -269,9 +269,17 @@ def test_j2_plane_strain_tension_equals_3d(tmp_path):
     d3["bc"] = d2["bc"] + [{"region": "z0", "type": "symmetry"}, {"region": "z1", "type": "symmetry"}]
     d3["output"]["probes"] = {"corner": [1.0, 1.0, 1.0]}
     d2["formulation"] = {"type": "u-p", "plane": "strain"}
-    h2 = pfemx.run(scene(d2), progress=False).history
-    h3 = pfemx.run(scene(d3), progress=False).history
-    for col in ("R_x1_x", "corner_uy", "corner_p", "ep_max", "von_mises_max", "volume", "strain_energy"):
+    return pfemx.run(scene(d2), progress=False).history, pfemx.run(scene(d3), progress=False).history
+
+
+MECHANICAL = ("R_x1_x", "corner_uy", "corner_p", "ep_max", "von_mises_max", "volume", "strain_energy")
+
+
+def test_j2_plane_strain_tension_equals_3d():
+    """The 2D plane-strain run equals the 3D one to round-off (out-of-plane plastic flow included),
+    and the Kirchhoff von Mises stress is the Voce flow stress of ēᵖ."""
+    h2, h3 = _j2_pair()
+    for col in MECHANICAL:
         np.testing.assert_allclose(h2[col], h3[col], rtol=1e-9, atol=1e-12, err_msg=col)
     ep = h2["ep_max"]
     plastic = ep > 0
@@ -282,6 +290,20 @@ def test_j2_plane_strain_tension_equals_3d(tmp_path):
     sy, _ = law(ep - dep, dep, h2["dt"], 293.15)
     tau_vm = h2["volume"] * h2["von_mises_max"]  # J σ_vM (J = area / initial area of 1 mm²)
     np.testing.assert_allclose(tau_vm[plastic], sy[plastic], rtol=1e-8)
+
+
+def test_j2_plane_strain_adiabatic_heating():
+    """Adiabatic (k = 0) thermo-plastic plane-strain tension with expansion: the heat stored is the
+    Taylor–Quinney share of the plastic work minus the thermoelastic cooling, the same as the 3D run's
+    (temperatures, stresses and work to round-off), and without expansion it is χ W_p exactly."""
+    chi = 0.9
+    thermal = {"conductivity": 0.0, "capacity": 0.46e9, "taylor_quinney": chi, "expansion": 1e-5}
+    h2, h3 = _j2_pair(thermal=thermal)
+    for col in (*MECHANICAL, "theta_max", "theta_min", "heat_content", "plastic_work"):
+        np.testing.assert_allclose(h2[col], h3[col], rtol=1e-9, atol=1e-12, err_msg=col)
+    assert h2["theta_max"][-1] - 293.15 > 20.0  # the plastic work heats the square by tens of K
+    h2, _h3 = _j2_pair(thermal={**thermal, "expansion": 0.0})
+    np.testing.assert_allclose(h2["heat_content"], chi * h2["plastic_work"], rtol=1e-9)
 
 
 # ---------------------------------------------------------------- scene keys of a 2D body
@@ -302,7 +324,6 @@ def _bad(edit):
     (lambda d: d["bc"].append({"region": "x1", "type": "traction", "value": [0, 1, 0]}), r"bc\[1\].value",
      r"\[tx, ty\]"),
     (lambda d: d["regions"].update(z0={"plane": {"axis": "z", "value": 0.0}}), "regions.z0.plane.axis", "'x', 'y'"),
-    (lambda d: d.update(thermal={}), "thermal", "not supported for a 2D body"),
     (lambda d: (d["material"].update(density=1e-9), d.update(dynamics={"initial_velocity": [0, 0, 1]})),
      "dynamics.initial_velocity", r"\[vx, vy\]"),
     (lambda d: d.update(contact={}), "contact", "not supported for a 2D body"),
@@ -310,7 +331,7 @@ def _bad(edit):
     (lambda d: d.update(solver={"linear": "fieldsplit"}), "solver.linear", "not supported for a 2D body"),
     (lambda d: (d["geometry"].update(lower=[-1.0, 0.0]), d["formulation"].update(plane="axisymmetric")),
      "geometry.lower", "x >= 0"),
-], ids=["dimension", "divisions", "type", "plane", "uz", "traction", "axis", "thermal", "dynamics", "contact",
+], ids=["dimension", "divisions", "type", "plane", "uz", "traction", "axis", "dynamics", "contact",
         "remesh", "fieldsplit", "axisymmetric-x"])
 def test_2d_scene_errors_name_the_key(edit, key, text):
     with pytest.raises(SceneError, match=f"{key}.*{text}"):
@@ -446,3 +467,48 @@ def test_2d_axial_vibration_conserves_energy_and_has_the_period(plane):
     t_cross = t[k] + (t[k + 1] - t[k]) * u[k] / (u[k] - u[k + 1])
     assert t_cross == pytest.approx(T / 2, rel=0.02)
     assert u.max() == pytest.approx(v0 / omega, rel=0.02)
+
+
+def _steady_conduction(plane, n, tmp_path):
+    """Temperatures 400 K at x = a and 300 K at x = b on a strip a ≤ x ≤ b (a tube in axisymmetry),
+    run by backward Euler with steps far beyond the diffusion time L²/D ≈ 80 s: the steady state.
+    Returns the nodal x [mm] and θ [K] of the last snapshot."""
+    a, b = 1.0, 2.0
+    d = copy.deepcopy(SQUARE)
+    d["geometry"].update(lower=[a, 0.0], upper=[b, 0.5], divisions=[n, max(1, n // 4)])
+    d["regions"] = {"inner": {"plane": {"axis": "x", "value": a}}, "outer": {"plane": {"axis": "x", "value": b}},
+                    "y0": {"plane": {"axis": "y", "value": 0.0}}}
+    d["material"]["density"] = 7.8e-9
+    d["formulation"] = {"type": "u-p", "plane": plane}
+    d["bc"] = [{"region": "y0", "type": "symmetry"}] + (
+        [{"region": "inner", "type": "symmetry"}] if plane == "strain" else [])
+    d["thermal"] = {"conductivity": 0.05, "capacity": 5e8, "initial_temperature": 300.0,
+                    "bc": [{"region": "inner", "type": "temperature", "value": 400.0},
+                           {"region": "outer", "type": "temperature", "value": 300.0}]}
+    d["time"] = {"end": 5000.0, "dt": 500.0}
+    d["output"] = {"fields": True, "interval": 0}
+    r = pfemx.run(scene(d), tmp_path / f"{plane}{n}", progress=False)
+    assert r.completed
+    x, _c, pdata, _cd = read_last_snapshot(tmp_path / f"{plane}{n}")
+    return x[:, 0], pdata["theta"]
+
+
+def test_2d_steady_conduction_plane_strain_is_linear(tmp_path):
+    """Plane strain: the steady profile between the two temperatures is linear in x, which P1 holds exactly."""
+    x, theta = _steady_conduction("strain", 8, tmp_path)
+    np.testing.assert_allclose(theta, 400.0 - 100.0 * (x - 1.0), atol=1e-8)
+
+
+def test_2d_steady_conduction_axisymmetric_is_logarithmic(tmp_path):
+    """Axisymmetry: radial conduction through a tube, θ(r) = θ_a + (θ_b − θ_a) ln(r/a)/ln(b/a) — the
+    2π r weight of the conduction term makes the profile logarithmic; nodal errors fall like h²."""
+    errs = []
+    for n in (4, 8, 16):
+        r, theta = _steady_conduction("axisymmetric", n, tmp_path)
+        exact = 400.0 - 100.0 * np.log(r) / np.log(2.0)
+        errs.append(np.abs(theta - exact).max())
+    assert errs[-1] < 0.02, errs  # K, of a 100 K drop (measured 0.012 K at 16 divisions)
+    linear = 400.0 - 100.0 * (r - 1.0)
+    assert np.abs(linear - exact).max() > 100 * errs[-1]  # the plane-strain profile would be far off
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert rates[-1] > 1.8, (rates, errs)  # measured 1.65, then 1.87: towards 2

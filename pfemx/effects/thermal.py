@@ -25,6 +25,7 @@ import numpy as np
 import ufl
 
 from .._dolfinx import MPI, PETSc, fem
+from ..forms.kinematics import Weighted
 from ..geometry import node_dofs
 from ..scene.schema import Solver
 from ..solver import StepSolver
@@ -64,7 +65,7 @@ class Thermal(Effect):
         self.theta_cell = fem.Function(Q0, name="theta_cell")
         self.theta_cell.x.array[:] = th.initial_temperature
         self.source = fem.Function(Q0, name="heat_source")
-        self.ncell = m.topology.index_map(3).size_local
+        self.ncell = m.topology.index_map(mech.tdim).size_local
         self.cell_dofs = Q0.dofmap.list[: self.ncell, 0]
         self.dt = fem.Constant(m, PETSc.ScalarType(1.0))
         rho0 = mech.scene.material.density
@@ -77,6 +78,8 @@ class Thermal(Effect):
             # the volume, so a sharp source (a shear band one element wide) heats its own particles
             # and no neighbour is driven below its temperature (the consistent matrix undershoots)
             dx1 = dx2 = ufl.Measure("dx", domain=m, metadata={"quadrature_degree": 1, "quadrature_rule": "vertex"})
+            if mech.r_bar is not None:  # axisymmetry: the rings' volumes 2π r̄ dA, as the mechanics' measures
+                dx1 = dx2 = Weighted(dx1, mech.r_bar)
         J = mech.J_n  # after the mechanical commit: J of the configuration the heat equation lives on
         R = (self.rho0_c / J * (self.theta - self.theta_n) / self.dt * w * dx2
              + self.k * ufl.dot(ufl.grad(self.theta), ufl.grad(w)) * dx1

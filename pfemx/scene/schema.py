@@ -1172,8 +1172,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
 
 
 #: the sections a 2D body does not support yet, and why
-UNSUPPORTED_2D = {"thermal": "heat conduction", "contact": "contact with walls and tools",
-                  "remesh": "PFEM regeneration"}
+UNSUPPORTED_2D = {"contact": "contact with walls and tools", "remesh": "PFEM regeneration"}
 
 
 def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formulation: Formulation) -> None:
