@@ -512,3 +512,47 @@ def test_2d_steady_conduction_axisymmetric_is_logarithmic(tmp_path):
     assert np.abs(linear - exact).max() > 100 * errs[-1]  # the plane-strain profile would be far off
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert rates[-1] > 1.8, (rates, errs)  # measured 1.65, then 1.87: towards 2
+
+
+def test_2d_checkpoints_rebuild_the_same_model(tmp_path):
+    """With ``output.checkpoint`` every step the run continues on the model rebuilt from the cloud it
+    wrote (triangles, as a restart would): the history is the run's without checkpoints."""
+    from pfemx.benchmarks.cook import _cook_2d
+
+    base = _cook_2d(8, "u-phi", E=240.565, nu=0.4999, kinematics="finite", steps=4, law=None, fields=False)
+    base = base.replace(**{"formulation.plane": "axisymmetric"})
+    h1 = pfemx.run(base, tmp_path / "plain", progress=False).history
+    h2 = pfemx.run(base.replace(**{"output.checkpoint": 1}), tmp_path / "ckpt", progress=False).history
+    assert (tmp_path / "ckpt" / "checkpoint").exists()
+    assert len(h1["time"]) == 4
+    for col in ("tip_ux", "tip_uy", "R_clamp_y", "strain_energy", "volume", "J_mixed_min"):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-9, err_msg=col)
+
+
+def test_2d_killed_run_resumes_to_the_last_bit(tmp_path):
+    """A 2D run (axisymmetric, finite strain, J2) killed by SIGKILL between checkpoints and resumed with
+    ``pfemx run --restart`` gives the uninterrupted history (the helpers of tests/test_restart.py)."""
+    from test_restart import _compare, _run_and_kill
+    from test_restart import _run as run_cli
+
+    from pfemx.io import read_history
+    from pfemx.io.checkpoint import read_checkpoint
+
+    cook2d = Path(__file__).resolve().parents[1] / "demos" / "cook_membrane" / "cook2d.toml"
+    # the panel shifted off the axis (inner radius 10 mm) so that its clamp is a ring, not the axis line
+    args = ["--set", 'formulation.plane="axisymmetric"', "--set", 'formulation.kinematics="finite"',
+            "--set", 'material.law="neo_hookean"', "--set", 'formulation.type="u-phi"',
+            "--set", 'plasticity={hardening="linear", sigma_y=5.0, H=50.0}',
+            "--set", 'geometry.transform=["48*x + 10", "44*x + y*(44 - 28*x)"]',
+            "--set", "regions.clamp.plane.value=10.0", "--set", "regions.edge.plane.value=58.0",
+            "--set", "output.probes.tip=[58.0, 60.0]", "--set", "geometry.divisions=[24,24]",
+            "--set", "time.dt=0.05", "--set", "output.checkpoint=3", "--set", "output.fields=false"]
+    run_cli(cook2d, tmp_path / "whole", args)
+    killed_at = _run_and_kill(cook2d, tmp_path / "killed", args, 8)
+    _, state = read_checkpoint(tmp_path / "killed")
+    assert state["step"] < killed_at  # killed between checkpoints: some steps are taken again
+    run_cli(cook2d, tmp_path / "killed", args, restart=True)
+    a = read_history(tmp_path / "whole" / "history.csv")
+    b = read_history(tmp_path / "killed" / "history.csv")
+    assert len(a["time"]) == 20 and a["ep_max"][-1] > 0.0
+    _compare(a, b, rtol=1e-12)

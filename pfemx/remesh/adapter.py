@@ -74,17 +74,20 @@ def gather_cloud(m: mesh.Mesh, ids: np.ndarray, nodal: dict[str, np.ndarray],
 
 def distribute_cloud(comm, cloud: Cloud | None) -> LocalState:
     """A new DOLFINx mesh from the cloud on rank 0, with each rank's node and cell values."""
+    # tetrahedra, or the triangles of a 2D body (lying in z = 0: its mesh has 2 coordinates)
+    tdim = comm.bcast(cloud.cells.shape[1] - 1 if comm.rank == 0 else None, root=0)
     if comm.rank == 0:
-        cells, x = np.ascontiguousarray(cloud.cells, dtype=np.int64), np.ascontiguousarray(cloud.x)
+        cells, x = np.ascontiguousarray(cloud.cells, dtype=np.int64), np.ascontiguousarray(cloud.x[:, :tdim])
         payload = (cloud.ids, cloud.nodal, cloud.cell_data)
     else:
-        cells, x, payload = np.empty((0, 4), dtype=np.int64), np.empty((0, 3)), None
+        cells, x, payload = np.empty((0, tdim + 1), dtype=np.int64), np.empty((0, tdim)), None
     # a fresh ufl.Mesh per mesh (DOLFINx: never share one between two meshes)
-    element = ufl.Mesh(basix.ufl.element("Lagrange", "tetrahedron", 1, shape=(3,)))
+    cell = "tetrahedron" if tdim == 3 else "triangle"
+    element = ufl.Mesh(basix.ufl.element("Lagrange", cell, 1, shape=(tdim,)))
     m = mesh.create_mesh(comm, cells, element, x)
     ids, nodal, cell_data = comm.bcast(payload, root=0)
     nodes = np.asarray(m.geometry.input_global_indices, dtype=np.int64)
-    n_cells = m.topology.index_map(3).size_local + m.topology.index_map(3).num_ghosts
+    n_cells = m.topology.index_map(tdim).size_local + m.topology.index_map(tdim).num_ghosts
     src = np.asarray(m.topology.original_cell_index, dtype=np.int64)[:n_cells]
     return LocalState(m, ids[nodes], {k: v[nodes] for k, v in nodal.items()},
                       {k: v[src] for k, v in cell_data.items()})
