@@ -7,10 +7,14 @@
   matrix breaks next to a sharp temperature front;
 * the CI regression of issue 5: a coarse plane-strain slab of Ti6Al4V (Johnson–Cook, thermal)
   cut over 0.3 mm of travel with a regeneration after every step;
-* ``solver.penalty_continuation`` rescues a stiff contact without changing the converged answer.
+* ``solver.penalty_continuation`` rescues a stiff contact without changing the converged answer;
+* the demo's scene files (cut2d/cut3d/seed2d/seed3d.toml) are the scenes of the stated geometry,
+  and the kernels of its pictures (the plane section of a tetrahedral mesh with P1 fields, the
+  lumped L² projection of cell values, the tool's outline) are exact.
 """
 
 import copy
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -20,12 +24,13 @@ from scenes import scene, uniaxial
 
 import pfemx
 from pfemx.io import read_last_snapshot
+from pfemx.io.plot import nodal_average, plane_section, tool_profile
 from pfemx.remesh.pipeline import project_out
 from pfemx.scene import SceneError
 from pfemx.tools import CuttingTool
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v"))
-from run_cutting import V_CUT, chip_measures, cut_scene, run_case
+from run_cutting import PARAMETERS, SCENES, V_CUT, chip_measures, cut_scene, read_run, run_case
 
 TOOL = CuttingTool(radius=0.05, rake_angle=0.0, flank_angle=7.0, tip=(1.0, 0.3, 0.0),
                    cutting_direction=(-1.0, 0.0, 0.0), feed_direction=(0.0, 1.0, 0.0))
@@ -224,6 +229,29 @@ def test_chip_rises_above_the_uncut_surface(coarse_cut):
     assert 0.0 < m["contact_length"] < 5 * d
 
 
+def test_run_folder_gives_the_run_and_its_mid_section(coarse_cut):
+    """The figures are drawn from the run folder (run_cutting.py --from): it gives the run's forces
+    and scene to the bit. The mid-section z = W/2 of the last snapshot is the slab's cross-section:
+    its area is the mesh volume / W (the slab keeps its thickness, u_z = 0; 1 % allowed for the
+    free surface's faces that a regeneration tilts across the slab), and the P1 temperature and
+    plastic strain on it stay within the run's bounds."""
+    r = read_run(coarse_cut["out"])
+    assert r["scene"] == coarse_cut["scene"]
+    for k in ("travel", "Fc", "Ff", "theta_max"):
+        np.testing.assert_array_equal(r[k], coarse_cut[k], err_msg=k)
+    x, tets, pdata, cdata = read_last_snapshot(coarse_cut["out"])
+    W = coarse_cut["width"]
+    fields = {"theta": pdata["theta"], "ep": nodal_average(x, tets, cdata["ep"])}
+    xs, tri, v = plane_section(x, tets, fields, axis=2, offset=0.5 * W)
+    p = xs[tri]
+    area = 0.5 * np.abs(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, 2]).sum()
+    volume = np.abs(np.linalg.det(x[tets][:, 1:] - x[tets][:, :1])).sum() / 6.0
+    assert area == pytest.approx(volume / W, rel=0.01)
+    assert 293.15 - 0.5 <= v["theta"].min() and v["theta"].max() <= coarse_cut["theta_max"][-1] + 1e-9
+    assert v["theta"].max() > 500.0  # the shear zones are on the section
+    assert v["ep"].min() >= 0.0 and v["ep"].max() <= cdata["ep"].max()
+
+
 def test_cut_heats_the_shear_zones(coarse_cut):
     th = coarse_cut["theta_max"]
     assert th[-1] > 500.0  # plastic dissipation in the primary/secondary shear zones
@@ -240,6 +268,128 @@ def test_cut_scene_in_code_matches_the_file():
     assert s.remesh.alpha == pytest.approx(1.6) and s.solver.max_step == pytest.approx(0.005)
     assert s.thermal.lumped_capacity and s.plasticity.hardening == "johnson_cook"
     assert copy.deepcopy(s.tools[0].tip)[1] == pytest.approx(0.4 - 0.1 + 0.05)
+
+
+def _approx_equal(a, b, rel: float, path: str = "") -> None:
+    """Two TOML-shaped values equal, floats to ``rel``."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _approx_equal(a[k], b[k], rel, f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (u, v) in enumerate(zip(a, b, strict=True)):
+            _approx_equal(u, v, rel, f"{path}.{i}")
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=rel, abs=1e-15), path
+    else:
+        assert a == b, path
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("seed, case", sorted(SCENES))
+def test_scene_files_are_the_cuts_they_state(seed, case):
+    """Each scene file is the cut of its parameters (lengths in mm): the builder that the
+    options of run_cutting.py go through rebuilds cut3d, seed2d and seed3d.toml value for value,
+    to the last bit (so ``run_cutting.py --case 3d`` and ``pfemx run cut3d.toml`` run one scene),
+    and cut2d.toml, which writes the rounded literals (dt 1.5e-6 s), to 1e-6. The geometry is
+    the one stated: the tool's lowest point at y = H − d, its rake face 1 µm in front of x = L,
+    the tip centre at W/2, 200 m/min, h/10 of travel per step, the travel in the end time."""
+    name = SCENES[(seed, case)]
+    p = PARAMETERS[name]
+    s = pfemx.load_scene(Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v" / name)
+    rebuilt = cut_scene(case, seed=seed, **{k: v for k, v in p.items() if k != "width" or case == "3d"})
+    if name == "cut2d.toml":
+        _approx_equal(s.raw, rebuilt.raw | {"title": s.title}, rel=1e-6)
+    else:
+        assert s == dataclasses.replace(rebuilt, sections=s.sections)
+    h, (L, H, W), tool = p["h"], s.geometry.upper, s.tools[0]
+    assert (L, H) == (p["length"], p["height"])
+    assert W == pytest.approx(h if case == "2d" else (p["width"] or 3 * h), rel=1e-12)
+    assert tool.tip[1] - tool.radius == pytest.approx(H - p["depth"], rel=1e-12)
+    assert tool.tip[0] - tool.radius == pytest.approx(L + 1e-3, rel=1e-12)
+    assert tool.tip[2] == pytest.approx(0.5 * W, rel=1e-12) and tool.radius == p["radius"]
+    assert -tool.velocity[0] == pytest.approx(200e3 / 60, rel=1e-6)  # mm/s
+    assert s.time.dt * V_CUT == pytest.approx(0.1 * h, rel=1e-6) and s.time.dt_max == s.time.dt
+    assert s.time.end * V_CUT == pytest.approx(p["travel"], rel=1e-9)
+    assert s.solver.max_step == pytest.approx(0.1 * h, rel=1e-9)
+    assert list(s.geometry.divisions) == [round(L / h), round(H / h), 1 if case == "2d" else round(W / h)]
+    assert ("slab" in s.regions) == (case == "2d")  # plane strain: u_z = 0 at every particle
+    if case == "3d":  # the lattice jitter moves no point off a face of the box
+        rng = np.random.default_rng(0)
+        for axis, value in ((0, 0.0), (0, L), (1, 0.0), (1, H), (2, 0.0), (2, W)):
+            pts = rng.uniform(0.0, 1.0, (3, 50)) * np.array([[L], [H], [W]])
+            pts[axis] = value
+            moved = s.geometry.transform[axis](0.0, pts)
+            np.testing.assert_allclose(moved, value, atol=1e-15)
+            assert np.abs(s.geometry.transform[(axis + 1) % 3](0.0, pts) - pts[(axis + 1) % 3]).max() > 0.05 * h
+
+
+# ------------------------------------------------------------------------------ the pictures' kernels
+def _cube_mesh(jitter: bool):
+    """Delaunay tetrahedra of the unit cube [mm]: 300 random points plus the corners, or a 5³ lattice."""
+    from scipy.spatial import Delaunay
+
+    g = np.linspace(0.0, 1.0, 5)
+    lattice = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
+    if jitter:
+        corners = lattice[np.all((lattice == 0.0) | (lattice == 1.0), axis=1)]
+        pts = np.vstack([corners, np.random.default_rng(1).uniform(0.0, 1.0, (300, 3))])
+    else:
+        pts = lattice
+    return pts, Delaunay(pts).simplices
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("jitter", [True, False])
+@pytest.mark.parametrize("axis, offset", [(2, 0.5), (2, 0.37), (0, 0.25), (1, 0.75)])
+def test_plane_section_is_the_exact_cross_section_of_a_p1_field(jitter, axis, offset):
+    """The section of the unit cube's tetrahedra by a plane is the unit square (area 1 to 1e-12:
+    no gap, no overlap, also when the plane holds lattice faces: offsets 0.5, 0.25, 0.75 on the
+    lattice), and a linear field, exact in P1, is exact on it."""
+    pts, tets = _cube_mesh(jitter)
+    f = 2.0 * pts[:, 0] - 3.0 * pts[:, 1] + 0.5 * pts[:, 2] + 1.0  # a linear field
+    x, tri, v = plane_section(pts, tets, {"f": f}, axis=axis, offset=offset)
+    np.testing.assert_array_equal(x[:, axis], offset)
+    p = x[tri]
+    area = 0.5 * np.abs(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, axis]).sum()
+    assert area == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(v["f"], 2.0 * x[:, 0] - 3.0 * x[:, 1] + 0.5 * x[:, 2] + 1.0, atol=1e-13)
+    assert len(np.unique(np.round(x, 12), axis=0)) == len(x)  # one point per cut edge
+
+
+@pytest.mark.unit
+def test_nodal_average_keeps_the_integral_and_the_bounds():
+    """Lumped L² projection of a cell field: Σ m_i f_i = Σ V_c f_c with m_i = Σ V_c / 4, and
+    min f_c ≤ f_i ≤ max f_c; a cell-wise constant field that is constant stays exact."""
+    pts, tets = _cube_mesh(True)
+    fc = np.random.default_rng(2).uniform(0.0, 5.0, len(tets))
+    fi = nodal_average(pts, tets, fc)
+    x = pts[tets]
+    V = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 6.0
+    m = np.bincount(tets.ravel(), weights=np.repeat(V / 4.0, 4), minlength=len(pts))
+    assert V.sum() == pytest.approx(1.0, rel=1e-12)
+    assert (m * fi).sum() == pytest.approx((V * fc).sum(), rel=1e-12)
+    assert fc.min() <= fi.min() and fi.max() <= fc.max()
+    np.testing.assert_allclose(nodal_average(pts, tets, np.full(len(tets), 3.5)), 3.5, rtol=1e-14)
+    with pytest.raises(ValueError, match=r"cell_values: expected one value per tetrahedron"):
+        nodal_average(pts, tets, fc[:-1])
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("rake", [0.0, 8.0, -5.0])
+def test_tool_profile_lies_on_the_tool(rake):
+    """The drawn outline is the tool's surface: every point at gap 0 (1e-12 mm), through the
+    flank, tip and rake zones in this order, each face drawn as long as asked."""
+    from pfemx.tools.geometry import Zone
+
+    tool = dataclasses.replace(TOOL, rake_angle=rake)
+    line = tool_profile(tool, length=0.2)
+    proj = tool.closest_point(line)
+    np.testing.assert_allclose(proj.gap, 0.0, atol=1e-12)
+    assert [proj.zone[0], proj.zone[len(line) // 2], proj.zone[-1]] == [Zone.FLANK, Zone.TIP, Zone.RAKE]
+    assert np.linalg.norm(line[-1] - line[-2]) == pytest.approx(0.2, rel=1e-12)
+    assert np.linalg.norm(line[0] - line[1]) == pytest.approx(0.2, rel=1e-12)
 
 
 # ------------------------------------------------------------------------------ hard cases (issue 6)

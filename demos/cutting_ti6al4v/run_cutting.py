@@ -12,103 +12,134 @@
 # depth d from a Ti6Al4V block at 200 m/min. The chip forms as pure visco-plastic flow around
 # the tip (no separation criterion): the particles are re-tessellated after every step and the
 # α-shape of the cloud (seed §2.1) follows the chip's free surface. Outputs: cutting and feed
-# force against tool travel (seed Fig. 17), temperature and plastic strain rate on the central
-# section, chip thickness, tool–chip contact length, maximum temperature (seed: 1539.5 K), mesh
-# and particle counts, wall time.
+# force against tool travel with their steady window and mean ± 95 % interval (seed Fig. 17),
+# temperature, equivalent plastic strain and plastic strain rate on the mid-section with the
+# tool drawn, chip thickness, tool–chip contact length, maximum temperature (seed: 1539.5 K),
+# mesh and particle counts, wall time.
 #
-# **Model** (`cut2d.toml` is the base scene): workpiece x ∈ [0, L], y ∈ [0, H] (free top
-# surface y = H), z ∈ [0, W]; base y = 0 clamped, back wall x = 0 and the lateral walls z = 0,
-# z = W with zero normal displacement (seed §4.3). `--case 2d` is a plane-strain slab one
-# element thick; `--case 3d` has several elements across W. Johnson–Cook Ti6Al4V of seed
-# Table 2; isothermal split with plastic dissipation (χ = 0.9); mixed u–p with PPP;
-# quasi-static (the inertia of a 0.1 mm chip at 3.3 m/s is negligible against the cutting
-# force); frictionless tool (seed; `--friction` switches Coulomb friction on).
+# **Model.** The scenes are TOML files next to this script, each runnable as it is by
+# `pfemx run <scene> --out DIR`: `cut2d.toml` (coarse plane-strain slab, one element thick),
+# `cut3d.toml` (coarse 3D, the README's `make demo`), `seed2d.toml` and `seed3d.toml` (the seed's
+# geometry, 3.7 × 1.8 × 1 mm, d 0.6 mm, R 0.4 mm, 2.2 mm of travel). Workpiece x ∈ [0, L],
+# y ∈ [0, H] (free top surface y = H), z ∈ [0, W]; base y = 0 clamped, back wall x = 0 and the
+# lateral walls z = 0, z = W with zero normal displacement (seed §4.3). Johnson–Cook Ti6Al4V of
+# seed Table 2; isothermal split with plastic dissipation (χ = 0.9); mixed u–p with PPP;
+# quasi-static; frictionless tool (seed; `--friction` switches Coulomb friction on).
 #
-# Run: `python demos/cutting_ti6al4v/run_cutting.py --out results/cutting [--case 2d,3d]`.
-# The README's main demo is `--case 3d --travel 0.3` on the coarse defaults.
+# Run: `python demos/cutting_ti6al4v/run_cutting.py --out results/cutting [--case 2d,3d] [--seed]`
+# runs the scenes as they are. The options `--h`, `--depth`, `--radius`, `--travel`, `--step`,
+# `--length`, `--height`, `--width`, `--friction`, `--penalty-continuation`, `--thermoelastic`
+# change a scene: any of them rebuilds its derived entries (divisions, lattice jitter, tool tip,
+# time step, Newton step bound; :func:`cut_scene`) from the file's parameters (`PARAMETERS`)
+# with the options applied. `--from DIR[,DIR]` draws the figures and the table from finished
+# runs (e.g. of `pfemx run`) without running anything.
 
 # +
 import argparse
 import dataclasses
+import json
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 import pfemx
 from pfemx.io import read_last_snapshot
-from pfemx.scene import scene_from_dict
 
 HERE = Path(__file__).resolve().parent
 V_CUT = 200e3 / 60  # mm/s (200 m/min)
 ALPHA_TI6AL4V = 1e-5  # 1/K, thermal expansion, seed Table 2
-# the coarse demo (README's `make demo`) and the seed's §4.3 geometry (`--seed`); lengths in mm
+#: the scene file of each case: the coarse demo and the seed's §4.3 geometry (``--seed``)
+SCENES = {(False, "2d"): "cut2d.toml", (False, "3d"): "cut3d.toml",
+          (True, "2d"): "seed2d.toml", (True, "3d"): "seed3d.toml"}
+#: the parameters each file is written from (lengths in mm; ``width`` None: 2d one element h, 3d 3 h);
+#: tests/test_cutting.py checks that :func:`cut_scene` rebuilds every file from them
 COARSE = {"h": 0.05, "depth": 0.1, "radius": 0.05, "travel": 0.3, "length": 1.0, "height": 0.4, "width": None}
-SEED_GEOMETRY = {"h": 0.1, "depth": 0.6, "radius": 0.4, "travel": 2.2, "length": 3.7, "height": 1.8, "width": 1.0}
+SEED_GEOMETRY = {"depth": 0.6, "radius": 0.4, "travel": 2.2, "length": 3.7, "height": 1.8, "width": 1.0}
+PARAMETERS = {"cut2d.toml": COARSE, "cut3d.toml": COARSE,
+              "seed2d.toml": {"h": 0.1, **SEED_GEOMETRY}, "seed3d.toml": {"h": 0.12, **SEED_GEOMETRY}}
+GEOMETRIC = ("h", "depth", "radius", "travel", "step", "length", "height", "width")
 SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "triangles_2d": 3163,
         "particles_2d": 1696, "travel_mm": 2.2}  # seed §4.3 (3D: workpiece 3.7 x 1.8 x 1 mm, d 0.6 mm)
 
 
-def cut_scene(case: str = "2d", h: float = 0.05, depth: float = 0.1, radius: float = 0.05,
-              travel: float = 0.3, step: float = 0.005, length: float = 1.0, height: float = 0.4,
-              width: float | None = None, friction: float = 0.0, formulation: str = "u-p",
-              thermal: bool = True, continuation: tuple = (), thermoelastic: str | None = None):
-    """The cutting scene: element size ``h``, depth of cut, tip radius, tool travel and travel per
-    step [mm]; ``width`` the workpiece width along the edge (2d: one element, h)."""
-    raw = tomllib.loads((HERE / "cut2d.toml").read_text())
-    W = h if case == "2d" else (width if width is not None else 3 * h)
+def scene_path(case: str = "2d", seed: bool = False) -> Path:
+    """The scene file of a case ("2d" or "3d"), coarse or of the seed's geometry."""
+    if case not in ("2d", "3d"):
+        raise ValueError(f"case: expected '2d' or '3d', got {case!r}")
+    return HERE / SCENES[(seed, case)]
+
+
+def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, depth: float | None = None,
+              radius: float | None = None, travel: float | None = None, step: float | None = None,
+              length: float | None = None, height: float | None = None, width: float | None = None,
+              friction: float | None = None, formulation: str | None = None, continuation: tuple = (),
+              thermoelastic: str | None = None):
+    """The cutting scene of a case: the file as it is (what ``pfemx run`` runs) when no option is
+    given; otherwise the file with its derived entries rebuilt from its parameters (``PARAMETERS``)
+    and the given ones. Lengths in mm: element size ``h``, depth of cut, tip radius, tool travel,
+    travel per step (default h/10), workpiece length, height, width along the edge (2d: one
+    element, h; 3d: the file's, 3 h on the coarse scene).
+
+    The rebuilt entries: divisions round(L/h), round(H/h), round(W/h); the 3d lattice jitter of
+    0.15 h; the tip centre (L + R + 0.001, H − d + R, W/2), so the tool's lowest point is at
+    y = H − d and its rake face 1 µm in front of x = L; velocity −200 m/min along x;
+    dt = dt_max = step / v; end = travel / v; ``solver.max_step`` = 0.1 h [mm].
+    """
+    path = scene_path(case, seed)
+    scene = pfemx.load_scene(path)
+    geometric = {k: v for k, v in zip(GEOMETRIC, (h, depth, radius, travel, step, length, height, width),
+                                      strict=True) if v is not None}
+    if not geometric and friction is None and formulation is None and not continuation and thermoelastic is None:
+        return scene
+    p = {**PARAMETERS[path.name], **geometric}
+    h, depth, radius, length, height = p["h"], p["depth"], p["radius"], p["length"], p["height"]
+    step = p.get("step", 0.1 * h)
+    W = h if case == "2d" else (p["width"] if p["width"] is not None else 3 * h)
     nz = 1 if case == "2d" else max(2, round(W / h))
-    g = raw["geometry"]
-    g["upper"] = [length, height, W]
-    g["divisions"] = [round(length / h), round(height / h), nz]
-    raw["regions"]["rear"] = {"plane": {"axis": "z", "value": W}}
-    if case == "3d":  # the slab's plane-strain condition u_z = 0 at every particle goes
-        del raw["regions"]["slab"]
-        raw["bc"] = [bc for bc in raw["bc"] if bc["region"] != "slab"]
+    c = {"geometry.upper": [length, height, W], "geometry.divisions": [round(length / h), round(height / h), nz],
+         "regions.rear.plane.value": W}
     if case == "3d":
         # a cubic lattice is co-spherical: its Delaunay (the α-shape after the first step) is
         # degenerate and full of slivers. Move the particles by up to 0.15 h in a pseudo-random
         # pattern that vanishes normal to every face, so faces stay planar and regions exact.
-        hx = [f"sin({a}*x/{h} + {b}*y/{h} + {c}*z/{h})" for a, b, c in
+        hx = [f"sin({a}*x/{h} + {b}*y/{h} + {cz}*z/{h})" for a, b, cz in
               ((12.9898, 78.233, 37.719), (39.3468, 11.135, 83.155), (73.156, 52.235, 9.151))]
-        g["transform"] = [f"x + {0.15 * h}*sin(pi*x/{length})*{hx[0]}",
-                          f"y + {0.15 * h}*sin(pi*y/{height})*{hx[1]}",
-                          f"z + {0.15 * h}*sin(pi*z/{W})*{hx[2]}"]
-    tool = raw["contact"]["tool"][0]
-    tool["radius"] = radius
+        c["geometry.transform"] = [f"x + {0.15 * h}*sin(pi*x/{length})*{hx[0]}",
+                                   f"y + {0.15 * h}*sin(pi*y/{height})*{hx[1]}",
+                                   f"z + {0.15 * h}*sin(pi*z/{W})*{hx[2]}"]
+    c["contact.tool.0.radius"] = radius
     # tip centre: the lowest point of the tool at y = H − d, the rake face 1 µm in front of x = L
-    tool["tip"] = [length + radius + 1e-3, height - depth + radius, 0.5 * W]
-    tool["velocity"] = [-V_CUT, 0.0, 0.0]
-    if friction:
-        tool["friction"] = friction
-    raw["formulation"]["type"] = formulation
-    if not thermal:  # isothermal: no thermal softening, so the chip cannot segment
-        del raw["thermal"]
-    elif thermoelastic:  # the thermoelastic source with seed Table 2's α, on the element or mixed volume
-        raw["thermal"].update(expansion=ALPHA_TI6AL4V, thermoelastic_volume=thermoelastic)
-    raw["solver"]["max_step"] = 0.1 * h  # mm per Newton update
+    c["contact.tool.0.tip"] = [length + radius + 1e-3, height - depth + radius, 0.5 * W]
+    c["contact.tool.0.velocity"] = [-V_CUT, 0.0, 0.0]
+    if friction is not None:
+        c["contact.tool.0.friction"] = friction
+    if formulation is not None:
+        c["formulation.type"] = formulation
+    if thermoelastic:  # the thermoelastic source with seed Table 2's α, on the element or mixed volume
+        c["thermal.expansion"], c["thermal.thermoelastic_volume"] = ALPHA_TI6AL4V, thermoelastic
+    c["solver.max_step"] = 0.1 * h  # mm per Newton update
     if continuation:  # retry a failed step with the tool's penalty scaled by these factors first
-        raw["solver"]["penalty_continuation"] = list(continuation)
+        c["solver.penalty_continuation"] = list(continuation)
     dt = step / V_CUT
-    raw["time"].update(end=travel / V_CUT, dt=dt, dt_max=dt)
-    raw["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)" + \
+    c.update({"time.end": p["travel"] / V_CUT, "time.dt": dt, "time.dt_max": dt})
+    c["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)" + \
         (f", thermoelastic source on the {thermoelastic} volume" if thermoelastic else "")
-    return scene_from_dict(raw, source=str(HERE / "cut2d.toml"), base_dir=str(HERE))
+    return scene.replace(**c)
 
 
-def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: bool = False, **kw) -> dict:
-    """One cut; returns the force histories against travel and the measures of the final state.
-    ``reuse``: a completed run already in ``out`` with the same case, h, depth, tip radius, end
-    time and initial mesh (summary.json) is read back instead of run again; the solver options
-    are not compared (a run made with ``--penalty-continuation`` says so in the table)."""
-    import json
-
+def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: bool = False,
+             seed: bool = False, **kw) -> dict:
+    """One cut (:func:`cut_scene` with ``kw``); returns the force histories against travel and
+    the measures of the final state (:func:`measures`). ``reuse``: a completed run already in
+    ``out`` with the same title, end time and initial mesh (summary.json) is read back instead of
+    run again; the solver options are not compared (a run made with ``--penalty-continuation``
+    says so in the table)."""
     from mpi4py import MPI
 
     from pfemx.io.history import read_history
 
-    scene = cut_scene(case, **kw)
+    scene = cut_scene(case, seed=seed, **kw)
     done = out / "summary.json" if out is not None else None
     if reuse and done is not None and done.exists():
         s = json.loads(done.read_text())
@@ -116,23 +147,41 @@ def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: 
         same = (s["status"] == "completed" and s["title"] == scene.title and s["end_time"] == scene.time.end
                 and s["cells"] == 6 * d[0] * d[1] * d[2])
         if same:
-            return _measures(case, scene, s, read_history(out / "history.csv"), s["wall_time"], out, kw)
+            return measures(case, scene, s, read_history(out / "history.csv"), s["wall_time"], out)
     t0 = time.perf_counter()
     r = pfemx.run(scene, out, progress=progress, overwrite=True)  # a script re-run replaces its own results
     wall = MPI.COMM_WORLD.allreduce(time.perf_counter() - t0, op=MPI.MAX)
-    return _measures(case, scene, r.summary, r.history, wall, out, kw)
+    return measures(case, scene, r.summary, r.history, wall, out)
 
 
-def _measures(case, scene, summary: dict, h: dict, wall: float, out, kw) -> dict:
+def read_run(out: Path, label: str | None = None) -> dict:
+    """:func:`measures` of a finished run read from its folder (``scene.toml``, ``summary.json``,
+    ``history.csv``, ``fields.pvd``), e.g. one made by ``pfemx run cut3d.toml --out DIR``; the
+    label defaults to the folder's name."""
+    from pfemx.io.history import read_history
+
+    out = Path(out)
+    missing = [f for f in ("scene.toml", "summary.json", "history.csv", "fields.pvd") if not (out / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{out}: not a finished pfemx run folder (missing {', '.join(missing)})")
+    s = json.loads((out / "summary.json").read_text())
+    return measures(label or out.name, pfemx.load_scene(out / "scene.toml"), s, read_history(out / "history.csv"),
+                    s["wall_time"], out)
+
+
+def measures(label: str, scene, summary: dict, h: dict, wall: float, out) -> dict:
     """The run's force histories [N/mm] against travel [mm] and its counts."""
     tool = scene.tools[0]
     W = scene.geometry.upper[2]
-    return {"case": case, "scene": scene, "status": summary["status"], "message": summary["message"],
-            "travel": V_CUT * h["time"], "Fc": h["Fc_tool"] / W, "Ff": h["Ff_tool"] / W,  # N per mm of width
+    H = scene.geometry.upper[1]
+    return {"case": label, "scene": scene, "status": summary["status"], "message": summary["message"],
+            "travel": V_CUT * h["time"],  # mm: every scene here cuts at 200 m/min
+            "Fc": h["Fc_tool"] / W, "Ff": h["Ff_tool"] / W,  # N per mm of width
             "theta_max": h["theta_max"], "particles": h["particles"], "cells": h["cells"],
             "inserted": h["inserted"], "removed": h["removed"], "J_min": h["J_min"],
             "penetration": h["penetration_max"], "h_min": summary["h_min"], "steps": summary["steps"],
-            "cutbacks": summary["cutbacks"], "wall_s": wall, "history": h, "depth": kw.get("depth", 0.1),
+            "cutbacks": summary["cutbacks"], "newton": summary["newton_iterations"], "wall_s": wall,
+            "history": h, "depth": H - (tool.tip[1] - tool.radius),  # the tool's lowest point is at H − d
             "cells0": summary["cells"], "particles0": summary["particles"],
             "radius": tool.radius, "width": W, "out": out,
             "continued": summary.get("penalty_continuations"), "summary": summary}
@@ -142,17 +191,22 @@ def _measures(case, scene, summary: dict, h: dict, wall: float, out, kw) -> dict
 # ## Measures of the chip (from the last field snapshot)
 
 # +
+def final_tool(res: dict):
+    """The tool's geometry kernel (:class:`pfemx.tools.CuttingTool`) at the end of the run."""
+    from pfemx.effects.tools import cutting_tool
+
+    tool = res["scene"].tools[0]
+    return dataclasses.replace(cutting_tool(tool), tip=tool.tip_at(res["history"]["time"][-1]))
+
+
 def chip_measures(res: dict) -> dict:
     """Chip thickness t_c (normal to the 0° rake face: from the rake face to the chip's back
     surface, mean over the chip above y = H + d/2), contact length (from the tool's lowest point
     up the rake face to the highest particle touching it), chip height above the uncut surface."""
-    from pfemx.effects.tools import cutting_tool
-
     scene, d = res["scene"], res["depth"]
     x, _, _, _ = read_last_snapshot(res["out"])
     H = scene.geometry.upper[1]
-    t_end = res["history"]["time"][-1]
-    now = dataclasses.replace(cutting_tool(scene.tools[0]), tip=scene.tools[0].tip_at(t_end))
+    now = final_tool(res)
     gap = now.closest_point(x).gap
     rake_x = now.tip[0] - now.radius
     chip = x[:, 1] > H + 0.5 * d
@@ -179,27 +233,8 @@ def steady(res: dict, key: str):
 # +
 def write_outputs(results: list[dict], out: Path) -> str:
     """Force PNG (seed Fig. 17), section PNGs, comparison table (markdown)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6.5, 4), dpi=120)
-    for r in results:
-        for key, style, name in (("Fc", "-", "cutting"), ("Ff", "--", "feed")):
-            line, = ax.plot(r["travel"], r[key], style, lw=1, label=f"{name} force, {r['case']}")
-            s = steady(r, key)  # the steady window and its mean ± 95 % interval
-            ax.fill_between([s.t0, s.t1], s.low, s.high, color=line.get_color(), alpha=0.25, lw=0)
-            ax.hlines(s.mean, s.t0, s.t1, colors=line.get_color(), lw=2)
-    ax.set_xlabel("tool travel [mm]")
-    ax.set_ylabel("force per unit width [N/mm]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Ti6Al4V, 200 m/min, rake 0° (bands: steady mean ± 95 % interval)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "cutting_forces.png")
-    plt.close(fig)
+    forces_png(results, out / "cutting_forces.png")
     for r in results:
         section_png(r, out / f"cutting_section_{r['case']}.png")
     lines = [("| case | mesh (start → end) | d [mm] | R [mm] | travel [mm] | Fc [N/mm] | Ff [N/mm] | "
@@ -228,30 +263,77 @@ def write_outputs(results: list[dict], out: Path) -> str:
     return table
 
 
-def section_png(res: dict, png: Path) -> None:
-    """Temperature (particles) and plastic strain rate (cells) on the section z = W/2 (2d: the
-    face z = 0): tets cut by the section plane, coloured by their values."""
+def forces_png(results: list[dict], png: Path) -> None:
+    """Cutting and feed force per unit width against tool travel (seed Fig. 17), one panel each:
+    the steady window shaded, its mean (solid) and 95 % interval of the mean (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6.5), dpi=120, sharex=True)
+    for ax, key, name in zip(axes, ("Fc", "Ff"), ("cutting force Fc", "feed force Ff"), strict=True):
+        for r in results:
+            s = steady(r, key)
+            quote = f"{s.mean:.1f} ± {s.ci:.1f} N/mm" + (" (no steady level found)" if s.at_limit else "")
+            line, = ax.plot(r["travel"], r[key], "-", lw=0.9, label=f"{r['case']}: {quote}")
+            col = line.get_color()
+            ax.axvspan(s.t0, s.t1, color=col, alpha=0.10, lw=0)
+            ax.hlines(s.mean, s.t0, s.t1, colors=col, lw=2.0)
+            ax.hlines([s.low, s.high], s.t0, s.t1, colors=col, lw=1.0, linestyles="--")
+        ax.set_ylabel(f"{name} [N/mm]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    axes[-1].set_xlabel("tool travel [mm]")
+    axes[0].set_title("Ti6Al4V, 200 m/min, rake 0°. Shaded: steady window (MSER);\n"
+                      "solid: its mean, dashed: 95 % interval of the mean (batch means)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+
+
+def section_png(res: dict, png: Path) -> None:
+    """Temperature, equivalent plastic strain and plastic strain rate on the mid-section z = W/2
+    of the last snapshot, as continuous P1 fields on the section of the tetrahedra
+    (:func:`pfemx.io.plot.plane_section`; the cell-wise ēᵖ and ε̇ᵖ made nodal by the lumped L²
+    projection :func:`pfemx.io.plot.nodal_average`), with the tool's profile at its final
+    position (rake face, tip arc, flank face) drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pfemx.io.plot import nodal_average, plane_section, tool_profile
+
     x, tets, pdata, cdata = read_last_snapshot(res["out"])
-    z0 = 0.0 if res["case"] == "2d" else 0.5 * res["width"]
-    zt = x[tets, 2]
-    cut = (zt.min(axis=1) <= z0 + 1e-9) & (zt.max(axis=1) >= z0 - 1e-9)
-    c = x[tets[cut]].mean(axis=1)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), dpi=120)
-    s1 = a.scatter(c[:, 0], c[:, 1], c=pdata["theta"][tets[cut]].mean(axis=1), s=8, cmap="inferno")
-    fig.colorbar(s1, ax=a, label="θ [K]")
-    rate = cdata.get("ep_rate", np.zeros(len(tets)))[cut]
-    s2 = b.scatter(c[:, 0], c[:, 1], c=np.log10(np.maximum(rate, 1.0)), s=8, cmap="viridis")
-    fig.colorbar(s2, ax=b, label="log10 ε̇ᵖ [1/s]")
-    for ax, title in ((a, "temperature"), (b, "plastic strain rate")):
+    # an isothermal or elastic run lacks a field: drawn as zero
+    fields = {"theta": pdata.get("theta", np.zeros(len(x)))}
+    for k in ("ep", "ep_rate"):
+        fields[k] = nodal_average(x, tets, cdata[k]) if k in cdata else np.zeros(len(x))
+    xs, tri, v = plane_section(x, tets, fields, axis=2, offset=0.5 * res["width"])
+    v["ep_rate"] = np.log10(np.maximum(v["ep_rate"], 1.0))  # 1/s; below 1 /s the flow is elastic here
+    lo, hi = xs.min(axis=0), xs.max(axis=0)
+    tool = final_tool(res)
+    outline = tool_profile(tool, length=2.0 * float(np.hypot(*(hi - lo)[:2])))
+    span = hi - lo
+    # the tool's body lies behind its faces, opposite to the cutting direction: close the outline there
+    back = -10 * span.max() * np.asarray(tool.cutting_direction)
+    body = np.vstack([outline, outline[-1] + back, outline[0] + back])
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 3 * (1.1 + 5.5 * span[1] / span[0])), dpi=130)
+    panels = (("theta", "temperature θ [K]", "inferno"), ("ep", "equivalent plastic strain ēᵖ [–]", "viridis"),
+              ("ep_rate", "log10 plastic strain rate ε̇ᵖ [1/s]", "magma"))
+    for ax, (k, label, cmap) in zip(axes, panels, strict=True):
+        pc = ax.tripcolor(xs[:, 0], xs[:, 1], tri, v[k], shading="gouraud", cmap=cmap, rasterized=True)
+        fig.colorbar(pc, ax=ax, label=label, fraction=0.04, pad=0.02)
+        ax.fill(body[:, 0], body[:, 1], color="0.85", zorder=2)
+        ax.plot(outline[:, 0], outline[:, 1], "k-", lw=1.2, zorder=3)
+        ax.set_xlim(lo[0] - 0.02 * span[0], max(hi[0], tool.tip[0] + tool.radius) + 0.08 * span[0])
+        ax.set_ylim(lo[1] - 0.02 * span[1], hi[1] + 0.05 * span[1])
         ax.set_aspect("equal")
-        ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
-        ax.set_title(f"{title}, {res['case']}, travel {res['travel'][-1]:.2f} mm")
+    axes[-1].set_xlabel("x [mm]")
+    axes[0].set_title(f"{res['case']}: mid-section z = W/2 = {0.5 * res['width']:.3g} mm, "
+                      f"tool travel {res['travel'][-1]:.2f} mm", fontsize=9)
     fig.tight_layout()
     fig.savefig(png)
     plt.close(fig)
@@ -261,42 +343,49 @@ def section_png(res: dict, png: Path) -> None:
 if __name__ == "__main__":
     from mpi4py import MPI
 
-    p = argparse.ArgumentParser(description="PFEM orthogonal cutting of Ti6Al4V (seed §4.3)")
+    p = argparse.ArgumentParser(description="PFEM orthogonal cutting of Ti6Al4V (seed §4.3): runs the scenes "
+                                "cut2d/cut3d.toml (seed2d/seed3d.toml with --seed) and draws the figures")
     p.add_argument("--out", default="results/cutting")
     p.add_argument("--case", default="2d", help="comma-separated: 2d, 3d")
     p.add_argument("--seed", action="store_true",
-                   help="the seed's geometry: 3.7 x 1.8 x 1 mm, d 0.6 mm, R 0.4 mm, 2.2 mm of travel (h 0.1 mm)")
-    p.add_argument("--h", default=None, help="initial element size [mm], or one per case (e.g. 0.1,0.12)")
-    p.add_argument("--depth", type=float, default=None, help="depth of cut [mm]")
-    p.add_argument("--radius", type=float, default=None, help="tool tip radius [mm]")
-    p.add_argument("--travel", type=float, default=None, help="tool travel [mm]")
-    p.add_argument("--step", type=float, default=None, help="tool travel per step [mm] (default h/10)")
-    p.add_argument("--length", type=float, default=None, help="workpiece length [mm]")
-    p.add_argument("--height", type=float, default=None, help="workpiece height [mm]")
-    p.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (default 3 h; --seed: 1)")
-    p.add_argument("--friction", type=float, default=0.0, help="Coulomb coefficient at the tool")
-    p.add_argument("--penalty-continuation", default="",
-                   help="factors < 1, e.g. 0.01,0.1: a failed step is retried with the penalty scaled by them first")
-    p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
-    p.add_argument("--reuse", action="store_true", help="read back completed runs of the same scenes in --out")
-    p.add_argument("--thermoelastic", choices=("element", "mixed"), default=None,
+                   help="the seed's geometry (seed2d.toml, seed3d.toml): 3.7 x 1.8 x 1 mm, d 0.6 mm, R 0.4 mm, "
+                        "2.2 mm of travel, h 0.1 mm (2d) and 0.12 mm (3d)")
+    p.add_argument("--from", dest="runs", default=None,
+                   help="comma-separated run folders: draw the figures and the table from them into --out, run nothing")
+    g = p.add_argument_group("changes to the scene (any of them rebuilds its derived entries, see cut_scene)")
+    g.add_argument("--h", default=None, help="initial element size [mm], or one per case (e.g. 0.1,0.12)")
+    g.add_argument("--depth", type=float, default=None, help="depth of cut [mm]")
+    g.add_argument("--radius", type=float, default=None, help="tool tip radius [mm]")
+    g.add_argument("--travel", type=float, default=None, help="tool travel [mm]")
+    g.add_argument("--step", type=float, default=None, help="tool travel per step [mm] (default h/10)")
+    g.add_argument("--length", type=float, default=None, help="workpiece length [mm]")
+    g.add_argument("--height", type=float, default=None, help="workpiece height [mm]")
+    g.add_argument("--width", type=float, default=None, help="3d: workpiece width [mm] (coarse: 3 h; --seed: 1)")
+    g.add_argument("--friction", type=float, default=None, help="Coulomb coefficient at the tool")
+    g.add_argument("--penalty-continuation", default="",
+                   help="factors < 1, e.g. 0.01,0.1: a failed step is retried with the penalty scaled by them first "
+                        "(seed2d.toml has 0.01,0.1)")
+    g.add_argument("--thermoelastic", choices=("element", "mixed"), default=None,
                    help="turn on the thermoelastic source (α = 1e-5 1/K, seed Table 2) with the volume change "
                         "of each element or of the mixed formulation (thermal.thermoelastic_volume)")
+    p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
+    p.add_argument("--reuse", action="store_true", help="read back completed runs of the same scenes in --out")
     a = p.parse_args()
     out = Path(a.out)
-    preset = SEED_GEOMETRY if a.seed else COARSE
-    cases = a.case.split(",")
-    hs = [float(v) for v in (a.h or str(preset["h"])).split(",")]
-    if len(hs) not in (1, len(cases)):
-        p.error(f"--h: give one size or one per case ({len(cases)}), got {a.h}")
-    results = []
-    for c, h in zip(cases, hs * len(cases) if len(hs) == 1 else hs, strict=True):
-        kw = {k: getattr(a, k) if getattr(a, k) is not None else preset.get(k)
-              for k in ("depth", "radius", "travel", "length", "height", "width")}
-        kw.update(h=h, step=a.step if a.step is not None else 0.1 * h, friction=a.friction,
-                  continuation=tuple(float(f) for f in a.penalty_continuation.split(",") if f),
-                  thermoelastic=a.thermoelastic)
-        results.append(run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, reuse=a.reuse, **kw))
+    if a.runs:
+        results = [read_run(Path(d)) for d in a.runs.split(",")]
+    else:
+        cases = a.case.split(",")
+        hs = [float(v) for v in a.h.split(",")] if a.h else [None]
+        if len(hs) not in (1, len(cases)):
+            p.error(f"--h: give one size or one per case ({len(cases)}), got {a.h}")
+        results = []
+        for c, h in zip(cases, hs * len(cases) if len(hs) == 1 else hs, strict=True):
+            kw = {k: getattr(a, k) for k in ("depth", "radius", "travel", "step", "length", "height", "width",
+                                             "friction", "thermoelastic")}
+            kw.update(h=h, continuation=tuple(float(f) for f in a.penalty_continuation.split(",") if f))
+            results.append(run_case(c, out / c, progress=MPI.COMM_WORLD.rank == 0, reuse=a.reuse, seed=a.seed,
+                                    **kw))
     if MPI.COMM_WORLD.rank == 0 and not a.no_figures:
         print(write_outputs(results, out))
         for r in results:
