@@ -302,6 +302,7 @@ def section_png(res: dict, png: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from pfemx.io.plot import nodal_average, plane_section, tool_profile
 
@@ -312,6 +313,9 @@ def section_png(res: dict, png: Path) -> None:
         fields[k] = nodal_average(x, tets, cdata[k]) if k in cdata else np.zeros(len(x))
     xs, tri, v = plane_section(x, tets, fields, axis=2, offset=0.5 * res["width"])
     v["ep_rate"] = np.log10(np.maximum(v["ep_rate"], 1.0))  # 1/s; below 1 /s the flow is elastic here
+    # particles on the plane (midpoints inserted across the width) leave zero-area triangles: not drawn
+    e1, e2 = xs[tri[:, 1]] - xs[tri[:, 0]], xs[tri[:, 2]] - xs[tri[:, 0]]
+    tri = tri[np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > 1e-12 * np.ptp(xs[:, :2], axis=0).prod()]
     lo, hi = xs.min(axis=0), xs.max(axis=0)
     tool = final_tool(res)
     outline = tool_profile(tool, length=2.0 * float(np.hypot(*(hi - lo)[:2])))
@@ -319,12 +323,16 @@ def section_png(res: dict, png: Path) -> None:
     # the tool's body lies behind its faces, opposite to the cutting direction: close the outline there
     back = -10 * span.max() * np.asarray(tool.cutting_direction)
     body = np.vstack([outline, outline[-1] + back, outline[0] + back])
-    fig, axes = plt.subplots(3, 1, figsize=(7.5, 3 * (1.1 + 5.5 * span[1] / span[0])), dpi=130)
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 3 * (1.1 + 5.5 * span[1] / span[0])), dpi=130, layout="constrained")
     panels = (("theta", "temperature θ [K]", "inferno"), ("ep", "equivalent plastic strain ēᵖ [–]", "viridis"),
               ("ep_rate", "log10 plastic strain rate ε̇ᵖ [1/s]", "magma"))
     for ax, (k, label, cmap) in zip(axes, panels, strict=True):
-        pc = ax.tripcolor(xs[:, 0], xs[:, 1], tri, v[k], shading="gouraud", cmap=cmap, rasterized=True)
-        fig.colorbar(pc, ax=ax, label=label, fraction=0.04, pad=0.02)
+        # filled contours of the P1 field: interpolated in value, not in colour as Gouraud shading
+        # does, which draws a thin triangle spanning a large range off the colour map
+        lv = MaxNLocator(nbins=40).tick_values(v[k].min(), v[k].max())
+        pc = ax.tricontourf(xs[:, 0], xs[:, 1], tri, v[k], levels=lv, cmap=cmap)
+        pc.set_rasterized(True)
+        fig.colorbar(pc, ax=ax, label=label, fraction=0.04, pad=0.01)
         ax.fill(body[:, 0], body[:, 1], color="0.85", zorder=2)
         ax.plot(outline[:, 0], outline[:, 1], "k-", lw=1.2, zorder=3)
         ax.set_xlim(lo[0] - 0.02 * span[0], max(hi[0], tool.tip[0] + tool.radius) + 0.08 * span[0])
@@ -334,7 +342,6 @@ def section_png(res: dict, png: Path) -> None:
     axes[-1].set_xlabel("x [mm]")
     axes[0].set_title(f"{res['case']}: mid-section z = W/2 = {0.5 * res['width']:.3g} mm, "
                       f"tool travel {res['travel'][-1]:.2f} mm", fontsize=9)
-    fig.tight_layout()
     fig.savefig(png)
     plt.close(fig)
 # -
