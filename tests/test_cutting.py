@@ -229,24 +229,36 @@ def test_chip_rises_above_the_uncut_surface(coarse_cut):
     assert 0.0 < m["contact_length"] < 5 * d
 
 
+def _section_area(x, tets, offset: float) -> float:
+    """Area [mm²] of the section z = offset of the tetrahedra (pfemx.io.plot.plane_section)."""
+    xs, tri, _ = plane_section(x, tets, axis=2, offset=offset)
+    p = xs[tri]
+    return 0.5 * float(np.abs(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, 2]).sum())
+
+
 def test_run_folder_gives_the_run_and_its_mid_section(coarse_cut):
     """The figures are drawn from the run folder (run_cutting.py --from): it gives the run's forces
-    and scene to the bit. The mid-section z = W/2 of the last snapshot is the slab's cross-section:
-    its area is the mesh volume / W (the slab keeps its thickness, u_z = 0; 1 % allowed for the
-    free surface's faces that a regeneration tilts across the slab), and the P1 temperature and
-    plastic strain on it stay within the run's bounds."""
+    and scene to the bit. The sections of the regenerated slab are exact: a tetrahedron's section
+    area A(z) is quadratic between the z of the particles, so two-point Gauss on each interval
+    between them integrates it exactly, ∫ A dz = V, the mesh volume (1e-10; sections lost or
+    doubled where the plane meets a particle would break it). On the mid-section z = W/2 the P1
+    temperature and plastic strain stay within the run's bounds and show the hot shear zones."""
     r = read_run(coarse_cut["out"])
     assert r["scene"] == coarse_cut["scene"]
     for k in ("travel", "Fc", "Ff", "theta_max"):
         np.testing.assert_array_equal(r[k], coarse_cut[k], err_msg=k)
     x, tets, pdata, cdata = read_last_snapshot(coarse_cut["out"])
+    volume = np.abs(np.linalg.det(x[tets][:, 1:] - x[tets][:, :1])).sum() / 6.0
+    z = np.unique(x[:, 2])
+    a, b = z[:-1], z[1:]
+    g = 0.5 / np.sqrt(3.0)
+    integral = sum(0.5 * (hi - lo) * (_section_area(x, tets, 0.5 * (lo + hi) - g * (hi - lo))
+                                      + _section_area(x, tets, 0.5 * (lo + hi) + g * (hi - lo)))
+                   for lo, hi in zip(a, b, strict=True))
+    assert integral == pytest.approx(volume, rel=1e-10)
     W = coarse_cut["width"]
     fields = {"theta": pdata["theta"], "ep": nodal_average(x, tets, cdata["ep"])}
-    xs, tri, v = plane_section(x, tets, fields, axis=2, offset=0.5 * W)
-    p = xs[tri]
-    area = 0.5 * np.abs(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, 2]).sum()
-    volume = np.abs(np.linalg.det(x[tets][:, 1:] - x[tets][:, :1])).sum() / 6.0
-    assert area == pytest.approx(volume / W, rel=0.01)
+    _, _, v = plane_section(x, tets, fields, axis=2, offset=0.5 * W)
     assert 293.15 - 0.5 <= v["theta"].min() and v["theta"].max() <= coarse_cut["theta_max"][-1] + 1e-9
     assert v["theta"].max() > 500.0  # the shear zones are on the section
     assert v["ep"].min() >= 0.0 and v["ep"].max() <= cdata["ep"].max()

@@ -275,10 +275,12 @@ def forces_png(results: list[dict], png: Path) -> None:
     for ax, key, name in zip(axes, ("Fc", "Ff"), ("cutting force Fc", "feed force Ff"), strict=True):
         for r in results:
             s = steady(r, key)
-            quote = f"{s.mean:.1f} ± {s.ci:.1f} N/mm" + (" (no steady level found)" if s.at_limit else "")
+            quote = f"{s.mean:.1f} ± {s.ci:.1f} N/mm over {s.t0:.2f}–{s.t1:.2f} mm" + \
+                (" (no steady level found)" if s.at_limit else "")
             line, = ax.plot(r["travel"], r[key], "-", lw=0.9, label=f"{r['case']}: {quote}")
             col = line.get_color()
             ax.axvspan(s.t0, s.t1, color=col, alpha=0.10, lw=0)
+            ax.axvline(s.t0, color=col, lw=0.8, ls=":")
             ax.hlines(s.mean, s.t0, s.t1, colors=col, lw=2.0)
             ax.hlines([s.low, s.high], s.t0, s.t1, colors=col, lw=1.0, linestyles="--")
         ax.set_ylabel(f"{name} [N/mm]")
@@ -329,7 +331,8 @@ def section_png(res: dict, png: Path) -> None:
     for ax, (k, label, cmap) in zip(axes, panels, strict=True):
         # filled contours of the P1 field: interpolated in value, not in colour as Gouraud shading
         # does, which draws a thin triangle spanning a large range off the colour map
-        lv = MaxNLocator(nbins=40).tick_values(v[k].min(), v[k].max())
+        lo_k, hi_k = v[k].min(), v[k].max()
+        lv = np.unique(np.clip(MaxNLocator(nbins=40).tick_values(lo_k, hi_k), lo_k, max(hi_k, lo_k + 1e-9)))
         pc = ax.tricontourf(xs[:, 0], xs[:, 1], tri, v[k], levels=lv, cmap=cmap)
         pc.set_rasterized(True)
         fig.colorbar(pc, ax=ax, label=label, fraction=0.04, pad=0.01)
