@@ -383,9 +383,14 @@ if __name__ == "__main__":
     a = p.parse_args()
     out = Path(a.out)
     if a.runs:
-        results = [read_run(Path(d)) for d in a.runs.split(",")]
+        try:
+            results = [read_run(Path(d)) for d in a.runs.split(",")]
+        except FileNotFoundError as err:
+            p.error(f"--from: {err}")
     else:
         cases = a.case.split(",")
+        if bad := [c for c in cases if c not in ("2d", "3d")]:
+            p.error(f"--case: expected 2d and/or 3d (comma-separated), got {', '.join(bad)}")
         hs = [float(v) for v in a.h.split(",")] if a.h else [None]
         if len(hs) not in (1, len(cases)):
             p.error(f"--h: give one size or one per case ({len(cases)}), got {a.h}")
