@@ -215,7 +215,9 @@ def test_steady_force_statistics(coarse_cut):
     last = F[t > 2 * t[-1] / 3]
     assert s["window"] == "mser" and 5 <= s["n_batches"] <= 30
     assert s["t0"] * V_CUT > 0.05  # [mm] the window starts after half the depth of travel
-    assert s["mean"] / W == pytest.approx(last.mean(), rel=0.05)
+    # the level of the last third lies inside the 95 % interval of the steady mean (a fixed 5 %
+    # was tighter than that interval, ±9 % on this cut: it asserted luck, not the statistics)
+    assert abs(s["mean"] / W - last.mean()) <= s["ci"] / W
     assert 0.0 < s["ci"] / W < last.std()
     assert s["low"] < s["mean"] < s["high"]
     assert coarse_cut["summary"]["steady"]["Ff_tool"]["mean"] > 0.0
