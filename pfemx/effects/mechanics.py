@@ -194,11 +194,15 @@ class Mechanics(Effect):
                 Vi, _ = sub.collapse()
                 region = s.regions[bc.region]
                 if self.body.node_regions is not None:
-                    # carried by the particles: every particle of the region, also one that a
-                    # regeneration left off the region's boundary facets (inside a slab, or where
-                    # the α-shape cut the facets away): the condition holds particle by particle
+                    # carried by the particles: every particle of the region on the body's boundary,
+                    # also one whose facets are not all the region's (the α-shape cut them away);
+                    # an `all` region (the whole boundary at t = 0, e.g. a one-element slab) also
+                    # holds the particles a regeneration inserted inside it
                     from ..regions import node_to_vertex
-                    verts = node_to_vertex(m)[self.body.node_regions[bc.region]]
+                    flags = self.body.node_regions[bc.region]
+                    if region.kind not in ("point", "all"):
+                        flags = flags & self._boundary_nodes()
+                    verts = node_to_vertex(m)[flags]
                     dofs = fem.locate_dofs_topological((sub, Vi), 0, verts)
                 elif region.kind == "point":
                     from ..regions import region_marker
@@ -215,6 +219,18 @@ class Mechanics(Effect):
         self.registry["bc_spaces"] = len(self._bc_updates)
         self.prescribed = prescribed_columns(s)
         self._t_new = None
+
+    def _boundary_nodes(self) -> np.ndarray:
+        """(geometry nodes,) True on the nodes of the exterior facets."""
+        from ..regions import node_to_vertex
+
+        m = self.mesh
+        fdim = m.topology.dim - 1
+        m.topology.create_connectivity(fdim, 0)
+        f2v = m.topology.connectivity(fdim, 0).array.reshape(-1, fdim + 1)
+        on = np.zeros(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=bool)
+        on[f2v[mesh.exterior_facet_indices(m.topology)].ravel()] = True
+        return on[node_to_vertex(m)]
 
     def _initial_node_regions(self) -> dict[str, np.ndarray]:
         """Which geometry nodes each region holds at t = 0 (the particles carry it from then on)."""
