@@ -159,7 +159,20 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         remove_fraction=r.remove_fraction, smooth_field="ep" if plastic else None,
         smooth_threshold=r.smooth_threshold, min_quality=r.min_quality, reconnect=r.reconnect,
         refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes,
-        alpha=r.alpha, transfer=r.transfer)
+        alpha=r.alpha, transfer=r.transfer, size=_size_field(r, h_mean), zz_field=r.zz_field,
+        zz_tolerance=r.zz_tolerance)
+
+
+def _size_field(r, h_mean: float):
+    """The size field of ``[remesh]`` (None when neither ``size_edge`` nor ``size_zone`` is given);
+    ``size_far`` defaults to the regeneration's h_max."""
+    from .remesh.sizing import SizeField
+
+    if r.size_edge is None and r.size_zone is None:
+        return None
+    far = r.size_far if r.size_far is not None else (r.h_max if r.h_max is not None else r.h_factor * h_mean)
+    return SizeField(edge=r.size_edge, far=far, slope=r.size_slope, grading=r.size_grading, zone=r.size_zone,
+                     work=r.size_work, profile=r.size_profile)
 
 
 def regenerate(model: Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None,

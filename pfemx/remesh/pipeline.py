@@ -13,6 +13,7 @@ from .cloud import Cloud
 from .delaunay import RemeshError
 from .particles import boundary_particles
 from .quality import boundary_faces, radius_ratio, volumes
+from .sizing import SizeField
 from .stages import project_out
 
 __all__ = ["FALLBACK_HOW", "RemeshCriteria", "RemeshReport", "fallbacks", "project_out", "remesh",
@@ -55,6 +56,14 @@ class RemeshCriteria:
     re-tessellate only the stars of the particles they remove and the cavities of those they
     insert (:mod:`pfemx.remesh.cavity`), the whole cloud only where that fails; False
     re-tessellates the whole cloud every pass.
+    ``size``: a :class:`~pfemx.remesh.sizing.SizeField` (None: off): then an element is split
+    where an edge that is not a boundary-face edge exceeds the field h(x) at its midpoint (in
+    place of ``h_max``), the boundary refinement splits the surface edges longer than h, and the
+    removal takes the interior particles closer than ``remove_fraction`` × h (coarsening where h
+    grows). ``zz_field`` / ``zz_tolerance``: also remove the interior particles whose patch's
+    mean Zienkiewicz–Zhu error of that cell field ("ep" or "stress",
+    :mod:`pfemx.remesh.estimator`) is below the tolerance, where the mesh is finer than half the
+    size field (h_max without one), never two neighbours, nor particles within ½ h of an obstacle.
     ``transfer``: how the new elements get the Gauss-point history — "closest" (the old element
     containing the centroid), "sampled" (volume-weighted over sample points), "nodal" (recovered
     at the particles, then sampled); see :mod:`pfemx.remesh.transfer`.
@@ -78,6 +87,9 @@ class RemeshCriteria:
     obstacles: tuple = ()
     transfer: str = "sampled"
     local_passes: bool = True
+    size: SizeField | None = None
+    zz_field: str | None = None
+    zz_tolerance: float = 0.02
 
 
 @dataclass
@@ -130,7 +142,7 @@ def _remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport
     on_b, faces = boundary_particles(n0, cells), boundary_faces(cells)
     mean = stages.smoothing_mean(cloud, criteria)
     carried = {**cloud.nodal, **({stages.MEAN: mean} if mean is not None else {})}
-    src = stages.Source(cloud, criteria, on_b, faces, carried)
+    src = stages.Source(cloud, criteria, on_b, faces, carried, stages.size_field(cloud, criteria))
     work, faces = stages.start(src)
     work, faces = stages.refine_boundary(work, faces, src)
     work = stages.refine(work, src)
@@ -168,7 +180,8 @@ def fallbacks(criteria: RemeshCriteria) -> tuple[RemeshCriteria, RemeshCriteria]
     unconstrained, retries without boundary refinement. Then the same without insertion,
     removal or smoothing."""
     first = dataclasses.replace(criteria, clip=criteria.alpha is None, refine_boundary=False)
-    plain = dataclasses.replace(first, h_max=None, refine_field=None, remove_fraction=0.0, smooth_field=None)
+    plain = dataclasses.replace(first, h_max=None, refine_field=None, remove_fraction=0.0, smooth_field=None,
+                                size=None, zz_field=None)
     return first, plain
 
 

@@ -28,6 +28,7 @@ from .boundary import long_edges, refine_surface
 from .cavity import retessellate_region
 from .cloud import Cloud
 from .delaunay import RemeshError, tetrahedralize
+from .estimator import field_values, zz_removals
 from .particles import (
     boundary_particles,
     edge_lengths,
@@ -38,6 +39,7 @@ from .particles import (
     too_close,
 )
 from .quality import boundary_faces, peel_boundary_slivers, radius_ratio
+from .sizing import long_surface_edges, metric, size_at_particles, size_insertion_points, splittable_edges
 from .smoothing import laplacian_smoothing
 from .transfer import interpolate_nodal, transfer_cells
 
@@ -45,7 +47,7 @@ if TYPE_CHECKING:
     from .pipeline import RemeshCriteria
 
 __all__ = ["MEAN", "SLIVER_PASSES", "SliverControl", "Source", "control_slivers", "hot", "project_out", "refine",
-           "refine_boundary", "remove", "smooth", "smoothing_mean", "start", "tessellate", "transfer"]
+           "refine_boundary", "remove", "size_field", "smooth", "smoothing_mean", "start", "tessellate", "transfer"]
 
 #: name of the working nodal field holding the nodal mean of ``criteria.smooth_field`` (a space
 #: keeps it apart from any field of a scene)
@@ -58,13 +60,21 @@ class Source:
     """The cloud being regenerated with the criteria, and what the stages read of its mesh:
     ``on_boundary`` (n,) its boundary particles, ``faces`` its boundary faces, ``nodal`` the
     values its particles carry into the working cloud (its nodal fields, and :data:`MEAN` when
-    the regeneration smooths)."""
+    the regeneration smooths), ``h`` (n,) the size field at its particles [mm] (None without
+    ``criteria.size``)."""
 
     cloud: Cloud
     criteria: RemeshCriteria
     on_boundary: np.ndarray
     faces: np.ndarray
     nodal: dict
+    h: np.ndarray | None = None
+
+    @property
+    def metric(self) -> np.ndarray:
+        """(3, 3) the projector the size field measures lengths with (:func:`~pfemx.remesh.sizing.metric`)."""
+        size = self.criteria.size
+        return metric(self.criteria.obstacles, size is not None and size.profile)
 
     @property
     def x(self) -> np.ndarray:
@@ -84,6 +94,14 @@ def smoothing_mean(cloud: Cloud, criteria: RemeshCriteria) -> np.ndarray | None:
     field = cloud.cell_data[criteria.smooth_field].reshape(len(cells), -1)[:, 0]
     return np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n) / \
         np.maximum(np.bincount(cells.ravel(), minlength=n), 1)
+
+
+def size_field(cloud: Cloud, criteria: RemeshCriteria) -> np.ndarray | None:
+    """(n,) the size field h [mm] at the particles of ``cloud`` (:mod:`pfemx.remesh.sizing`), the
+    distances to the cutting edges of ``criteria.obstacles``; None without ``criteria.size``."""
+    if criteria.size is None:
+        return None
+    return size_at_particles(cloud.x, cloud.cells, cloud.cell_data, criteria.obstacles, criteria.size)
 
 
 def start(src: Source) -> tuple[Cloud, np.ndarray]:
@@ -124,8 +142,10 @@ def refine_boundary(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
     and the re-triangulated boundary faces (unchanged, and nothing appended, when off)."""
     c, x = src.criteria, src.x
     pts, edges = np.empty((0, 3)), np.empty((0, 2), dtype=np.int64)
-    if c.refine_boundary and c.h_max is not None:
-        ref = refine_surface(x, src.faces, long_edges(x, src.faces, c.h_max), feature_angle=c.feature_angle,
+    if c.refine_boundary and (c.h_max is not None or src.h is not None):
+        split = long_edges(x, src.faces, c.h_max) if src.h is None else long_surface_edges(x, src.faces, src.h,
+                                                                                             src.metric)
+        ref = refine_surface(x, src.faces, split, feature_angle=c.feature_angle,
                              curve_ridges=c.curve_ridges, symmetry_planes=c.symmetry_planes)
         pts, edges, faces = ref.points, ref.edges, ref.faces
     if c.obstacles:  # new particles start outside the tools (positions only: values follow)
@@ -144,16 +164,23 @@ def refine(cloud: Cloud, src: Source) -> Cloud:
     element (longest edge above ``h_max``; or cell value of ``refine_field`` above
     ``refine_threshold`` with the longest edge above ``refine_min_edge``), moved out of the
     obstacles, appended with the values of the old shape functions (one point location for all
-    fields, walking from the flagged elements)."""
+    fields, walking from the flagged elements). With the size field (``criteria.size``) in place
+    of ``h_max``: a particle at the midpoint of the edge of each element that exceeds the field
+    most, of those longer than it that are no boundary-face edge
+    (:func:`~pfemx.remesh.sizing.size_insertion_points`)."""
     c, x, cells = src.criteria, src.x, src.cells
     flagged = np.zeros(len(cells), dtype=bool)
     longest = edge_lengths(x, cells).max(axis=1)
-    if c.h_max is not None:
+    if c.h_max is not None and src.h is None:
         flagged |= longest > c.h_max
     if c.refine_field is not None and c.refine_field in src.cloud.cell_data:
         working = src.cloud.cell_data[c.refine_field].reshape(len(cells), -1)[:, 0] > c.refine_threshold
         flagged |= working & (longest > c.refine_min_edge)
     pts, parents = insertion_points(x, cells, flagged, src.on_boundary, return_parents=True)
+    if src.h is not None:
+        sized, sized_parents = size_insertion_points(x, cells, src.h, splittable_edges(cells, src.faces, len(x)),
+                                                     src.metric)
+        pts, parents = _merge_points(pts, parents, sized, sized_parents)
     if c.obstacles:
         pts, _ = project_out(pts, c.obstacles)
     vals = interpolate_nodal(x, cells, src.nodal, pts, start=parents) if len(pts) else \
@@ -161,12 +188,44 @@ def refine(cloud: Cloud, src: Source) -> Cloud:
     return cloud.append(pts, vals)
 
 
+def _merge_points(pts, parents, more, more_parents):
+    """The insertion points of two criteria, a point of ``more`` dropped where it repeats one of
+    ``pts`` (the same edge's midpoint)."""
+    if len(pts) == 0 or len(more) == 0:
+        return (more, more_parents) if len(pts) == 0 else (pts, parents)
+    from scipy.spatial import cKDTree
+
+    scale = float(np.ptp(np.vstack([pts, more]), axis=0).max()) or 1.0
+    d, _ = cKDTree(pts).query(more)
+    new = d > 1e-12 * scale
+    return np.vstack([pts, more[new]]), np.concatenate([parents, more_parents[new]])
+
+
+def _zz_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """(n,) the old particles the error estimator removes (``criteria.zz_field``), besides ``drop``:
+    interior, not fixed, at least ½ h from every obstacle, where the mesh is finer than half the
+    size field (h = ``h_max`` without one): 2 × the mean edge around the particle ≤ h."""
+    c, x, cells = src.criteria, src.x, src.cells
+    values = field_values(src.cloud.cell_data, c.zz_field, len(cells)) if c.zz_field is not None else None
+    if values is None or len(cells) == 0 or (src.h is None and c.h_max is None):
+        return np.zeros(len(x), dtype=bool)
+    h = src.h if src.h is not None else np.full(len(x), c.h_max)
+    removable = ~keep_always & ~drop
+    for obstacle in c.obstacles:
+        removable &= obstacle.signed_distance(x) > 0.5 * h
+    return zz_removals(x, cells, values, c.zz_tolerance, removable, 2.0 * local_size(x, cells) <= h)
+
+
 def remove(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud, np.ndarray, int]:
     """2. Removal: the old interior particles closer to another than ``remove_fraction`` of the
-    local size go (boundary and fixed particles stay; the appended ones are all kept). Returns
-    the cloud, its boundary faces renumbered, and how many went."""
+    local size (with the size field: of h) go (boundary and fixed particles stay; the appended
+    ones are all kept); with ``zz_field`` also those the error estimator finds resolved well
+    enough (:func:`~pfemx.remesh.estimator.zz_removals`). Returns the cloud, its boundary faces
+    renumbered, and how many went."""
     keep_always = src.on_boundary | src.cloud.fixed
-    drop = too_close(src.x, local_size(src.x, src.cells), src.criteria.remove_fraction, keep_always)
+    h = local_size(src.x, src.cells) if src.h is None else src.h
+    drop = too_close(src.x, h, src.criteria.remove_fraction, keep_always)
+    drop |= _zz_drop(src, keep_always, drop)
     keep = np.ones(cloud.n_particles, dtype=bool)
     keep[: len(drop)] = ~drop
     return cloud.take(keep), cloud.renumbering(keep)[faces], int(drop.sum())

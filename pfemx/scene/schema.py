@@ -260,6 +260,15 @@ class Remesh:
     boundary by the α-shape (R_e < α h) so it follows separation and folding (None: keep it);
     ``transfer``: the Gauss-point history rule, "closest" | "sampled" | "nodal"
     (:mod:`pfemx.remesh.transfer`).
+
+    The size field (:mod:`pfemx.remesh.sizing`, off unless ``size_edge`` or ``size_zone`` is
+    given): h = clip(min(``size_edge`` + ``size_slope`` × d, ``size_zone`` where the last step's
+    plastic work per unit volume exceeds ``size_work`` [MPa], ``size_far``), lower, far) [mm], d
+    the distance to the tools' cutting edges [mm], graded so that neighbouring sizes differ by at
+    most ``size_grading`` (h_i ≤ h_j + (γ − 1)|x_i − x_j|); ``size_far`` None: the h_max above;
+    ``size_profile``: lengths in the tool's profile plane (a plane-strain slab refines in its
+    plane only). ``zz_field``: "ep" | "stress" (None: off), remove interior particles whose
+    patch's mean Zienkiewicz–Zhu error is below ``zz_tolerance`` (:mod:`pfemx.remesh.estimator`).
     """
 
     every: int = 1
@@ -274,6 +283,15 @@ class Remesh:
     alpha: float | None = None
     transfer: str = "sampled"
     h_min: float | None = None
+    size_edge: float | None = None
+    size_far: float | None = None
+    size_slope: float = 0.5
+    size_grading: float = 1.5
+    size_zone: float | None = None
+    size_work: float | None = None
+    size_profile: bool = False
+    zz_field: str | None = None
+    zz_tolerance: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -1051,7 +1069,31 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
                 width, inclination, velocity, penalty, factor, region, mu, eps_t, share)
 
 
-def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
+def _size_keys(r: _Reader, d: dict, key: str, D: Remesh, h_max: float | None, tools: tuple) -> dict:
+    """The size-field and error-estimator keys of ``[remesh]``, checked."""
+    out = {name: r.number(d, key, name, getattr(D, name), positive=True)
+           for name in ("size_edge", "size_far", "size_zone", "size_work")}
+    out["size_slope"] = r.number(d, key, "size_slope", D.size_slope, nonneg=True)
+    out["size_grading"] = r.number(d, key, "size_grading", D.size_grading)
+    out["size_profile"] = r.flag(d, key, "size_profile", D.size_profile)
+    out["zz_field"] = r.choice(d, key, "zz_field", ("ep", "stress"), D.zz_field)
+    out["zz_tolerance"] = r.number(d, key, "zz_tolerance", D.zz_tolerance, positive=True)
+    if out["size_grading"] <= 1.0:
+        r.fail(f"{key}.size_grading", f"must be > 1 (the largest neighbour size ratio), got {out['size_grading']}")
+    if (out["size_zone"] is None) != (out["size_work"] is None):
+        given, missing = ("size_zone", "size_work") if out["size_zone"] is not None else ("size_work", "size_zone")
+        r.fail(f"{key}.{given}", f"needs {key}.{missing} (the zone's size [mm] and its plastic-work threshold [MPa])")
+    if (out["size_edge"] is not None or out["size_profile"]) and not tools:
+        name = "size_edge" if out["size_edge"] is not None else "size_profile"
+        r.fail(f"{key}.{name}", "needs a cutting tool ([[contact.tool]]): it refers to the tool's edge")
+    far = out["size_far"] if out["size_far"] is not None else h_max
+    for name in ("size_edge", "size_zone"):
+        if out[name] is not None and far is not None and out[name] > far:
+            r.fail(f"{key}.{name}", f"must be at most size_far = {far} [mm], got {out[name]}")
+    return out
+
+
+def _remesh(r: _Reader, d: dict, formulation: Formulation, tools: tuple = ()) -> Remesh:
     key = "remesh"
     r.table(d, key, _keys(Remesh))
     if formulation.kinematics != "finite":
@@ -1085,7 +1127,8 @@ def _remesh(r: _Reader, d: dict, formulation: Formulation) -> Remesh:
                   remove_fraction=frac, smooth_threshold=r.number(d, key, "smooth_threshold", D.smooth_threshold,
                                                                   nonneg=True),
                   min_quality=q, reconnect=reconnect, refine_boundary=refine_boundary, alpha=alpha,
-                  transfer=r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), D.transfer), h_min=h_min)
+                  transfer=r.choice(d, key, "transfer", ("closest", "sampled", "nodal"), D.transfer), h_min=h_min,
+                  **_size_keys(r, d, key, D, h_max, tools))
 
 
 def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = None,
@@ -1125,7 +1168,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     dynamics = _dynamics(r, raw["dynamics"], material) if "dynamics" in raw else None
     walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
-    remesh = _remesh(r, raw["remesh"], formulation) if "remesh" in raw else None
+    remesh = _remesh(r, raw["remesh"], formulation, tools) if "remesh" in raw else None
     sections = {name: parse(raw[name], fail=r.fail) for name, parse in SECTIONS.items() if name in raw}
     _check_functions(r, geometry, time)
     return Scene(title, geometry, regions, material, formulation, bcs, time, solver, output,
