@@ -102,9 +102,10 @@ def criteria(spec: SizeField, **kw) -> RemeshCriteria:
 
 
 def test_insertion_reaches_the_size_field():
-    # from h = 0.25 to 0.06 at the tool edge: regenerate until nothing is inserted; then no edge of
-    # the mesh is longer than 1.5 h at its midpoint (h interpolated from the ends), and the mesh
-    # is finer at the edge than far from it
+    # from h = 0.25 to 0.06 at the tool edge: regenerate until nothing is inserted (4 passes);
+    # then no edge of the mesh is longer than c h at its midpoint (h interpolated from the ends)
+    # with c = 1 — the insertion's own criterion, now met by the reconnected mesh too — and the
+    # mesh is finer at the edge than far from it
     x, tets = structured(4)
     cloud = Cloud(x, tets)
     spec = SizeField(edge=0.06, far=0.3, slope=0.5)
@@ -117,7 +118,7 @@ def test_insertion_reaches_the_size_field():
     e = mesh_edges(cloud.cells)
     L = np.linalg.norm(cloud.x[e[:, 1]] - cloud.x[e[:, 0]], axis=1)
     ratio = L / (0.5 * (h[e[:, 0]] + h[e[:, 1]]))
-    assert ratio.max() < 1.5
+    assert ratio.max() < 1.0
     d = tip_distance(cloud.x)
     size = local_size(cloud.x, cloud.cells)
     assert np.median(size[d < 0.1]) < 0.5 * np.median(size[d > 0.8])
