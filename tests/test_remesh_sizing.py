@@ -21,8 +21,11 @@ from pfemx.remesh.sizing import (
     SizeField,
     edge_distance,
     grading_limit,
+    long_surface_edges,
     mesh_edges,
+    metric,
     size_at_particles,
+    size_insertion_points,
     splittable_edges,
 )
 from pfemx.scene import SceneError
@@ -258,3 +261,30 @@ def test_size_edge_needs_a_tool():
     del d["contact"]
     with pytest.raises(SceneError, match=r"remesh\.size_edge.*needs a cutting tool"):
         scene(d)
+
+
+def test_profile_lengths_refine_a_slab_in_its_plane_only():
+    # a slab one element thick (z ∈ [0, 0.25]) under a tool whose edge runs along z: with the
+    # profile metric no interior edge is split (all cross the width) and the surface edges split
+    # are those of the two faces z = 0 and z = W, in their plane
+    x, tets = structured(4)
+    x[:, 2] *= 0.25
+    keep = np.all(x[tets][:, :, 2] <= 0.0625 + 1e-12, axis=1)
+    tets = tets[keep]
+    used = np.unique(tets)
+    ren = np.full(len(x), -1)
+    ren[used] = np.arange(len(used))
+    x, tets = x[used], ren[tets]
+    faces = boundary_faces(tets)
+    spec = SizeField(edge=0.02, far=0.3, profile=True)
+    h = size_at_particles(x, tets, {}, (TOOL,), spec)
+    P = metric((TOOL,), True)
+    pts, _ = size_insertion_points(x, tets, h, splittable_edges(tets, faces, len(x)), P)
+    assert len(pts) == 0
+    e = long_surface_edges(x, faces, h, P)
+    assert len(e) > 0 and np.all(x[e[:, 0], 2] == x[e[:, 1], 2])
+    # without the profile metric the edges across the width are split too
+    free = SizeField(edge=0.02, far=0.3)
+    h3 = size_at_particles(x, tets, {}, (TOOL,), free)
+    pts3, _ = size_insertion_points(x, tets, h3, splittable_edges(tets, faces, len(x)))
+    assert len(pts3) > 0 and np.all((pts3[:, 2] > 0) & (pts3[:, 2] < 0.0625))
