@@ -39,7 +39,14 @@ from .particles import (
     too_close,
 )
 from .quality import boundary_faces, peel_boundary_slivers, radius_ratio
-from .sizing import long_surface_edges, metric, size_at_particles, size_insertion_points, splittable_edges
+from .sizing import (
+    long_surface_edges,
+    mesh_edges,
+    metric,
+    size_at_particles,
+    size_insertion_points,
+    splittable_edges,
+)
 from .smoothing import laplacian_smoothing
 from .transfer import interpolate_nodal, transfer_cells
 
@@ -203,14 +210,19 @@ def _merge_points(pts, parents, more, more_parents):
 
 def _zz_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.ndarray:
     """(n,) the old particles the error estimator removes (``criteria.zz_field``), besides ``drop``:
-    interior, not fixed, at least ½ h from every obstacle, where the mesh is finer than half the
-    size field (h = ``h_max`` without one): 2 × the mean edge around the particle ≤ h."""
+    interior, not fixed, no neighbour of one in ``drop``, at least ½ h from every obstacle, where
+    the mesh is finer than half the size field (h = ``h_max`` without one): 2 × the mean edge
+    around the particle ≤ h."""
     c, x, cells = src.criteria, src.x, src.cells
     values = field_values(src.cloud.cell_data, c.zz_field, len(cells)) if c.zz_field is not None else None
     if values is None or len(cells) == 0 or (src.h is None and c.h_max is None):
         return np.zeros(len(x), dtype=bool)
     h = src.h if src.h is not None else np.full(len(x), c.h_max)
-    removable = ~keep_always & ~drop
+    e = mesh_edges(cells)
+    beside = np.zeros(len(x), dtype=bool)  # a neighbour of a particle that goes anyway stays
+    beside[e[drop[e[:, 0]], 1]] = True
+    beside[e[drop[e[:, 1]], 0]] = True
+    removable = ~keep_always & ~drop & ~beside
     for obstacle in c.obstacles:
         removable &= obstacle.signed_distance(x) > 0.5 * h
     return zz_removals(x, cells, values, c.zz_tolerance, removable, 2.0 * local_size(x, cells) <= h)
