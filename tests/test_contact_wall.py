@@ -72,4 +72,30 @@ def test_block_bounces_off_a_wall():
     z = 0.05 + h["c_uz"]
     assert z.min() > -0.01 * r.summary["h_min"]  # never through the wall (by more than 1 % of h)
     assert h["F_floor"].max() > 0 and h["F_floor"][-1] == 0.0  # it touched, then left
-    assert h["kinetic_energy"][-1] > 0.5 * h["kinetic_energy"][0]  # it came back up with most energy
+    # it came back up. Not with its energy: this stiff wall (factor 100) stops the block within
+    # two 2 µs steps, and implicit Newmark with a penalty that is not resolved in time gives it
+    # back 4.6× its kinetic energy (the next test resolves the contact and conserves it)
+    assert h["kinetic_energy"][-1] > 0.5 * h["kinetic_energy"][0]
+
+
+def test_block_rebound_conserves_energy_when_the_contact_is_resolved():
+    # a soft wall (factor 1) touched over ≈ 14 steps of 0.2 µs: K + W after the rebound within 2 %
+    # of the impact's (measured 0.995–1.005 over the run), the impulse between 1.5 and 2 m v
+    gap = 0.005  # mm: it touches after 5 µs
+    d = copy.deepcopy(BLOCK)
+    d["geometry"]["lower"] = [0, 0, gap]
+    d["geometry"]["upper"] = [1, 1, 1 + gap]
+    d["regions"] = {}
+    d["material"] = {"law": "neo_hookean", "E": 1000.0, "nu": 0.3, "density": 1e-9}
+    d["formulation"] = {"type": "u"}
+    d["dynamics"] = {"initial_velocity": [0.0, 0.0, -1000.0]}
+    d["contact"] = {"wall": [{"name": "floor", "point": [0, 0, 0], "normal": [0, 0, 1], "penalty_factor": 1.0}]}
+    d["time"] = {"end": 2e-5, "dt": 2e-7}
+    r = pfemx.run(scene(d), progress=False)
+    h = r.history
+    assert r.completed and (h["F_floor"] > 0).sum() >= 8 and h["F_floor"][-1] == 0.0
+    assert h["penetration_max"].max() < 0.01 * r.summary["h_min"]
+    energy = (h["kinetic_energy"] + h["strain_energy"]) / h["kinetic_energy"][0]
+    assert abs(energy[-1] - 1) < 0.02 and energy.max() < 1.02
+    impulse = np.sum(h["F_floor"] * h["dt"]) / (1e-9 * 1000.0)  # / m v (mass 1e-9 N s²/mm)
+    assert 1.5 < impulse <= 2.0 + 1e-6

@@ -326,13 +326,15 @@ def _bad(edit):
     (lambda d: d["regions"].update(z0={"plane": {"axis": "z", "value": 0.0}}), "regions.z0.plane.axis", "'x', 'y'"),
     (lambda d: (d["material"].update(density=1e-9), d.update(dynamics={"initial_velocity": [0, 0, 1]})),
      "dynamics.initial_velocity", r"\[vx, vy\]"),
-    (lambda d: d.update(contact={}), "contact", "not supported for a 2D body"),
+    (lambda d: d.update(contact={"tool": [{}]}), "contact.tool", "not supported for a 2D body"),
+    (lambda d: d.update(contact={"wall": [{"point": [0, 0, 0], "normal": [0, 1]}]}), r"contact.wall\[0\].point",
+     "list of 2 numbers"),
     (lambda d: d.update(remesh={}), "remesh", "not supported for a 2D body"),
     (lambda d: d.update(solver={"linear": "fieldsplit"}), "solver.linear", "not supported for a 2D body"),
     (lambda d: (d["geometry"].update(lower=[-1.0, 0.0]), d["formulation"].update(plane="axisymmetric")),
      "geometry.lower", "x >= 0"),
-], ids=["dimension", "divisions", "type", "plane", "uz", "traction", "axis", "dynamics", "contact",
-        "remesh", "fieldsplit", "axisymmetric-x"])
+], ids=["dimension", "divisions", "type", "plane", "uz", "traction", "axis", "dynamics", "tool",
+        "wall-point", "remesh", "fieldsplit", "axisymmetric-x"])
 def test_2d_scene_errors_name_the_key(edit, key, text):
     with pytest.raises(SceneError, match=f"{key}.*{text}"):
         scene(_bad(edit))

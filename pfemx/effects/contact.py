@@ -15,6 +15,13 @@ folded into the facet integral), so penetration at a pressure p is p·h_min/(100
 converged pressure of the last step (Uzawa update at the commit; with ``max_penetration`` also
 within the step until no particle is deeper), so the penetration is that of the step's pressure
 change, (p − λ)/κ (docs/scenes.md, "Augmented-Lagrangian contact").
+
+2D bodies: the wall is a line of the plane; in axisymmetry a line of the meridian section
+(a plane z = c, a cylinder r = c, a cone) and the facet integral carries 2π r. The vertex rule
+would then give a particle on the axis (r = 0) no contact area at all, so the weight at each
+particle is its effective radius r̃ᵢ = ∫_Γ Nᵢ r ds / ∫_Γ Nᵢ ds over the wall's facets Γ (r̃ = rᵢ
+inside a straight boundary, h/3 on the axis, R − h/3 at an outer rim): 2π r̃ᵢ aᵢ, aᵢ the vertex
+rule's share ∫_Γ Nᵢ ds, is then the consistent area 2π ∫_Γ Nᵢ r ds of the particle.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import ufl
 
-from .._dolfinx import MPI, PETSc, fem, mesh
+from .._dolfinx import MPI, PETSc, fem, mesh, petsc
 from ..geometry import node_dofs
 from .base import Effect
 
@@ -35,7 +42,7 @@ def _min_edge(m: mesh.Mesh) -> float:
     e2v = m.topology.connectivity(1, 0).array.reshape(-1, 2)
     x = m.geometry.x
     # edge vertices → geometry nodes (P1 geometry: the vertex-to-node map is the identity up to a permutation)
-    c2v = m.topology.connectivity(m.topology.dim, 0).array.reshape(-1, 4)
+    c2v = m.topology.connectivity(m.topology.dim, 0).array.reshape(-1, m.topology.dim + 1)
     g = m.geometry.dofmaps[0]
     v2g = np.empty(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=np.int32)
     v2g[c2v.ravel()] = g.ravel()
@@ -90,6 +97,15 @@ class Walls(Effect):
             self.penalties.append((kc, kappa))
             self._kc[w.name] = kc
         self._force_forms = None
+        self._radius = None  # axisymmetry: facet group → (r̃ [mm] at its particles, its two forms)
+        if mech.plane == "axisymmetric":
+            N = ufl.TestFunction(self.V1)
+            self._radius = {}
+            for k in dict.fromkeys(groups):
+                ds = mech.boundary.measure(k, {}).measure  # the group's facets, unweighted, exact for N r
+                self._radius[k] = (fem.Function(self.V1, name=f"contact_radius_{k}"),
+                                   fem.form(N * x[0] * ds), fem.form(N * ds))
+            self._update_radius()
         registry["contact_walls"] = len(self.terms)
 
     @staticmethod
@@ -105,10 +121,10 @@ class Walls(Effect):
     def _gaps(self, w) -> np.ndarray:
         """Normal gap n·(x − c) of every geometry node at the iterate [mm]."""
         mech = self.mech
-        x = mech.mesh.geometry.x
+        x = mech.mesh.geometry.x[:, :mech.gdim]
         if mech.kinematics == "linear":
-            x = x + mech.nodal(mech.U.x.array, 3)
-        x = x + mech.nodal(mech.w.x.array[mech.u_map], 3)
+            x = x + mech.nodal_u(mech.U.x.array)
+        x = x + mech.nodal_u(mech.w.x.array[mech.u_map])
         n = np.asarray(w.normal) / np.linalg.norm(w.normal)
         return (x - np.asarray(w.point)) @ n
 
@@ -117,7 +133,22 @@ class Walls(Effect):
         return [(w, self.multipliers[w.name], self._kc[w.name]) for w, *_ in self.terms
                 if w.augmented and (not bounded or w.max_penetration is not None)]
 
+    def _update_radius(self) -> None:
+        """r̃ᵢ = ∫_Γ Nᵢ r ds / ∫_Γ Nᵢ ds over each wall's facets Γ on the current mesh (axisymmetric
+        walls; the module docstring)."""
+        for r, f_r, f_1 in self._radius.values():
+            vr, v1 = petsc.assemble_vector(f_r), petsc.assemble_vector(f_1)
+            for v in (vr, v1):
+                v.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            a, b = vr.array_r, v1.array_r
+            r.x.array[:a.size] = np.divide(a, b, out=np.zeros_like(a), where=b > 0)
+            r.x.scatter_forward()
+            vr.destroy()
+            v1.destroy()
+
     def begin_step(self, t_new: float, dt: float) -> None:
+        if self._radius is not None:  # the mesh moved at the last commit
+            self._update_radius()
         for w, lam, _kc in self._augmented():  # an attempt starts from the committed multipliers
             lam.x.array[:] = self._lam_n[w.name]
 
@@ -181,7 +212,12 @@ class Walls(Effect):
 
     def _ds(self, group):
         # vertex rule: the penalty acts particle by particle (seed §3)
-        return self.mech.boundary.measure(group, {"quadrature_degree": 1, "quadrature_rule": "vertex"})
+        ds = self.mech.boundary.measure(group, {"quadrature_degree": 1, "quadrature_rule": "vertex"})
+        if self._radius is not None:  # 2π r̃ at each particle, not the vertex's r (0 on the axis)
+            from ..forms.kinematics import Weighted
+
+            return Weighted(ds.measure, self._radius[group][0])
+        return ds
 
     def forces(self) -> dict[str, float]:
         """Normal contact force of each wall at the converged state [N] (call before the commit)."""
@@ -193,9 +229,9 @@ class Walls(Effect):
 
     def penetration(self) -> float:
         """Largest penetration of any particle into any wall [mm] (call after the commit)."""
-        x = self.mech.mesh.geometry.x
+        x = self.mech.mesh.geometry.x[:, :self.mech.gdim]
         if self.mech.kinematics == "linear":
-            x = x + self.mech.nodal(self.mech.U.x.array, 3)
+            x = x + self.mech.nodal_u(self.mech.U.x.array)
         pen = 0.0
         for w, *_ in self.terms:
             n = np.asarray(w.normal) / np.linalg.norm(w.normal)

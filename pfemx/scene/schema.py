@@ -208,15 +208,17 @@ class Dynamics:
 
 @dataclass(frozen=True)
 class Wall:
-    """Rigid frictionless plane: the body stays on the side n·(x − point) ≥ 0; penalty κ [N/mm³]
+    """Rigid frictionless plane: the body stays on the side n·(x − point) ≥ 0 (2D bodies: a line
+    of the plane, or of the meridian section in axisymmetry — a plane z = c, a cylinder r = c or a
+    cone of the revolved body; ``point`` and ``normal`` have the body's 2 or 3 components); penalty κ [N/mm³]
     (``None``: ``penalty_factor`` × E / h_min of the initial mesh); ``augmented``: carry a contact
     multiplier per particle from step to step (augmented Lagrangian, :mod:`pfemx.effects.contact`),
     updated within the step until no particle penetrates deeper than ``max_penetration`` [mm]
     (``None``: once per step)."""
 
     name: str
-    point: tuple[float, float, float]
-    normal: tuple[float, float, float]
+    point: tuple[float, ...]
+    normal: tuple[float, ...]
     penalty: float | None = None
     penalty_factor: float = 1000.0
     region: str | None = None
@@ -1037,7 +1039,9 @@ def _dynamics(r: _Reader, d: dict, material: Material, dim: int = 3) -> Dynamics
     return Dynamics(beta, gamma, v0)
 
 
-def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[tuple[Wall, ...], tuple[Tool, ...]]:
+def _contact(r: _Reader, d: dict, regions: dict[str, Region],
+             dim: int = 3) -> tuple[tuple[Wall, ...], tuple[Tool, ...]]:
+    """``[contact]``: walls (``dim`` components for point and normal) and tools (3D bodies only)."""
     key = "contact"
     r.table(d, key, {"wall", "tool"})
     if "wall" not in d and "tool" not in d:
@@ -1045,7 +1049,10 @@ def _contact(r: _Reader, d: dict, regions: dict[str, Region]) -> tuple[tuple[Wal
     for kind in ("wall", "tool"):
         if kind in d and (not isinstance(d[kind], list) or not d[kind]):
             r.fail(f"{key}.{kind}", f"expected an array of tables [[contact.{kind}]]")
-    walls = tuple(_wall(r, f"{key}.wall[{i}]", i, w, regions) for i, w in enumerate(d.get("wall", [])))
+    if dim == 2 and "tool" in d:
+        r.fail(f"{key}.tool", "cutting tools are not supported for a 2D body (geometry.dimension = 2) yet; "
+               "use a 3D body (a slab one element thick) or a [[contact.wall]]")
+    walls = tuple(_wall(r, f"{key}.wall[{i}]", i, w, regions, dim) for i, w in enumerate(d.get("wall", [])))
     tools = tuple(_tool(r, f"{key}.tool[{i}]", i, w, regions) for i, w in enumerate(d.get("tool", [])))
     if len({w.name for w in walls}) != len(walls):
         r.fail(f"{key}.wall", "wall names must be distinct")
@@ -1090,16 +1097,16 @@ def _augmentation(r: _Reader, wkey: str, w: dict, cls) -> tuple[bool, float | No
     return augmented, bound
 
 
-def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Wall:
+def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region], dim: int = 3) -> Wall:
     r.table(w, wkey, _keys(Wall), {"point", "normal"})
     name = _contact_name(r, wkey, w, f"wall{i}")
-    normal = r.vector(w["normal"], f"{wkey}.normal")
+    normal = r.vector(w["normal"], f"{wkey}.normal", dim)
     if sum(c * c for c in normal) < 1e-24:
         r.fail(f"{wkey}.normal", "must not be the zero vector")
     region = _contact_region(r, wkey, w, regions)
     penalty, factor = _contact_penalty(r, wkey, w, Wall)
     augmented, bound = _augmentation(r, wkey, w, Wall)
-    return Wall(name, r.vector(w["point"], f"{wkey}.point"), normal, penalty, factor, region, augmented, bound)
+    return Wall(name, r.vector(w["point"], f"{wkey}.point", dim), normal, penalty, factor, region, augmented, bound)
 
 
 def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
@@ -1248,7 +1255,7 @@ def scene_from_dict(raw: dict, *, source: str | None = None, text: str | None = 
     plasticity = _plasticity(r, raw["plasticity"]) if "plasticity" in raw else None
     thermal = _thermal(r, raw["thermal"], regions, material, formulation) if "thermal" in raw else None
     dynamics = _dynamics(r, raw["dynamics"], material, geometry.dimension) if "dynamics" in raw else None
-    walls, tools = _contact(r, raw["contact"], regions) if "contact" in raw else ((), ())
+    walls, tools = _contact(r, raw["contact"], regions, geometry.dimension) if "contact" in raw else ((), ())
     remesh = _remesh(r, raw["remesh"], formulation, tools) if "remesh" in raw else None
     sections = {name: parse(raw[name], fail=r.fail) for name, parse in SECTIONS.items() if name in raw}
     _check_functions(r, geometry, time)
@@ -1293,7 +1300,7 @@ def _check_arc_length(r: _Reader, raw: dict, bcs: tuple[BoundaryCondition, ...],
 
 
 #: the sections a 2D body does not support yet, and why
-UNSUPPORTED_2D = {"contact": "contact with walls and tools", "remesh": "PFEM regeneration"}
+UNSUPPORTED_2D = {"remesh": "PFEM regeneration"}
 
 
 def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formulation: Formulation) -> None:
