@@ -11,7 +11,6 @@
 * The augmented-Lagrangian wall holds a particle on the axis at the pressure it converged to.
 """
 
-import copy
 
 import numpy as np
 import pytest
