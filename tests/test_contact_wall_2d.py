@@ -77,17 +77,16 @@ def test_2d_augmented_wall_holds_the_axis_at_the_converged_pressure():
     np.testing.assert_allclose(pen, (P * area[-1] / area[-2] - lam) / kappa, rtol=1e-6)
 
 
-@pytest.mark.parametrize("plane", ["strain", "axisymmetric"])
-def test_2d_body_bounces_off_a_wall(plane):
-    # a soft penalty (factor 1) and a step that resolves the contact (≈ 12 steps of 0.2 µs): the
-    # implicit Newmark rule then keeps K + W within 2 % (measured +0.9 %); with a contact over
-    # two steps (factor 100, Δt 2 µs) a penalty wall gives the block 4.6× its kinetic energy
-    # back (3D alike, docs/contact.md)
-    gap = 0.005  # mm: it touches after 5 µs
-    d = {
+GAP = 0.005  # mm: the bouncing body touches the wall after 5 µs
+
+
+def bounce_scene(plane, divisions=(4, 4)):
+    """A 1 × 1 mm block (plane strain) or cylinder of radius 1 mm (axisymmetric) at 1 m/s towards
+    the wall y = 0 of penalty factor 1, GAP above it; Δt 0.2 µs, 20 µs."""
+    return {
         "title": "bounce",
-        "geometry": {"type": "box", "dimension": 2, "lower": [0.0, gap], "upper": [1.0, 1.0 + gap],
-                     "divisions": [4, 4]},
+        "geometry": {"type": "box", "dimension": 2, "lower": [0.0, GAP], "upper": [1.0, 1.0 + GAP],
+                     "divisions": list(divisions)},
         "regions": {"x0": {"plane": {"axis": "x", "value": 0.0}}},
         "material": {"law": "neo_hookean", "E": E, "nu": 0.3, "density": 1e-9},
         "formulation": {"type": "u", "plane": plane},
@@ -95,9 +94,18 @@ def test_2d_body_bounces_off_a_wall(plane):
         "bc": [{"region": "x0", "type": "symmetry"}],
         "contact": {"wall": [{"name": "floor", "point": [0.0, 0.0], "normal": [0.0, 1.0], "penalty_factor": 1.0}]},
         "time": {"end": 2e-5, "dt": 2e-7},
-        "output": {"fields": False, "probes": {"axis": [0.0, gap], "rim": [1.0, gap]}},
+        "output": {"fields": False, "probes": {"axis": [0.0, GAP], "rim": [1.0, GAP]}},
     }
-    r = pfemx.run(scene(d), progress=False)
+
+
+@pytest.mark.parametrize("plane", ["strain", "axisymmetric"])
+def test_2d_body_bounces_off_a_wall(plane):
+    # a soft penalty (factor 1) and a step that resolves the contact (≈ 12 steps of 0.2 µs): the
+    # implicit Newmark rule then keeps K + W within 2 % (measured +0.9 %); with a contact over
+    # two steps (factor 100, Δt 2 µs) a penalty wall gives the block 4.6× its kinetic energy
+    # back (3D alike, docs/scenes.md "contact")
+    gap = GAP
+    r = pfemx.run(scene(bounce_scene(plane)), progress=False)
     h = r.history
     assert r.completed
     h_min = r.summary["h_min"]

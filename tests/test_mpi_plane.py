@@ -42,3 +42,30 @@ def test_2d_two_ranks_equal_serial(tmp_path, args):
     if plastic:
         assert h1["ep_max"][-1] > 0.0  # the J2 case does yield
     assert (tmp_path / "np2" / "fields" / "step_000004_r1.vtu").exists()
+
+
+def test_2d_axisymmetric_wall_two_ranks_equal_serial(tmp_path):
+    """An axisymmetric cylinder bouncing off a wall (tests/test_contact_wall_2d.py): the
+    effective radius of the wall's particles (summed over the ranks' facets) and the contact
+    give the serial history on 2 ranks."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from scenes import toml
+    from test_contact_wall_2d import bounce_scene
+
+    from pfemx.cli import main
+
+    path = tmp_path / "bounce.toml"
+    path.write_text(toml(bounce_scene("axisymmetric", divisions=(6, 6))))
+    assert main(["run", str(path), "--out", str(tmp_path / "serial"), "--quiet"]) == 0
+    h1 = read_history(tmp_path / "serial" / "history.csv")
+    run_mpi(2, ["-m", "pfemx.cli", "run", str(path), "--out", str(tmp_path / "np2"), "--quiet"])
+    h2 = read_history(tmp_path / "np2" / "history.csv")
+    assert json.loads((tmp_path / "np2" / "summary.json").read_text())["ranks"] == 2
+    force = h1["F_floor"].max()
+    assert force > 0.0
+    np.testing.assert_array_equal(h1["time"], h2["time"])
+    for col in ("axis_uy", "rim_uy", "rim_ux", "kinetic_energy", "strain_energy"):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, atol=1e-14, err_msg=col)
+    np.testing.assert_allclose(h2["F_floor"], h1["F_floor"], rtol=1e-7, atol=1e-9 * force)
