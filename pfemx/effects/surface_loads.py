@@ -128,19 +128,21 @@ class SurfaceLoads(Effect):
             kin, forms = self.mech.kinematics, []
             for bc, _c, k in self.terms:
                 ds = self.mech.boundary.measure(k, {"quadrature_degree": 2})
-                units = [ufl.as_vector([float(i == j) for j in range(3)]) for i in range(3)] \
+                d = self.mech.gdim
+                units = [ufl.as_vector([float(i == j) for j in range(d)]) for i in range(d)] \
                     if bc.type == "traction" else [1.0]
                 for e in units:
-                    q = loads.density(bc.type, e, du, self.mech.U, N, kin, bc.area)
+                    q = loads.density(bc.type, e, du, self.mech.U, N, kin, bc.area, self.mech.plane)
                     forms.append(fem.form(ufl.dot(q, du) * ds))
             self._conjugates = forms
         comm = self.mech.mesh.comm
         return np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in self._conjugates])
 
-    @staticmethod
-    def _names(bc) -> list[str]:
-        """The columns of one load's prescribed values: ``tx_/ty_/tz_<region>`` or ``p_<region>``."""
-        return [f"{c}_{bc.region}" for c in ("tx", "ty", "tz")] if bc.type == "traction" else [f"p_{bc.region}"]
+    def _names(self, bc) -> list[str]:
+        """The columns of one load's prescribed values: ``tx_/ty_/tz_<region>`` (a 2D body:
+        ``tx_/ty_``) or ``p_<region>``."""
+        return [f"{c}_{bc.region}" for c in ("tx", "ty", "tz")[:self.mech.gdim]] if bc.type == "traction" \
+            else [f"p_{bc.region}"]
 
     def _prescribed_columns(self) -> list[str]:
         """The prescribed-value columns of the loaded regions, in scene order."""
