@@ -27,6 +27,7 @@ from pfemx.io import read_last_snapshot
 from pfemx.io.plot import nodal_average, plane_section, tool_profile
 from pfemx.remesh.pipeline import project_out
 from pfemx.scene import SceneError
+from pfemx.stats import steady_stats
 from pfemx.tools import CuttingTool
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v"))
@@ -215,9 +216,11 @@ def test_steady_force_statistics(coarse_cut):
     last = F[t > 2 * t[-1] / 3]
     assert s["window"] == "mser" and 5 <= s["n_batches"] <= 30
     assert s["t0"] * V_CUT > 0.05  # [mm] the window starts after half the depth of travel
-    # the level of the last third lies inside the 95 % interval of the steady mean (a fixed 5 %
-    # was tighter than that interval, ±9 % on this cut: it asserted luck, not the statistics)
-    assert abs(s["mean"] / W - last.mean()) <= s["ci"] / W
+    # no drift: the last third's own 95 % interval (batch means over its rows) overlaps the steady
+    # mean's. Its mean alone against the steady interval asserted luck: the last third's mean
+    # scatters more than the whole window's (measured: 5.7 % off with the interval at ±9 %)
+    lt = steady_stats(t, F, start=2 * t[-1] / 3)
+    assert abs(s["mean"] / W - lt.mean) <= s["ci"] / W + lt.ci
     assert 0.0 < s["ci"] / W < last.std()
     assert s["low"] < s["mean"] < s["high"]
     assert coarse_cut["summary"]["steady"]["Ff_tool"]["mean"] > 0.0
@@ -261,7 +264,9 @@ def test_run_folder_gives_the_run_and_its_mid_section(coarse_cut):
     W = coarse_cut["width"]
     fields = {"theta": pdata["theta"], "ep": nodal_average(x, tets, cdata["ep"])}
     _, _, v = plane_section(x, tets, fields, axis=2, offset=0.5 * W)
-    assert 293.15 - 0.5 <= v["theta"].min() and v["theta"].max() <= coarse_cut["theta_max"][-1] + 1e-9
+    # P1 interpolation on the section stays within the particles' range at the snapshot
+    assert coarse_cut["history"]["theta_min"][-1] - 1e-9 <= v["theta"].min()
+    assert v["theta"].max() <= coarse_cut["theta_max"][-1] + 1e-9
     assert v["theta"].max() > 500.0  # the shear zones are on the section
     assert v["ep"].min() >= 0.0 and v["ep"].max() <= cdata["ep"].max()
 
@@ -270,9 +275,17 @@ def test_cut_heats_the_shear_zones(coarse_cut):
     th = coarse_cut["theta_max"]
     assert th[-1] > 500.0  # plastic dissipation in the primary/secondary shear zones
     assert th.max() < 1873.15  # never above the melting temperature (θ* ≤ 1 stops the flow stress)
-    # lumped capacity: no undershoot of consequence (the α-shape makes obtuse tets, where the
-    # maximum principle is not guaranteed: 0.07 K measured; the consistent matrix gave 40 K)
-    assert coarse_cut["history"]["theta_min"].min() >= 293.15 - 0.5
+    # the thermoelastic source (α = 1e-5 /K) cools where the mean stress is tensile: ρc Δθ =
+    # −3αθ Δp with p ≤ σ₁, so at most 3αθ₀ max σ₁/(ρc) below θ₀ (23 K with the run's peak σ₁
+    # of 9 GPa at an element under the tip; measured 1.8 K).
+    # Beyond it 0.5 K for the lumped capacity on the α-shape's obtuse tets, where the maximum
+    # principle is not guaranteed (0.07 K measured without the source; consistent matrix: 40 K)
+    sc = coarse_cut["scene"]
+    t0 = sc.thermal.initial_temperature
+    cooling = 3 * sc.thermal.expansion * t0 * coarse_cut["history"]["sigma1_max"].max() \
+        / (sc.material.density * sc.thermal.capacity)
+    assert cooling > 0.0
+    assert coarse_cut["history"]["theta_min"].min() >= t0 - cooling - 0.5
 
 
 @pytest.mark.unit

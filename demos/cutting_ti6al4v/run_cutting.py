@@ -116,7 +116,9 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
         c["contact.tool.0.friction"] = friction
     if formulation is not None:
         c["formulation.type"] = formulation
-    if thermoelastic:  # the thermoelastic source with seed Table 2's α, on the element or mixed volume
+    if thermoelastic == "off":  # no thermal expansion: plastic dissipation is the only heat source
+        c["thermal.expansion"], c["thermal.thermoelastic_volume"] = 0.0, "element"
+    elif thermoelastic:  # the thermoelastic source with seed Table 2's α, on the element or mixed volume
         c["thermal.expansion"], c["thermal.thermoelastic_volume"] = ALPHA_TI6AL4V, thermoelastic
     c["solver.max_step"] = 0.1 * h  # mm per Newton update
     if continuation:  # retry a failed step with the tool's penalty scaled by these factors first
@@ -124,7 +126,8 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
     dt = step / V_CUT
     c.update({"time.end": p["travel"] / V_CUT, "time.dt": dt, "time.dt_max": dt})
     c["title"] = f"Ti6Al4V orthogonal cut ({case}, h {h} mm, d {depth} mm, R {radius} mm)" + \
-        (f", thermoelastic source on the {thermoelastic} volume" if thermoelastic else "")
+        (f", thermoelastic source on the {thermoelastic} volume" if thermoelastic not in (None, "off") else
+         ", no thermoelastic source" if thermoelastic == "off" else "")
     return scene.replace(**c)
 
 
@@ -375,9 +378,10 @@ if __name__ == "__main__":
     g.add_argument("--penalty-continuation", default="",
                    help="factors < 1, e.g. 0.01,0.1: a failed step is retried with the penalty scaled by them first "
                         "(seed2d.toml has 0.01,0.1)")
-    g.add_argument("--thermoelastic", choices=("element", "mixed"), default=None,
-                   help="turn on the thermoelastic source (α = 1e-5 1/K, seed Table 2) with the volume change "
-                        "of each element or of the mixed formulation (thermal.thermoelastic_volume)")
+    g.add_argument("--thermoelastic", choices=("off", "element", "mixed"), default=None,
+                   help="the thermoelastic source (α = 1e-5 1/K, seed Table 2; the scenes: 'mixed'): off, or on "
+                        "with the volume change of each element or of the mixed formulation "
+                        "(thermal.thermoelastic_volume)")
     p.add_argument("--no-figures", action="store_true", help="runs only (history.csv, fields.pvd)")
     p.add_argument("--reuse", action="store_true", help="read back completed runs of the same scenes in --out")
     a = p.parse_args()
