@@ -146,6 +146,7 @@ class StepSolver:
         self._rtol, self._atol, self._stol = options.rtol, options.atol, options.stol
         self.force_scale = 0.0  # largest converged force norm (reactions + loads) so far [N], set by the driver
         self._r0 = 0.0
+        self._gap = None  # work array of _lifting_vanishes
         snes.setConvergenceTest(self._converged)
         self.max_step = options.max_step
         if self.max_step is not None and step_dofs is not None:
@@ -210,10 +211,41 @@ class StepSolver:
             hook()
         self.timers["constitutive"] = self.timers.get("constitutive", 0.0) + time.perf_counter() - t0
 
+    def _lifting_vanishes(self, x) -> bool:
+        """g − x is exactly 0 at every Dirichlet dof this rank holds (ghosts included).
+
+        Then the lifting b −= −J (g − x) of :func:`dolfinx.fem.petsc.assemble_residual` adds
+        exact zeros: after a predictor that meets the conditions, every Newton update has
+        y = 0 there (identity rows, zero right-hand side), so this holds on almost every iterate.
+        Skipping it leaves the residual bit for bit the same (it cost as much as the residual
+        assembly itself). Call after the forward ghost update of ``x``.
+        """
+        with x.localForm() as xl:
+            x0 = xl.array_r
+            if self._gap is None or self._gap.size != x0.size:
+                self._gap = np.empty_like(x0)
+            for bc in self.bcs:
+                dofs = bc.dof_indices()[0]
+                self._gap[dofs] = 1.0  # anything non-zero: overwritten by g − x below
+                bc.set(self._gap, x0, 1.0)
+                if np.any(self._gap[dofs] != 0.0):
+                    return False
+        return True
+
     def _residual(self, snes, x, b):
         self._set_iterate(x)
         t0 = time.perf_counter()
-        petsc.assemble_residual(snes, x, b, self.w, self.F, self.J, self.bcs)
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        if self._lifting_vanishes(x):  # assemble_residual without its (zero) lifting
+            petsc.assign(x, self.w)
+            with b.localForm() as bl:
+                bl.set(0.0)
+            petsc.assemble_vector(b, self.F)
+            b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            petsc.set_bc(b, self.bcs, x0=x, alpha=-1.0)
+            b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        else:
+            petsc.assemble_residual(snes, x, b, self.w, self.F, self.J, self.bcs)
         if self.admissible is not None and not self.admissible():
             b.set(np.nan)
         self.timers["assembly"] = self.timers.get("assembly", 0.0) + time.perf_counter() - t0
