@@ -150,3 +150,41 @@ def test_cutting_two_ranks_equal_serial(tmp_path):
     np.testing.assert_array_equal(h2["particles"], h1["particles"])
     for col in ("Fc_tool", "Ff_tool", "theta_max", "volume"):
         np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, err_msg=col)
+
+
+def test_cut_means_survive_two_ranks_and_a_shifted_step(tmp_path):
+    """The coarse 2d cut scene (cut2d.toml, 0.3 mm of travel) run serially and on 2 ranks with Δt
+    one unit in the last place larger: the steady means of the tool forces (pfemx.stats, batch
+    means) agree within their 95 % intervals and within 2 % (Fc) and 5 % (Ff), and both runs keep
+    the particle bookkeeping. Never bitwise: a remeshed cut may take other regeneration and
+    cutback decisions under such a shift (measured: it takes the same ones, forces within 1e-11)."""
+    import os
+
+    from pfemx.scene.schema import DT_ULPS_ENV
+    from pfemx.stats import steady_stats
+
+    scene = ROOT / "demos" / "cutting_ti6al4v" / "cut2d.toml"
+    run_mpi(1, ["-m", "pfemx.cli", "run", str(scene), "--out", str(tmp_path / "serial"), "--quiet"])
+    shift = int(os.environ.get(DT_ULPS_ENV, "0") or 0) + 1
+    os.environ[DT_ULPS_ENV] = str(shift)  # the launched ranks read it (run_mpi passes the environment)
+    try:
+        run_mpi(2, ["-m", "pfemx.cli", "run", str(scene), "--out", str(tmp_path / "np2"), "--quiet"])
+    finally:
+        if shift == 1:
+            del os.environ[DT_ULPS_ENV]
+        else:
+            os.environ[DT_ULPS_ENV] = str(shift - 1)
+    W = 0.05  # mm: the slab's width (forces per mm)
+    means = {}
+    for name in ("serial", "np2"):
+        h = read_history(tmp_path / name / "history.csv")
+        assert json.loads((tmp_path / name / "summary.json").read_text())["status"] == "completed"
+        # bookkeeping: every regeneration's count follows from the last one
+        n = h["particles"]
+        np.testing.assert_array_equal(n[1:], n[:-1] + h["inserted"][1:] - h["removed"][1:])
+        means[name] = {c: steady_stats(h["time"], h[c] / W, dt=h["dt"]) for c in ("Fc_tool", "Ff_tool")}
+    for col, tol in (("Fc_tool", 0.02), ("Ff_tool", 0.05)):
+        a, b = means["serial"][col], means["np2"][col]
+        assert a.mean > 0 and b.mean > 0, col
+        assert abs(a.mean - b.mean) <= a.ci + b.ci, col
+        assert abs(a.mean - b.mean) <= tol * a.mean, (col, a.mean, b.mean)
