@@ -34,7 +34,7 @@
 # stays the default: u–p and u–φ complete, also with β perturbed by 5·10⁻¹⁷.
 #
 # Measured results (radius, length, energy K + W + Dᵖ against the analytic 239.6 J, steps,
-# wall time) for each transfer rule and Newmark setting: the README's Taylor section.
+# wall time) for each transfer rule and Newmark setting: docs/results.md, Taylor section.
 #
 # Run: `python demos/taylor/run_taylor.py --out results/taylor [--size 0.8] [--remesh-every 5]
 # [--formulations u-p] [--transfer sampled|nodal|closest] [--gamma 0.5] [--beta 0.30250000000000005]`.
