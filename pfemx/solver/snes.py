@@ -218,8 +218,10 @@ class StepSolver:
         exact zeros: after a predictor that meets the conditions, every Newton update has
         y = 0 there (identity rows, zero right-hand side), so this holds on almost every iterate.
         Skipping it leaves the residual bit for bit the same (it cost as much as the residual
-        assembly itself). Call after the forward ghost update of ``x``.
+        assembly itself). Collective: true when it holds on every rank. Call after the forward
+        ghost update of ``x``.
         """
+        meets = True
         with x.localForm() as xl:
             x0 = xl.array_r
             if self._gap is None or self._gap.size != x0.size:
@@ -229,8 +231,11 @@ class StepSolver:
                 self._gap[dofs] = 1.0  # anything non-zero: overwritten by g − x below
                 bc.set(self._gap, x0, 1.0)
                 if np.any(self._gap[dofs] != 0.0):
-                    return False
-        return True
+                    meets = False
+                    break
+        # every rank takes the same branch: the two assemble with different ghost updates
+        # (collective), and ranks that disagreed would pair one's x scatter with the other's b
+        return bool(x.getComm().tompi4py().allreduce(meets, op=MPI.LAND))
 
     def _residual(self, snes, x, b):
         self._set_iterate(x)
