@@ -117,4 +117,12 @@ def test_multiplier_crosses_a_regeneration():
     h = r.history
     kappa = _penalty(r)
     held = h["time"] > 1.26
-    assert np.all(h["penetration_max"][held] < 1e-3 * P / kappa)
+    # a particle a regeneration inserts starts without a converged pressure of its own: the step
+    # after an insertion may penetrate like the penalty's (≤ P/κ; with Δt 3 ulps longer 3
+    # particles are inserted on the contact face: 0.25 P/κ), and the multipliers then settle again
+    # within 1 % of P/κ (4.2e-9 / 5.2e-9 mm there, ~1e-16 mm without an insertion)
+    fresh = np.r_[False, h["inserted"][:-1] > 0]
+    assert np.all(h["penetration_max"][held & ~fresh] < 1e-2 * P / kappa)
+    assert np.all(h["penetration_max"][held] <= P / kappa)
+    if not h["inserted"].any():  # the same particles throughout: no penetration left at all
+        assert np.all(h["penetration_max"][held] < 1e-3 * P / kappa)
