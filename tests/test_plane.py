@@ -550,7 +550,7 @@ def test_2d_killed_run_resumes_to_the_last_bit(tmp_path):
             "--set", "output.probes.tip=[58.0, 60.0]", "--set", "geometry.divisions=[24,24]",
             "--set", "time.dt=0.05", "--set", "output.checkpoint=3", "--set", "output.fields=false"]
     run_cli(cook2d, tmp_path / "whole", args)
-    killed_at = _run_and_kill(cook2d, tmp_path / "killed", args, 8)
+    killed_at = _run_and_kill(cook2d, tmp_path / "killed", args, 7)  # two steps before the checkpoint at 9
     _, state = read_checkpoint(tmp_path / "killed")
     assert state["step"] < killed_at  # killed between checkpoints: some steps are taken again
     run_cli(cook2d, tmp_path / "killed", args, restart=True)
