@@ -55,16 +55,23 @@ def test_penetration_falls_as_penalty_grows():
     np.testing.assert_allclose(np.array(pens[:-1]) / np.array(pens[1:]), 10.0, rtol=2e-3)
 
 
-def test_block_bounces_off_a_wall():
+def _falling_block(gap: float, penalty_factor: float, end: float, dt: float) -> dict:
+    """The unit block ``gap`` [mm] above the wall z = 0 at 1 m/s towards it (ρ 1e-9 N s²/mm⁴)."""
     d = copy.deepcopy(BLOCK)
-    d["geometry"]["lower"] = [0, 0, 0.05]
-    d["geometry"]["upper"] = [1, 1, 1.05]
+    d["geometry"]["lower"] = [0, 0, gap]
+    d["geometry"]["upper"] = [1, 1, 1 + gap]
     d["regions"] = {}
     d["material"] = {"law": "neo_hookean", "E": 1000.0, "nu": 0.3, "density": 1e-9}
     d["formulation"] = {"type": "u"}
     d["dynamics"] = {"initial_velocity": [0.0, 0.0, -1000.0]}
-    d["contact"] = {"wall": [{"name": "floor", "point": [0, 0, 0], "normal": [0, 0, 1], "penalty_factor": 100.0}]}
-    d["time"] = {"end": 4e-4, "dt": 2e-6}
+    d["contact"] = {"wall": [{"name": "floor", "point": [0, 0, 0], "normal": [0, 0, 1],
+                              "penalty_factor": penalty_factor}]}
+    d["time"] = {"end": end, "dt": dt}
+    return d
+
+
+def test_block_bounces_off_a_wall():
+    d = _falling_block(0.05, 100.0, 4e-4, 2e-6)
     d["output"] = {"fields": False, "probes": {"c": [0.5, 0.5, 0.05]}}
     r = pfemx.run(scene(d), progress=False)
     h = r.history
@@ -82,15 +89,7 @@ def test_block_rebound_conserves_energy_when_the_contact_is_resolved():
     # a soft wall (factor 1) touched over ≈ 14 steps of 0.2 µs: K + W after the rebound within 2 %
     # of the impact's (measured 0.995–1.005 over the run), the impulse between 1.5 and 2 m v
     gap = 0.005  # mm: it touches after 5 µs
-    d = copy.deepcopy(BLOCK)
-    d["geometry"]["lower"] = [0, 0, gap]
-    d["geometry"]["upper"] = [1, 1, 1 + gap]
-    d["regions"] = {}
-    d["material"] = {"law": "neo_hookean", "E": 1000.0, "nu": 0.3, "density": 1e-9}
-    d["formulation"] = {"type": "u"}
-    d["dynamics"] = {"initial_velocity": [0.0, 0.0, -1000.0]}
-    d["contact"] = {"wall": [{"name": "floor", "point": [0, 0, 0], "normal": [0, 0, 1], "penalty_factor": 1.0}]}
-    d["time"] = {"end": 2e-5, "dt": 2e-7}
+    d = _falling_block(gap, 1.0, 2e-5, 2e-7)
     r = pfemx.run(scene(d), progress=False)
     h = r.history
     assert r.completed and (h["F_floor"] > 0).sum() >= 8 and h["F_floor"][-1] == 0.0
