@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, remesh, tetrahedralize
-from pfemx.remesh.particles import boundary_particles, cavity_quality, circumcenters, sliver_repair_points
+from pfemx.remesh.particles import boundary_particles, cavities, circumcenters, sliver_repair_points
 from pfemx.remesh.quality import boundary_faces, radius_ratio, volumes
 from pfemx.remesh.transfer import face_neighbours
 
@@ -93,7 +93,12 @@ def test_repair_points_of_a_slab_lie_between_its_faces_and_break_the_sliver():
     assert (q1 < 0.05).sum() < bad.sum()
 
 
-def test_cavity_quality_of_the_centre_of_a_regular_tetrahedron():
+def _spheres(x, cells):
+    cc = circumcenters(x, cells)
+    return cc, np.einsum("ij,ij->i", x[cells[:, 0]] - cc, x[cells[:, 0]] - cc)
+
+
+def test_cavity_of_the_centre_of_a_regular_tetrahedron():
     """Bowyer–Watson in one regular tetrahedron: its centroid makes four tets whose radius ratio
     follows from the geometry, r_in = V/(A_tot/3) with R the circumradius (here 3 r/R = 0.4714…
     for the tet (centroid, face): computed independently below)."""
@@ -101,15 +106,53 @@ def test_cavity_quality_of_the_centre_of_a_regular_tetrahedron():
     cells = np.array([[0, 1, 2, 3]])
     if volumes(x, cells)[0] < 0:
         cells = cells[:, [0, 2, 1, 3]]
-    cc = circumcenters(x, cells)
-    r2 = np.einsum("ij,ij->i", x[cells[:, 0]] - cc, x[cells[:, 0]] - cc)
-    qc, cav = cavity_quality(x, cells, np.zeros(3), 0, cc, r2, face_neighbours(cells))
-    assert list(cav) == [0]
+    cc, r2 = _spheres(x, cells)
+    # the centre, and a point outside the tetrahedron that does not see all of its faces
+    q, off, members = cavities(x, cells, np.array([[0.0, 0, 0], [3.0, 3, 3]]), np.array([0, 0]), cc, r2,
+                               face_neighbours(cells))
+    assert list(off) == [0, 1, 2] and list(members) == [0, 0]
     expected = radius_ratio(np.vstack([x, np.zeros(3)]), np.array([[1, 2, 3, 4]]))[0]
-    assert qc == pytest.approx(expected, rel=1e-12)
-    # a point outside the tetrahedron does not see all of its faces
-    q_out, _ = cavity_quality(x, cells, np.array([3.0, 3.0, 3.0]), 0, cc, r2, face_neighbours(cells))
-    assert q_out == -1.0
+    assert q[0] == pytest.approx(expected, rel=1e-12)
+    assert q[1] == -1.0
+
+
+def test_cavities_of_many_points_are_those_of_one_point_at_a_time():
+    """The layered growth of many cavities at once against the definition, point by point: the
+    face-connected tetrahedra from the host whose circumspheres hold the point (a depth-first
+    search here), and the smallest radius ratio of the tets joining the point to the cavity's
+    boundary faces. A random Delaunay tessellation; a cavity above ``max_cells`` gives −1."""
+    from scipy.spatial import Delaunay
+
+    rng = np.random.default_rng(3)
+    x = rng.random((300, 3))
+    cells = Delaunay(x).simplices.astype(np.int64)
+    neg = volumes(x, cells) < 0
+    cells[neg] = cells[neg][:, [0, 2, 1, 3]]
+    cc, r2 = _spheres(x, cells)
+    nb = face_neighbours(cells)
+    pts = 0.1 + 0.8 * rng.random((60, 3))
+    hosts = Delaunay(x).find_simplex(pts)
+    assert np.all(hosts >= 0)
+    q, off, members = cavities(x, cells, pts, hosts, cc, r2, nb)
+    for j, (p, host) in enumerate(zip(pts, hosts, strict=True)):
+        cav, stack = {int(host)}, [int(host)]
+        while stack:
+            for n in nb[stack.pop()]:
+                if n >= 0 and n not in cav and np.sum((p - cc[n]) ** 2) < r2[n]:
+                    cav.add(int(n))
+                    stack.append(int(n))
+        c = np.array(sorted(cav))
+        assert list(members[off[j]:off[j + 1]]) == list(c)
+        faces = cells[c][:, [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]][~np.isin(nb[c], c)]
+        star = np.column_stack([faces, np.full(len(faces), len(x))])
+        ratios = radius_ratio(np.vstack([x, p]), star)
+        # (face, p) with the face's outward normal away from p: negatively oriented
+        assert q[j] == (ratios.min() if np.all(volumes(np.vstack([x, p]), star) < 0) else -1.0)
+    assert np.all(q > 0)  # a point inside a Delaunay tessellation sees its cavity's faces
+    sizes = np.diff(off)
+    q_small, _, _ = cavities(x, cells, pts, hosts, cc, r2, nb, max_cells=int(np.median(sizes)))
+    assert np.all((q_small == -1.0) == (sizes > np.median(sizes)))
+    assert np.array_equal(q_small[sizes <= np.median(sizes)], q[sizes <= np.median(sizes)])
 
 
 def test_a_sliver_that_cannot_be_repaired_is_an_error():

@@ -7,7 +7,7 @@ from scipy.spatial import cKDTree
 
 from .quality import EDGES, FACES, boundary_faces, radius_ratio, unique_rows
 
-__all__ = ["boundary_particles", "cavity_quality", "circumcenters", "edge_lengths", "insertion_points", "local_size",
+__all__ = ["boundary_particles", "cavities", "circumcenters", "edge_lengths", "insertion_points", "local_size",
            "sliver_removals", "sliver_repair_points", "too_close"]
 
 
@@ -123,37 +123,64 @@ _SEGMENT = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
 _OFFSETS = np.array([0.2, 0.35, 0.5, 0.7])
 
 
-def cavity_quality(x: np.ndarray, cells: np.ndarray, point: np.ndarray, host: int, centres: np.ndarray,
-                   radii2: np.ndarray, neighbours: np.ndarray, max_cells: int = 400) -> tuple[float, np.ndarray]:
-    """What inserting ``point`` into the tessellation would make (Bowyer–Watson, one point).
+def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.ndarray, centres: np.ndarray,
+             radii2: np.ndarray, neighbours: np.ndarray, max_cells: int = 400
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What inserting each of ``points`` alone into the tessellation would make (Bowyer–Watson).
 
-    The cavity is the face-connected set of tetrahedra, from ``host`` (the one holding the
-    point), whose circumspheres hold the point, |p − c_e|² < R_e², never crossing a boundary
-    face (``neighbours`` −1); the new elements join the point to the faces of the cavity's
-    boundary. Returns the smallest radius ratio among them (−1 if one is inverted or flat: the
-    point does not see that face, or the cavity exceeds ``max_cells``) and the cavity's cells.
+    The cavity of a point p is the face-connected set of tetrahedra, from its host (the one
+    holding p), whose circumspheres hold it, |p − c_e|² < R_e², never crossing a boundary face
+    (``neighbours`` −1); the new elements join p to the faces of the cavity's boundary. The
+    cavities of all points grow together, one layer of face neighbours at a time.
+
+    Returns, per point, the smallest radius ratio of its new elements (−1 if one is inverted or
+    flat — p does not see that face — or the cavity exceeds ``max_cells``: it stops growing
+    there), and the cavities as CSR: point j's cells are ``members[offsets[j]:offsets[j + 1]]``
+    (ascending).
     """
-    cav = {int(host)}
-    stack = [int(host)]
-    while stack:
-        t = stack.pop()
-        for n in neighbours[t]:
-            if n >= 0 and n not in cav and np.dot(point - centres[n], point - centres[n]) < radii2[n]:
-                cav.add(int(n))
-                stack.append(int(n))
-        if len(cav) > max_cells:
-            return -1.0, np.fromiter(cav, dtype=np.int64)
-    c = np.fromiter(cav, dtype=np.int64)
-    outer = ~np.isin(neighbours[c], c)  # (m, 4): the face opposite vertex i leaves the cavity
+    m, nc = len(points), len(cells)
+    if m == 0:
+        return np.empty(0), np.zeros(1, dtype=np.int64), np.empty(0, dtype=np.int64)
+    hosts = np.asarray(hosts, dtype=np.int64)
+    keys = np.sort(np.arange(m, dtype=np.int64) * nc + hosts)  # point·nc + cell, one per member
+    count = np.ones(m, dtype=np.int64)
+    fp, fc = np.arange(m, dtype=np.int64), hosts  # the layer added last
+    while len(fp):
+        pj, n = np.repeat(fp, 4), neighbours[fc].ravel()
+        pj, n = pj[n >= 0], n[n >= 0]
+        d = points[pj] - centres[n]
+        inside = np.einsum("ij,ij->i", d, d) < radii2[n]
+        new = np.unique(pj[inside] * nc + n[inside])
+        new = new[~_sorted_member(keys, new)]
+        fp, fc = new // nc, new % nc
+        count += np.bincount(fp, minlength=m)
+        grow = count[fp] <= max_cells  # a point whose cavity got too large stops here
+        keys = np.union1d(keys, new)
+        fp, fc = fp[grow], fc[grow]
+    pj, c = keys // nc, keys % nc
+    offsets = np.searchsorted(pj, np.arange(m + 1))
+    nb = neighbours[c]
+    outer = ~((nb >= 0) & _sorted_member(keys, pj[:, None] * nc + nb))  # (k, 4): leaves the cavity
     f = cells[c][:, FACES][outer]  # (b, 3), ordered with outward normals
+    owner = np.broadcast_to(pj[:, None], outer.shape)[outer]
     a = x[f[:, 0]]
-    n = np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a)
-    # the point must lie strictly inside each face (new tet (a, b, c, p) with p behind the face)
-    if np.any(np.einsum("ij,ij->i", n, point - a) >= 0):
-        return -1.0, c
-    z = np.vstack([x[f].reshape(-1, 3), point])
-    tets = np.column_stack([np.arange(3 * len(f)).reshape(-1, 3), np.full(len(f), 3 * len(f))])
-    return float(radius_ratio(z, tets).min()), c
+    normal = np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a)
+    # p must lie strictly inside each face (new tet (a, b, c, p) with p behind the face)
+    blind = np.bincount(owner, np.einsum("ij,ij->i", normal, points[owner] - a) >= 0, minlength=m) > 0
+    z = np.vstack([x[f].reshape(-1, 3), points])
+    tets = np.column_stack([np.arange(3 * len(f)).reshape(-1, 3), 3 * len(f) + owner])
+    q = np.full(m, np.inf)
+    np.minimum.at(q, owner, radius_ratio(z, tets))
+    q[blind | (count > max_cells)] = -1.0
+    return q, offsets, c
+
+
+def _sorted_member(keys: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.isin(values, keys)`` for ascending ``keys`` (any shape of ``values``)."""
+    if len(keys) == 0:
+        return np.zeros(np.shape(values), dtype=bool)
+    pos = np.minimum(np.searchsorted(keys, values), len(keys) - 1)
+    return keys[pos] == values
 
 
 def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spacing: float = 0.1,
@@ -172,7 +199,7 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     sliver lying flat on the surface (two boundary faces, left by the recovery of the boundary
     triangles) is broken only by a particle off its plane, inside the body.
 
-    Each candidate is judged by what its insertion makes (:func:`cavity_quality`, the
+    Each candidate is judged by what its insertion makes (:func:`cavities`, the
     Bowyer–Watson cavity — the sliver must be in it); a sliver takes its best candidate if that
     makes no element below ``q_target`` nor below the sliver itself, and is closer to no particle
     than ``spacing`` × the sliver's shortest edge. (A particle that only improves a sliver leaves
@@ -241,18 +268,18 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     neighbours = face_neighbours(cells)
     q_sliver = radius_ratio(x, cells[which])
     score = np.full(ns * k, -np.inf)
-    cavities: dict[int, np.ndarray] = {}
-    for i in np.flatnonzero(ok):
-        qi, cav = cavity_quality(x, cells, flat[i], host[i], centres, radii2, neighbours)
-        if which[i // k] in cav:  # else the sliver survives the insertion
-            score[i], cavities[i] = qi, cav
+    tried = np.flatnonzero(ok)
+    q_new, off, members = cavities(x, cells, flat[tried], host[tried], centres, radii2, neighbours)
+    cavity = {int(i): members[off[j]:off[j + 1]] for j, i in enumerate(tried)}
+    kills = np.array([which[i // k] in cavity[i] for i in tried], dtype=bool)  # else the sliver survives
+    score[tried[kills]] = q_new[kills]
     score = score.reshape(ns, k)
     best = np.argmax(score, axis=1)
     best_score = score[np.arange(ns), best]
     steps = np.vstack([np.eye(3), -np.eye(3)])
     for s in np.flatnonzero(np.isfinite(best_score) & (best_score < 2.0 * q_target)):
         i = s * k + best[s]
-        pt, sc, cav = flat[i].copy(), best_score[s], cavities[i]
+        pt, sc, cav = flat[i].copy(), best_score[s], cavity[i]
         for step in hbar[s] / np.array([8.0, 16.0, 32.0, 64.0]):
             moved = True
             while moved and sc < 2.0 * q_target:
@@ -261,17 +288,19 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
                 th, tin = near_host(trial, cav)
                 tin &= tree.query(trial)[0] > d_min[s]
                 tin &= ~finite[s] | (np.linalg.norm(trial - cc[s], axis=1) < R[s] * (1 - 1e-9))
-                for j in np.flatnonzero(tin):
-                    qj, cj = cavity_quality(x, cells, trial[j], th[j], centres, radii2, neighbours)
+                tj = np.flatnonzero(tin)
+                qt, ot, mt = cavities(x, cells, trial[tj], th[tj], centres, radii2, neighbours)
+                for j, qj in enumerate(qt):  # in order: the first of equal improvements wins
+                    cj = mt[ot[j]:ot[j + 1]]
                     if qj > sc and which[s] in cj:
-                        pt, sc, cav, moved = trial[j], qj, cj, True
-        flat[i], best_score[s], cavities[i] = pt, sc, cav
+                        pt, sc, cav, moved = trial[tj[j]], qj, cj, True
+        flat[i], best_score[s], cavity[i] = pt, sc, cav
     chosen = []
     taken = np.zeros(len(cells), dtype=bool) if avoid is None else avoid.copy()
     for s in np.argsort(-best_score, kind="stable"):
         i = s * k + best[s]
-        if not best_score[s] > max(q_sliver[s], q_target) or taken[which[s]] or taken[cavities[i]].any():
+        if not best_score[s] > max(q_sliver[s], q_target) or taken[which[s]] or taken[cavity[i]].any():
             continue  # no improvement, or destroyed by / interfering with a point already taken
         chosen.append(flat[i])
-        taken[cavities[i]] = True
+        taken[cavity[i]] = True
     return np.asarray(chosen, dtype=float).reshape(-1, 3)
