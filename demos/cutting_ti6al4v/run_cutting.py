@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 import pfemx
-from pfemx.io import read_last_snapshot
+from pfemx.io import read_last_snapshot, read_snapshot, snapshot_times
 
 HERE = Path(__file__).resolve().parent
 V_CUT = 200e3 / 60  # mm/s (200 m/min)
@@ -194,26 +194,54 @@ def measures(label: str, scene, summary: dict, h: dict, wall: float, out) -> dic
 # ## Measures of the chip (from the last field snapshot)
 
 # +
-def final_tool(res: dict):
-    """The tool's geometry kernel (:class:`pfemx.tools.CuttingTool`) at the end of the run."""
+def final_tool(res: dict, t: float | None = None):
+    """The tool's geometry kernel (:class:`pfemx.tools.CuttingTool`) at time ``t`` [s] (default:
+    the end of the run)."""
     from pfemx.effects.tools import cutting_tool
 
     tool = res["scene"].tools[0]
-    return dataclasses.replace(cutting_tool(tool), tip=tool.tip_at(res["history"]["time"][-1]))
+    return dataclasses.replace(cutting_tool(tool), tip=tool.tip_at(res["history"]["time"][-1] if t is None else t))
 
 
-def chip_measures(res: dict) -> dict:
-    """Chip thickness t_c (normal to the 0° rake face: from the rake face to the chip's back
-    surface, mean over the chip above y = H + d/2), contact length (from the tool's lowest point
-    up the rake face to the highest particle touching it), chip height above the uncut surface."""
+def material_spans(x2: np.ndarray, tri: np.ndarray, y0: float) -> np.ndarray:
+    """(k, 2) the x-intervals [mm] where the line y = ``y0`` runs through the triangles ``tri`` of
+    the planar points ``x2`` (x, y in the first two columns), merged and ascending."""
+    p = x2[tri][:, :, :2]  # (t, 3, 2)
+    a, b = p, np.roll(p, -1, axis=1)  # the three edges
+    crosses = (a[:, :, 1] - y0) * (b[:, :, 1] - y0) < 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = a[:, :, 0] + (y0 - a[:, :, 1]) / (b[:, :, 1] - a[:, :, 1]) * (b[:, :, 0] - a[:, :, 0])
+    on = crosses.sum(axis=1) == 2  # the line enters and leaves the triangle
+    if not np.any(on):
+        return np.empty((0, 2))
+    xc = np.where(crosses[on], xc[on], np.nan)
+    spans = np.column_stack([np.nanmin(xc, axis=1), np.nanmax(xc, axis=1)])
+    spans = spans[np.argsort(spans[:, 0])]
+    # merge: a span starts a new interval where it begins after everything before it ended
+    new = np.r_[True, spans[1:, 0] > np.maximum.accumulate(spans[:-1, 1]) + 1e-12]
+    starts = np.flatnonzero(new)
+    return np.column_stack([spans[starts, 0], np.maximum.reduceat(spans[:, 1], starts)])
+
+
+def chip_measures(res: dict, snapshot: int = -1) -> dict:
+    """Chip thickness t_c, normal to the 0° rake face at d/2 above the uncut surface: the length
+    of material along the line y = H + d/2 of the mid-section from the rake face to the chip's
+    back surface (a chip that curls back over the workpiece crosses the line again farther
+    away: not counted); contact length (from the tool's lowest point up the rake face to the
+    highest particle touching it); chip height above the uncut surface [mm]. From field
+    snapshot ``snapshot`` (default the last)."""
+    from pfemx.io.plot import plane_section
+
     scene, d = res["scene"], res["depth"]
-    x, _, _, _ = read_last_snapshot(res["out"])
+    x, tets, _, _ = read_snapshot(res["out"], snapshot)
     H = scene.geometry.upper[1]
-    now = final_tool(res)
+    now = final_tool(res, snapshot_times(res["out"])[snapshot])
     gap = now.closest_point(x).gap
     rake_x = now.tip[0] - now.radius
-    chip = x[:, 1] > H + 0.5 * d
-    thickness = float(np.mean(rake_x - x[chip, 0].min())) if np.any(chip) else 0.0
+    xs, tri, _ = plane_section(x, tets, axis=2, offset=0.5 * res["width"])
+    spans = material_spans(xs, tri, H + 0.5 * d)
+    spans = spans[spans[:, 1] > rake_x - 0.1 * d]  # the interval that reaches the rake face
+    thickness = float(rake_x - spans[0, 0]) if len(spans) else 0.0
     touching = gap < 0.02 * res["h_min"]
     contact = float(x[touching, 1].max() - (now.tip[1] - now.radius)) if np.any(touching) else 0.0
     return {"chip_thickness": thickness, "contact_length": contact,

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..parallel import collective, on_root
 
-__all__ = ["FieldSeries", "read_last_snapshot"]
+__all__ = ["FieldSeries", "read_last_snapshot", "read_snapshot", "snapshot_times"]
 
 
 class FieldSeries:
@@ -89,15 +89,23 @@ class FieldSeries:
         os.replace(tmp, self.out / "fields.pvd")
 
 
-def read_last_snapshot(out: Path):
-    """The last snapshot of ``out/fields.pvd``, its per-rank pieces joined: ``(points, tets,
-    point_data, cell_data)`` (particles of the ranks' pieces concatenated, tets renumbered)."""
+def snapshot_times(out: Path) -> list[float]:
+    """Times [s] of the snapshots of ``out/fields.pvd``, in the order they were written."""
+    import xml.etree.ElementTree as ET
+
+    return [float(e.get("timestep")) for e in ET.parse(Path(out) / "fields.pvd").getroot().iter("DataSet")]
+
+
+def read_snapshot(out: Path, index: int = -1):
+    """Snapshot ``index`` of ``out/fields.pvd`` (as in :func:`snapshot_times`; −1 the last), its
+    per-rank pieces joined: ``(points, tets, point_data, cell_data)`` (particles of the ranks'
+    pieces concatenated, tets renumbered)."""
     import xml.etree.ElementTree as ET
 
     out = Path(out)
-    last = list(ET.parse(out / "fields.pvd").getroot().iter("DataSet"))[-1].get("file")
+    name = list(ET.parse(out / "fields.pvd").getroot().iter("DataSet"))[index].get("file")
     pts, tets, pdata, cdata, off = [], [], {}, {}, 0
-    for piece in sorted((out / last).parent.glob(Path(last).stem + "_r*.vtu")):
+    for piece in sorted((out / name).parent.glob(Path(name).stem + "_r*.vtu")):
         m = meshio.read(piece)
         pts.append(m.points)
         tets.append(m.cells_dict.get("tetra", m.cells_dict.get("triangle")) + off)
@@ -108,3 +116,8 @@ def read_last_snapshot(out: Path):
             cdata.setdefault(k, []).append(v[0])
     return (np.vstack(pts), np.vstack(tets), {k: np.concatenate(v) for k, v in pdata.items()},
             {k: np.concatenate(v) for k, v in cdata.items()})
+
+
+def read_last_snapshot(out: Path):
+    """:func:`read_snapshot` of the last snapshot."""
+    return read_snapshot(out, -1)
