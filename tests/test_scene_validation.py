@@ -318,6 +318,12 @@ BAD = [
      append('[solver]\nlinear = "superlu"\n'),
      "solver.linear", r"expected one of \['mumps', 'gamg', 'fieldsplit', 'custom'\], got 'superlu'",
      'linear = "superlu"'),
+    ("solver-linesearch-order-range",
+     append('[solver]\nlinesearch = "bt"\nlinesearch_order = 4\n'),
+     "solver.linesearch_order", "expected 1, 2 or 3, got 4", "linesearch_order = 4"),
+    ("solver-linesearch-order-without-backtracking",
+     append('[solver]\nlinesearch_order = 1\n'),
+     "solver.linesearch_order", "applies to linesearch = 'bt' or 'cp', not 'basic'", "linesearch_order = 1"),
     ("solver-petsc-list-value",
      append('[solver]\npetsc = { ksp_type = ["gmres"] }\n'),
      "solver.petsc.ksp_type", "a PETSc option takes a scalar value", "petsc = { ksp_type"),
@@ -527,6 +533,7 @@ def test_defaults(unshifted):
     assert (s.solver.rtol, s.solver.atol, s.solver.stol, s.solver.max_it) == (1e-8, 1e-8, 0.0, 25)
     assert (s.solver.linesearch, s.solver.linear, s.solver.predictor, s.solver.petsc) == ("basic", "mumps",
                                                                                         "previous", {})
+    assert s.solver.linesearch_order is None  # PETSc's own (cubic for bt)
     assert (s.output.interval, s.output.fields, s.output.probes) == (1, True, {})
     assert s.formulation.stabilization == 1.0
     assert s.material.density is None

@@ -375,6 +375,7 @@ class Solver:
     stol: float = 0.0
     max_it: int = 25
     linesearch: str = "basic"  # full Newton steps; see docs/scenes.md on "bt"
+    linesearch_order: int | None = None  # bt/cp: 1 halving, 2 quadratic, 3 cubic fit (None: PETSc's 3)
     linear: str = "mumps"
     predictor: str = "previous"
     petsc: dict = field(default_factory=dict)
@@ -919,11 +920,17 @@ def _solver(r: _Reader, d: dict) -> Solver:
     for k, v in petsc.items():
         if isinstance(v, (dict, list)):
             r.fail(f"{key}.petsc.{k}", f"a PETSc option takes a scalar value, got {v!r}")
+    linesearch = r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), D.linesearch)
+    order = d.get("linesearch_order", D.linesearch_order)
+    if order is not None and (isinstance(order, bool) or order not in (1, 2, 3)):
+        r.fail(f"{key}.linesearch_order", f"expected 1, 2 or 3, got {order!r}")
+    if order is not None and linesearch not in ("bt", "cp"):
+        r.fail(f"{key}.linesearch_order", f"applies to linesearch = 'bt' or 'cp', not {linesearch!r}")
     return Solver(
         rtol=r.number(d, key, "rtol", D.rtol, positive=True), atol=r.number(d, key, "atol", D.atol, positive=True),
         stol=r.number(d, key, "stol", D.stol, nonneg=True),
         max_it=r.number(d, key, "max_it", D.max_it, positive=True, integer=True),
-        linesearch=r.choice(d, key, "linesearch", ("basic", "bt", "l2", "cp", "nleqerr"), D.linesearch),
+        linesearch=linesearch, linesearch_order=order,
         linear=r.choice(d, key, "linear", ("mumps", "gamg", "fieldsplit", "custom"), D.linear),
         predictor=r.choice(d, key, "predictor", ("previous", "zero"), D.predictor),
         petsc={str(k): v for k, v in petsc.items()},

@@ -63,6 +63,8 @@ def petsc_options(s: Solver) -> dict:
     opts = {"snes_type": "newtonls", "snes_linesearch_type": s.linesearch, "snes_rtol": s.rtol,
             "snes_atol": s.atol, "snes_stol": s.stol, "snes_max_it": s.max_it,
             "snes_max_funcs": 10 * s.max_it + 50}
+    if s.linesearch_order is not None:
+        opts["snes_linesearch_order"] = s.linesearch_order
     opts.update(_LINEAR[s.linear])
     opts.update(s.petsc)
     return opts
