@@ -89,43 +89,39 @@ def _create(comm: MPI.Comm, g: Geometry, base_dir: str) -> Body:
         x = m.geometry.x
         x[:, :] = _trilinear(np.asarray(g.corners), x.copy())
         return Body(m)
-    import gmsh
+    from .gmsh_session import gmsh_session
 
-    gmsh_was_on = gmsh.isInitialized()
-    if not gmsh_was_on:
-        gmsh.initialize(interruptible=False)
-    gmsh.option.setNumber("General.Terminal", 0)
-    try:
-        if comm.rank == 0:
-            gmsh.model.add("pfemx")
-            if g.type == "cylinder":
-                d = [0.0, 0.0, 0.0]
-                d[AXES[g.axis]] = g.length
-                # a sector starts on the first axis after the cylinder's (x for axis z): with 90° the
-                # quarter model lies in x ≥ 0, y ≥ 0 and has symmetry planes x = 0 and y = 0
-                vol = gmsh.model.occ.addCylinder(0, 0, 0, *d, g.radius, angle=np.deg2rad(g.sector))
-                gmsh.model.occ.synchronize()
-                gmsh.model.addPhysicalGroup(3, [vol], 1, "body")
-            else:
-                path = Path(g.file) if Path(g.file).is_absolute() else Path(base_dir) / g.file
-                if not path.is_file():
-                    raise FileNotFoundError(f"scene key 'geometry.file': no file at '{path}'")
-                gmsh.open(str(path))
-                dim = g.dimension
-                if gmsh.model.getDimension() != dim:
-                    raise SceneError("geometry.file", f"'{path}' holds a {gmsh.model.getDimension()}D model, "
-                                     f"but geometry.dimension = {dim}")
-                if not gmsh.model.getPhysicalGroups(dim):
-                    gmsh.model.addPhysicalGroup(dim, [t for _, t in gmsh.model.getEntities(dim)], 1, "body")
-            if g.size > 0:
-                gmsh.option.setNumber("Mesh.MeshSizeMax", g.size)
-                gmsh.option.setNumber("Mesh.MeshSizeMin", 0.5 * g.size)
-            if gmsh.model.mesh.getNodes()[0].size == 0 or g.type == "cylinder" or g.size > 0:
-                gmsh.model.mesh.generate(g.dimension)
-        body = _from_gmsh_model(comm, gmsh, g.dimension)
-    finally:
-        if comm.rank == 0 and "pfemx" in gmsh.model.list():
-            gmsh.model.remove()
-        if not gmsh_was_on:
-            gmsh.finalize()
+    with gmsh_session() as gmsh:
+        gmsh.option.setNumber("General.Terminal", 0)
+        try:
+            if comm.rank == 0:
+                gmsh.model.add("pfemx")
+                if g.type == "cylinder":
+                    d = [0.0, 0.0, 0.0]
+                    d[AXES[g.axis]] = g.length
+                    # a sector starts on the first axis after the cylinder's (x for axis z): with 90° the
+                    # quarter model lies in x ≥ 0, y ≥ 0 and has symmetry planes x = 0 and y = 0
+                    vol = gmsh.model.occ.addCylinder(0, 0, 0, *d, g.radius, angle=np.deg2rad(g.sector))
+                    gmsh.model.occ.synchronize()
+                    gmsh.model.addPhysicalGroup(3, [vol], 1, "body")
+                else:
+                    path = Path(g.file) if Path(g.file).is_absolute() else Path(base_dir) / g.file
+                    if not path.is_file():
+                        raise FileNotFoundError(f"scene key 'geometry.file': no file at '{path}'")
+                    gmsh.open(str(path))
+                    dim = g.dimension
+                    if gmsh.model.getDimension() != dim:
+                        raise SceneError("geometry.file", f"'{path}' holds a {gmsh.model.getDimension()}D model, "
+                                         f"but geometry.dimension = {dim}")
+                    if not gmsh.model.getPhysicalGroups(dim):
+                        gmsh.model.addPhysicalGroup(dim, [t for _, t in gmsh.model.getEntities(dim)], 1, "body")
+                if g.size > 0:
+                    gmsh.option.setNumber("Mesh.MeshSizeMax", g.size)
+                    gmsh.option.setNumber("Mesh.MeshSizeMin", 0.5 * g.size)
+                if gmsh.model.mesh.getNodes()[0].size == 0 or g.type == "cylinder" or g.size > 0:
+                    gmsh.model.mesh.generate(g.dimension)
+            body = _from_gmsh_model(comm, gmsh, g.dimension)
+        finally:
+            if comm.rank == 0 and "pfemx" in gmsh.model.list():
+                gmsh.model.remove()
     return body

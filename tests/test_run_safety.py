@@ -345,6 +345,36 @@ def _signal_run(tmp_path: Path, sig: int, ranks: int = 1, times: int = 1) -> tup
     return p.returncode, text, out
 
 
+GMSH_THEN_SIGNAL = """
+import os, signal, numpy as np
+import pfemx._dolfinx
+from pfemx.interrupt import StopOnSignal
+from pfemx.remesh import tetrahedralize
+from pfemx.remesh.quality import boundary_faces, volumes
+x = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], dtype=float)
+cells = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+neg = volumes(x, cells) < 0
+cells[neg] = cells[neg][:, [0, 2, 1, 3]]
+with StopOnSignal() as stop:
+    tets = tetrahedralize(x, boundary_faces(cells))  # gmsh HXT, as in every regeneration
+    os.kill(os.getpid(), signal.{sig})
+    print("flag", stop.signum, "volume", volumes(x, tets).sum())
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_gmsh_leaves_the_signal_handlers_in_place(sig):
+    """``gmsh.initialize()`` resets SIGTERM to its default disposition behind Python's back:
+    a SIGTERM after a regeneration's tessellation killed the run at once and left summary.json
+    "running". With the handlers re-installed (pfemx.gmsh_session) the signal only sets the flag."""
+    p = subprocess.run([sys.executable, "-c", GMSH_THEN_SIGNAL.replace("{sig}", sig)], capture_output=True,
+                       text=True, env=ENV, timeout=120, check=False)
+    assert p.returncode == 0, p.stdout + p.stderr
+    word, flag, _, volume = p.stdout.split()
+    assert (word, int(flag)) == ("flag", int(getattr(signal, sig)))
+    assert float(volume) == pytest.approx(1.0, rel=1e-12)  # the unit cube was tessellated
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_stops_after_a_whole_step(tmp_path, sig, code):
     rc, text, out = _signal_run(tmp_path, sig)

@@ -49,7 +49,7 @@ def _silenced_c_output():
 
 
 def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    import gmsh
+    from ..gmsh_session import gmsh_session
 
     if len(faces):
         # HXT segfaults (gmsh 4.15) on a boundary that is not a closed 2-manifold, e.g. a folded
@@ -67,10 +67,7 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
             raise RemeshError(f"the boundary surface is not a closed 2-manifold: at {len(pinch)} vertices two "
                               f"sheets touch (one at [{p[0]:.4g} {p[1]:.4g} {p[2]:.4g}] mm)")
 
-    started = not gmsh.isInitialized()
-    if started:
-        gmsh.initialize(interruptible=False)
-    try:
+    with gmsh_session() as gmsh:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.Verbosity", 1)  # HXT's progress lines are noise in a run log
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT: the only constrained 3D Delaunay in gmsh
@@ -82,9 +79,6 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
                 tets, steiner = gmsh.algorithm.tetrahedralize(x.ravel().tolist(), (faces + 1).ravel().tolist())
             except Exception as err:  # gmsh reports its own failures as a bare Exception
                 raise RemeshError(f"gmsh HXT failed: {err}") from err
-    finally:
-        if started:
-            gmsh.finalize()
     return np.asarray(tets, dtype=np.int64).reshape(-1, 4) - 1, np.asarray(steiner, dtype=float).reshape(-1, 3)
 
 
