@@ -56,6 +56,7 @@ def level(h: float, out: Path) -> dict:
         raise RuntimeError(f"h {h}: the run {res['status']}: {res['message']}")
     x = res["travel"]
     fc, ff = steady_stats(x, res["Fc"]), steady_stats(x, res["Ff"])
+    limit = fc.at_limit or ff.at_limit  # a window at MSER's latest start: no steady level found
     # one window for every quantity: the later of the two detected starts
     start = max(fc.t0, ff.t0)
     fc, ff = steady_stats(x, res["Fc"], start=start), steady_stats(x, res["Ff"], start=start)
@@ -65,7 +66,7 @@ def level(h: float, out: Path) -> dict:
     chips = [rc.chip_measures(res, i) for i in snaps]
     chip = batch_means(np.array([c["chip_thickness"] for c in chips]), n_batches=len(chips))
     contact = batch_means(np.array([c["contact_length"] for c in chips]), n_batches=len(chips))
-    return {"h": h, "cells0": res["cells0"], "cells": int(res["cells"][-1]),
+    return {"h": h, "limit": limit, "cells0": res["cells0"], "cells": int(res["cells"][-1]),
             "steps": res["steps"], "cutbacks": res["cutbacks"], "newton": res["newton"], "wall": res["wall_s"],
             "window": (start, float(x[-1])), "snapshots": len(chips),
             "Fc": fc, "Ff": ff, "theta": theta, "chip": chip, "contact": contact}
@@ -102,7 +103,8 @@ def table(rows: list[dict]) -> str:
         return f"{s.mean:{f}} ± {s.ci:{f}}"
     return head + "".join(
         f"| {r['h']} | {r['cells0']} → {r['cells']} | {r['steps']} / {r['cutbacks']} | {r['newton']} "
-        f"| {r['window'][0]:.2f}–{r['window'][1]:.2f} | {pm(r['Fc'], '.1f')} | {pm(r['Ff'], '.1f')} "
+        f"| {r['window'][0]:.2f}–{r['window'][1]:.2f}{' (at MSER’s limit)' if r['limit'] else ''} "
+        f"| {pm(r['Fc'], '.1f')} | {pm(r['Ff'], '.1f')} "
         f"| {pm(r['chip'], '.4f')} | {pm(r['contact'], '.4f')} | {pm(r['theta'], '.0f')} | {r['wall']:.0f} |\n"
         for r in rows)
 
