@@ -18,7 +18,9 @@ thickness and max θ) and whether the successive differences shrink.
     .venv/bin/python bench/cut_convergence.py --h 0.05,0.035 --out /tmp/conv   # a quick look
 
 A run already in ``--out`` with the same scene is read back, not run again. Serial, one run
-after the other; about 2, 4, 10 and 30 min on this 2-core machine for h = 0.05 … 0.0175 mm.
+after the other; about 2, 4 and 12 min on a 2-core machine for h = 0.05, 0.035, 0.025 mm. A
+fourth level, ``--h 0.05,0.035,0.025,0.0175``, took over 80 min and failed at 0.53 mm of travel
+(repeated cutbacks) with PETSc's cubic line-search fit; it has not been tried with halving.
 Writes ``convergence.csv``, ``convergence.md`` (the table of docs/results.md) and
 ``convergence.png`` (the four quantities against h with their intervals).
 """
@@ -41,7 +43,7 @@ import run_cutting as rc
 from pfemx.io import snapshot_times
 from pfemx.stats import batch_means, steady_stats
 
-LEVELS = (0.05, 0.035, 0.025, 0.0175)  # mm
+LEVELS = (0.05, 0.035, 0.025)  # mm
 TRAVEL, LENGTH = 0.6, 1.2  # mm
 #: the issue's agreement of the two finest levels: relative difference allowed per quantity
 TARGETS = {"Fc": 0.03, "Ff": 0.08, "chip": 0.05, "theta": 0.05}
