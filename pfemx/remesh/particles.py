@@ -151,7 +151,7 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
         d = points[pj] - centres[n]
         inside = np.einsum("ij,ij->i", d, d) < radii2[n]
         new = np.unique(pj[inside] * nc + n[inside])
-        new = new[~_sorted_member(keys, new)]
+        new = new[~np.isin(new, keys, assume_unique=True)]
         fp, fc = new // nc, new % nc
         count += np.bincount(fp, minlength=m)
         grow = count[fp] <= max_cells  # a point whose cavity got too large stops here
@@ -160,7 +160,7 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
     pj, c = keys // nc, keys % nc
     offsets = np.searchsorted(pj, np.arange(m + 1))
     nb = neighbours[c]
-    outer = ~((nb >= 0) & _sorted_member(keys, pj[:, None] * nc + nb))  # (k, 4): leaves the cavity
+    outer = ~((nb >= 0) & np.isin(pj[:, None] * nc + nb, keys))  # (k, 4): leaves the cavity
     f = cells[c][:, FACES][outer]  # (b, 3), ordered with outward normals
     owner = np.broadcast_to(pj[:, None], outer.shape)[outer]
     a = x[f[:, 0]]
@@ -173,14 +173,6 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
     np.minimum.at(q, owner, radius_ratio(z, tets))
     q[blind | (count > max_cells)] = -1.0
     return q, offsets, c
-
-
-def _sorted_member(keys: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``np.isin(values, keys)`` for ascending ``keys`` (any shape of ``values``)."""
-    if len(keys) == 0:
-        return np.zeros(np.shape(values), dtype=bool)
-    pos = np.minimum(np.searchsorted(keys, values), len(keys) - 1)
-    return keys[pos] == values
 
 
 def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spacing: float = 0.1,
@@ -270,16 +262,23 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     score = np.full(ns * k, -np.inf)
     tried = np.flatnonzero(ok)
     q_new, off, members = cavities(x, cells, flat[tried], host[tried], centres, radii2, neighbours)
-    cavity = {int(i): members[off[j]:off[j + 1]] for j, i in enumerate(tried)}
-    kills = np.array([which[i // k] in cavity[i] for i in tried], dtype=bool)  # else the sliver survives
+    owner = np.repeat(np.arange(len(tried)), np.diff(off))
+    kills = np.zeros(len(tried), dtype=bool)  # the sliver is in the cavity (else it survives)
+    kills[owner[members == which[tried // k][owner]]] = True
     score[tried[kills]] = q_new[kills]
+    slot = np.full(ns * k, -1)
+    slot[tried] = np.arange(len(tried))
+    cavity: dict[int, np.ndarray] = {}  # cavities of moved candidates (the compass search)
+
+    def cavity_of(i: int) -> np.ndarray:
+        return cavity[i] if i in cavity else members[off[slot[i]]:off[slot[i] + 1]]
     score = score.reshape(ns, k)
     best = np.argmax(score, axis=1)
     best_score = score[np.arange(ns), best]
     steps = np.vstack([np.eye(3), -np.eye(3)])
     for s in np.flatnonzero(np.isfinite(best_score) & (best_score < 2.0 * q_target)):
         i = s * k + best[s]
-        pt, sc, cav = flat[i].copy(), best_score[s], cavity[i]
+        pt, sc, cav = flat[i].copy(), best_score[s], cavity_of(i)
         for step in hbar[s] / np.array([8.0, 16.0, 32.0, 64.0]):
             moved = True
             while moved and sc < 2.0 * q_target:
@@ -299,8 +298,8 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     taken = np.zeros(len(cells), dtype=bool) if avoid is None else avoid.copy()
     for s in np.argsort(-best_score, kind="stable"):
         i = s * k + best[s]
-        if not best_score[s] > max(q_sliver[s], q_target) or taken[which[s]] or taken[cavity[i]].any():
+        if not best_score[s] > max(q_sliver[s], q_target) or taken[which[s]] or taken[cavity_of(i)].any():
             continue  # no improvement, or destroyed by / interfering with a point already taken
         chosen.append(flat[i])
-        taken[cavity[i]] = True
+        taken[cavity_of(i)] = True
     return np.asarray(chosen, dtype=float).reshape(-1, 3)
