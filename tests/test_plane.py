@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenes import scene
+from scenes import CUTTER, scene
 
 import pfemx
 from pfemx.benchmarks import COOK_REFERENCE, cook_scene
@@ -326,7 +326,8 @@ def _bad(edit):
     (lambda d: d["regions"].update(z0={"plane": {"axis": "z", "value": 0.0}}), "regions.z0.plane.axis", "'x', 'y'"),
     (lambda d: (d["material"].update(density=1e-9), d.update(dynamics={"initial_velocity": [0, 0, 1]})),
      "dynamics.initial_velocity", r"\[vx, vy\]"),
-    (lambda d: d.update(contact={"tool": [{}]}), "contact.tool", "not supported for a 2D body"),
+    (lambda d: d.update(contact={"tool": [dict(CUTTER)]}), r"contact.tool\[0\].cutting_direction",
+     "list of 2 numbers"),
     (lambda d: d.update(contact={"wall": [{"point": [0, 0, 0], "normal": [0, 1]}]}), r"contact.wall\[0\].point",
      "list of 2 numbers"),
     (lambda d: d.update(remesh={}), "remesh", "not supported for a 2D body"),

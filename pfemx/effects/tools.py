@@ -118,13 +118,14 @@ class Tools(Effect):
         self.h_min = model.contact_length()
         E = mech.scene.material.E
         V1 = fem.functionspace(m, ("Lagrange", 1))
-        V33 = fem.functionspace(m, ("Lagrange", 1, (3, 3)))
+        gdim = self.gdim = mech.gdim  # 2D (plane strain): the tool is its profile, the kernel's prism along z
+        V33 = fem.functionspace(m, ("Lagrange", 1, (gdim, gdim)))
         self._maps = (node_dofs(V1), mech.g2v, node_dofs(V33))
         self.du_k = fem.Function(mech.Vu, name="du_iterate")  # Δu_k, shared by the tools
         v2n = np.empty(m.topology.index_map(0).size_local + m.topology.index_map(0).num_ghosts, dtype=np.int32)
         n2v = node_to_vertex(m)
         v2n[n2v] = np.arange(len(n2v), dtype=np.int32)
-        f2v = m.topology.connectivity(fdim, 0).array.reshape(-1, 3)
+        f2v = m.topology.connectivity(fdim, 0).array.reshape(-1, fdim + 1)
         self.terms = []
         for tool in mech.scene.tools:
             facets = mech.facets[tool.region] if tool.region is not None else all_facets
@@ -228,13 +229,21 @@ class Tools(Effect):
             term.now = dataclasses.replace(term.shape, tip=term.tool.tip_at(t_new))
             term.shift = np.asarray(term.tool.tip_at(t_new)) - np.asarray(term.tool.tip_at(self.t_start))
 
+    def _padded(self, array_unrolled: np.ndarray) -> np.ndarray:
+        """A Vu-ordered vector array at the geometry nodes with 3 components (z = 0 in 2D) [mm]."""
+        return self._padded_rows(self.mech.nodal_u(array_unrolled))
+
+    def _padded_rows(self, v: np.ndarray) -> np.ndarray:
+        """(n, gdim) rows with 3 components (z = 0 in 2D), for the 3D kernels."""
+        return v if self.gdim == 3 else np.c_[v, np.zeros(len(v))]
+
     def positions(self) -> np.ndarray:
-        """Current particle positions xₙ + Δu at the geometry nodes (n, 3) [mm]."""
+        """Current particle positions xₙ + Δu at the geometry nodes (n, 3) [mm] (z = 0 in 2D)."""
         mech = self.mech
         x = mech.mesh.geometry.x
         if mech.kinematics == "linear":  # the mesh stays at the reference configuration
-            x = x + mech.nodal(mech.U.x.array, 3)
-        return x + mech.nodal(mech.w.x.array[mech.u_map], 3)
+            x = x + self._padded(mech.U.x.array)
+        return x + self._padded(mech.w.x.array[mech.u_map])
 
     def refresh(self):
         """Hook before assembly: the kernel at the iterate's particle positions → g_k, n_k, H_k, Δu_k.
@@ -245,20 +254,21 @@ class Tools(Effect):
         self.du_k.x.array[:] = self.mech.w.x.array[self.mech.u_map]
         x = self.positions()
         m1, m3, m33 = self._maps
-        du = self.mech.nodal(self.du_k.x.array, 3)
+        du = self._padded(self.du_k.x.array)
         dt = self.t - self.t_start
+        d = self.gdim  # the kernel is 3D; a 2D body keeps the in-plane parts (the tool is a prism along z)
         for term in self.terms:
             p = term.now.closest_point(x[term.nodes])
             if term.augmented:  # κ⟨λ/κ − g⟩ = ⟨λ − κ g⟩: the penalty acts on the gap shifted by λ/κ
                 p = p._replace(gap=p.gap - term.lam.x.array[m1[term.nodes]] / float(term.kc.value))
             term.g.x.array[m1[term.nodes]] = p.gap
-            term.n.x.array.reshape(-1, 3)[m3[term.nodes]] = p.normal
-            term.H.x.array.reshape(-1, 9)[m33[term.nodes]] = p.hessian.reshape(-1, 9)
+            term.n.x.array.reshape(-1, d)[m3[term.nodes]] = p.normal[:, :d]
+            term.H.x.array.reshape(-1, d * d)[m33[term.nodes]] = p.hessian[:, :d, :d].reshape(-1, d * d)
             if term.friction:
-                t_old = term.t_n.x.array.reshape(-1, 3)[m3[term.nodes]]
+                t_old = self._padded_rows(term.t_n.x.array.reshape(-1, d)[m3[term.nodes]])
                 fr = coulomb_return_map(t_old, p, du[term.nodes] - term.shift, term.kappa, term.eps_t, term.mu)
-                term.t_k.x.array.reshape(-1, 3)[m3[term.nodes]] = fr.traction
-                term.D.x.array.reshape(-1, 9)[m33[term.nodes]] = fr.tangent.reshape(-1, 9)
+                term.t_k.x.array.reshape(-1, d)[m3[term.nodes]] = fr.traction[:, :d]
+                term.D.x.array.reshape(-1, d * d)[m33[term.nodes]] = fr.tangent[:, :d, :d].reshape(-1, d * d)
                 term.power.x.array[m1[term.nodes]] = fr.dissipation / dt if dt > 0 else 0.0
 
     # ---------------------------------------------------------------- weak form
@@ -333,7 +343,7 @@ class Tools(Effect):
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """Tangential traction history t_T,n (n, 3) of each frictional tool and the multiplier λ (n,)
         of each augmented one, at the geometry nodes [MPa]."""
-        out = {f"traction_{term.tool.name}": self.mech.nodal(term.t_n.x.array, 3)
+        out = {f"traction_{term.tool.name}": self.mech.nodal_u(term.t_n.x.array)
                for term in self.terms if term.friction}
         m1 = self._maps[0]
         out |= {f"multiplier_{term.tool.name}": term.lam.x.array[m1].copy() for term in self.terms if term.augmented}
@@ -347,7 +357,7 @@ class Tools(Effect):
             on[term.nodes] = True
             if term.friction:
                 values = np.where(on[:, None], nodal[f"traction_{term.tool.name}"], 0.0)
-                term.t_n.x.array.reshape(-1, 3)[m3] = values
+                term.t_n.x.array.reshape(-1, self.gdim)[m3] = values
                 term.t_n.x.scatter_forward()
             if term.augmented:
                 term.lam.x.array[m1] = np.where(on, nodal[f"multiplier_{term.tool.name}"], 0.0)
@@ -368,7 +378,7 @@ class Tools(Effect):
         """
         comm = self.mech.mesh.comm
         if self._force_forms is None:
-            self._force_forms = [[fem.form(-self._traction(term)[i] * self._ds(term.group)) for i in range(3)]
+            self._force_forms = [[fem.form(-self._traction(term)[i] * self._ds(term.group)) for i in range(self.gdim)]
                                  for term in self.terms]
         self.refresh()
         out = {}
@@ -376,8 +386,8 @@ class Tools(Effect):
         for term, forms, power in zip(self.terms, self._force_forms, self._step_powers(), strict=True):
             F = np.array([comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in forms], dtype=float)
             name = term.tool.name
-            out.update({f"Fx_{name}": F[0], f"Fy_{name}": F[1], f"Fz_{name}": F[2],
-                        f"Fc_{name}": -float(F @ term.c), f"Ff_{name}": float(F @ term.f)})
+            out.update({f"F{c}_{name}": F[i] for i, c in enumerate("xyz"[:self.gdim])})
+            out.update({f"Fc_{name}": -float(F @ term.c[:self.gdim]), f"Ff_{name}": float(F @ term.f[:self.gdim])})
             if term.friction:
                 heat = term.heat + power * dt
                 out.update({f"friction_power_{name}": power, f"friction_heat_{name}": heat,
@@ -397,8 +407,9 @@ class Tools(Effect):
     def tool_columns(scene) -> list[str]:
         """History columns of the tools' forces (and frictional power and heat for frictional tools)."""
         cols = []
+        axes = "xyz"[:scene.geometry.dimension]  # a 2D body: per unit thickness [N/mm], no z component
         for t in scene.tools:
-            cols += [f"F{c}_{t.name}" for c in ("x", "y", "z", "c", "f")]
+            cols += [f"F{c}_{t.name}" for c in (*axes, "c", "f")]
             if t.friction > 0.0:
                 cols += [f"friction_power_{t.name}", f"friction_heat_{t.name}", f"tool_heat_{t.name}"]
         return cols

@@ -1056,11 +1056,8 @@ def _contact(r: _Reader, d: dict, regions: dict[str, Region],
     for kind in ("wall", "tool"):
         if kind in d and (not isinstance(d[kind], list) or not d[kind]):
             r.fail(f"{key}.{kind}", f"expected an array of tables [[contact.{kind}]]")
-    if dim == 2 and "tool" in d:
-        r.fail(f"{key}.tool", "cutting tools are not supported for a 2D body (geometry.dimension = 2) yet; "
-               "use a 3D body (a slab one element thick) or a [[contact.wall]]")
     walls = tuple(_wall(r, f"{key}.wall[{i}]", i, w, regions, dim) for i, w in enumerate(d.get("wall", [])))
-    tools = tuple(_tool(r, f"{key}.tool[{i}]", i, w, regions) for i, w in enumerate(d.get("tool", [])))
+    tools = tuple(_tool(r, f"{key}.tool[{i}]", i, w, regions, dim) for i, w in enumerate(d.get("tool", [])))
     if len({w.name for w in walls}) != len(walls):
         r.fail(f"{key}.wall", "wall names must be distinct")
     if len({t.name for t in tools}) != len(tools):
@@ -1116,9 +1113,23 @@ def _wall(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region], di
     return Wall(name, r.vector(w["point"], f"{wkey}.point", dim), normal, penalty, factor, region, augmented, bound)
 
 
-def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) -> Tool:
-    """One ``[[contact.tool]]``: the rules of :class:`pfemx.tools.CuttingTool`, checked key by key."""
+def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region], dim: int = 3) -> Tool:
+    """One ``[[contact.tool]]``: the rules of :class:`pfemx.tools.CuttingTool`, checked key by key.
+
+    On a 2D body (``dim`` 2, plane strain) the tool is its profile in the plane: ``tip``,
+    ``cutting_direction``, ``feed_direction`` and ``velocity`` have two components (stored with
+    z = 0, the kernel's prism along z), and ``width``/``inclination`` do not apply."""
     r.table(w, wkey, _keys(Tool), {"radius", "rake_angle", "flank_angle", "tip", "cutting_direction", "feed_direction"})
+    if dim == 2:
+        for k in ("width", "inclination"):
+            if k in w:
+                r.fail(f"{wkey}.{k}", "does not apply to a 2D body (geometry.dimension = 2): its tool is the "
+                       "profile in the plane, of infinite width and no inclination; remove the key")
+
+    def vector(v, full):
+        if dim == 2:
+            return r.vector(v, full, 2) + (0.0,)
+        return r.vector(v, full)
     D = _defaults(Tool)
     name = _contact_name(r, wkey, w, f"tool{i}")
     radius = r.number(w, wkey, "radius", positive=True)
@@ -1133,7 +1144,7 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
                f"wedge angle 90 - rake_angle - flank_angle = {beta} degrees must lie in (0, 180)")
     dirs = {}
     for a in ("cutting_direction", "feed_direction"):
-        dirs[a] = r.vector(w[a], f"{wkey}.{a}")
+        dirs[a] = vector(w[a], f"{wkey}.{a}")
         if math.hypot(*dirs[a]) < 1e-12:
             r.fail(f"{wkey}.{a}", "must not be the zero vector")
     c, f = dirs["cutting_direction"], dirs["feed_direction"]
@@ -1146,7 +1157,7 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
     inclination = r.number(w, wkey, "inclination", D.inclination)
     if not -90.0 < inclination < 90.0:
         r.fail(f"{wkey}.inclination", f"must lie in (-90, 90) degrees, got {inclination}")
-    velocity = r.vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else D.velocity
+    velocity = vector(w["velocity"], f"{wkey}.velocity") if "velocity" in w else D.velocity
     region = _contact_region(r, wkey, w, regions)
     penalty, factor = _contact_penalty(r, wkey, w, Tool)
     mu = r.number(w, wkey, "friction", D.friction, nonneg=True)
@@ -1157,7 +1168,7 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region]) ->
     if not 0.0 <= share <= 1.0:
         r.fail(f"{wkey}.heat_partition", f"the fraction of the frictional power that heats the workpiece must lie "
                                          f"in [0, 1], got {share}")
-    return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], r.vector(w["tip"], f"{wkey}.tip"), c, f,
+    return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], vector(w["tip"], f"{wkey}.tip"), c, f,
                 width, inclination, velocity, penalty, factor, region, mu, eps_t, share,
                 *_augmentation(r, wkey, w, Tool))
 
@@ -1315,6 +1326,9 @@ def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formula
     and an axisymmetric box reaching x < 0 (x is the radius; a gmsh body is checked once meshed)."""
     if formulation.plane == "axisymmetric" and geometry.type == "box" and geometry.lower[0] < 0:
         r.fail("geometry.lower", f"an axisymmetric body lies in x >= 0 (x is the radius), got x = {geometry.lower[0]}")
+    if formulation.plane == "axisymmetric" and "tool" in raw.get("contact", {}):
+        r.fail("contact.tool", "a cutting tool needs a plane-strain or 3D body (its profile is a prism along z); "
+               "set formulation.plane = 'strain', or use a [[contact.wall]] in axisymmetry")
     for k, what in UNSUPPORTED_2D.items():
         if k in raw:
             r.fail(k, f"{what} is not supported for a 2D body (geometry.dimension = 2) yet; "
