@@ -336,13 +336,14 @@ def test_scene_files_are_the_cuts_they_state(seed, case):
     p = PARAMETERS[name]
     s = pfemx.load_scene(Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v" / name)
     rebuilt = cut_scene(case, seed=seed, **{k: v for k, v in p.items() if k != "width" or case == "3d"})
-    if name == "cut2d.toml":
+    if name in ("cut2d.toml", "cut_plane.toml"):
         _approx_equal(s.raw, rebuilt.raw | {"title": s.title}, rel=1e-6)
     else:
         assert s == dataclasses.replace(rebuilt, sections=s.sections)
-    h, (L, H, W), tool = p["h"], s.geometry.upper, s.tools[0]
+    h, tool = p["h"], s.tools[0]
+    L, H, W = (*s.geometry.upper, 0.0)[:3]  # plane strain: the section, W = 0 (the tip at z = 0)
     assert (L, H) == (p["length"], p["height"])
-    assert W == pytest.approx(h if case == "2d" else (p["width"] or 3 * h), rel=1e-12)
+    assert W == pytest.approx({"2d": h, "plane": 0.0}.get(case, p["width"] or 3 * h), rel=1e-12)
     assert tool.tip[1] - tool.radius == pytest.approx(H - p["depth"], rel=1e-12)
     assert tool.tip[0] - tool.radius == pytest.approx(L + 1e-3, rel=1e-12)
     assert tool.tip[2] == pytest.approx(0.5 * W, rel=1e-12) and tool.radius == p["radius"]
@@ -350,7 +351,8 @@ def test_scene_files_are_the_cuts_they_state(seed, case):
     assert s.time.dt * V_CUT == pytest.approx(0.1 * h, rel=1e-6) and s.time.dt_max == s.time.dt
     assert s.time.end * V_CUT == pytest.approx(p["travel"], rel=1e-9)
     assert s.solver.max_step == pytest.approx(0.1 * h, rel=1e-9)
-    assert list(s.geometry.divisions) == [round(L / h), round(H / h), 1 if case == "2d" else round(W / h)]
+    assert list(s.geometry.divisions) == [round(L / h), round(H / h), 1 if case == "2d" else round(W / h)][
+        :s.geometry.dimension]
     assert ("slab" in s.regions) == (case == "2d")  # plane strain: u_z = 0 at every particle
     if case == "3d":  # the lattice jitter moves no point off a face of the box
         rng = np.random.default_rng(0)
@@ -411,6 +413,18 @@ def test_nodal_average_keeps_the_integral_and_the_bounds():
     np.testing.assert_allclose(nodal_average(pts, tets, np.full(len(tets), 3.5)), 3.5, rtol=1e-14)
     with pytest.raises(ValueError, match=r"cell_values: expected one value per tetrahedron"):
         nodal_average(pts, tets, fc[:-1])
+    # triangles (a plane-strain body): areas and / 3
+    from scipy.spatial import Delaunay
+
+    p2 = np.c_[np.random.default_rng(4).uniform(0.0, 1.0, (30, 2)), np.zeros(30)]
+    tri = Delaunay(p2[:, :2]).simplices
+    f3 = np.random.default_rng(5).uniform(0.0, 5.0, len(tri))
+    e1, e2 = p2[tri[:, 1]] - p2[tri[:, 0]], p2[tri[:, 2]] - p2[tri[:, 0]]
+    A = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    m3 = np.bincount(tri.ravel(), weights=np.repeat(A / 3.0, 3), minlength=len(p2))
+    f3i = nodal_average(p2, tri, f3)
+    assert (m3 * f3i).sum() == pytest.approx((A * f3).sum(), rel=1e-12)
+    assert f3.min() <= f3i.min() and f3i.max() <= f3.max()
 
 
 @pytest.mark.unit

@@ -18,7 +18,8 @@
 # mesh and particle counts, wall time.
 #
 # **Model.** The scenes are TOML files next to this script, each runnable as it is by
-# `pfemx run <scene> --out DIR`: `cut2d.toml` (coarse plane-strain slab, one element thick),
+# `pfemx run <scene> --out DIR`: `cut_plane.toml` (coarse plane strain, P1 triangles),
+# `cut2d.toml` (the same cut as a one-element-thick slab of tetrahedra, its 3D check),
 # `cut3d.toml` (coarse 3D, the README's `make demo`), `seed2d.toml` and `seed3d.toml` (the seed's
 # geometry, 3.7 × 1.8 × 1 mm, d 0.6 mm, R 0.4 mm, 2.2 mm of travel). Workpiece x ∈ [0, L],
 # y ∈ [0, H] (free top surface y = H), z ∈ [0, W]; base y = 0 clamped, back wall x = 0 and the
@@ -26,7 +27,7 @@
 # seed Table 2; isothermal split with plastic dissipation (χ = 0.9); mixed u–p with PPP;
 # quasi-static; frictionless tool (seed; `--friction` switches Coulomb friction on).
 #
-# Run: `python demos/cutting_ti6al4v/run_cutting.py --out results/cutting [--case 2d,3d] [--seed]`
+# Run: `python demos/cutting_ti6al4v/run_cutting.py --out results/cutting [--case plane,2d,3d] [--seed]`
 # runs the scenes as they are. The options `--h`, `--depth`, `--radius`, `--travel`, `--step`,
 # `--length`, `--height`, `--width`, `--friction`, `--penalty-continuation`, `--thermoelastic`
 # change a scene: any of them rebuilds its derived entries (divisions, lattice jitter, tool tip,
@@ -50,13 +51,13 @@ HERE = Path(__file__).resolve().parent
 V_CUT = 200e3 / 60  # mm/s (200 m/min)
 ALPHA_TI6AL4V = 1e-5  # 1/K, thermal expansion, seed Table 2
 #: the scene file of each case: the coarse demo and the seed's §4.3 geometry (``--seed``)
-SCENES = {(False, "2d"): "cut2d.toml", (False, "3d"): "cut3d.toml",
+SCENES = {(False, "plane"): "cut_plane.toml", (False, "2d"): "cut2d.toml", (False, "3d"): "cut3d.toml",
           (True, "2d"): "seed2d.toml", (True, "3d"): "seed3d.toml"}
 #: the parameters each file is written from (lengths in mm; ``width`` None: 2d one element h, 3d 3 h);
 #: tests/test_cutting.py checks that :func:`cut_scene` rebuilds every file from them
 COARSE = {"h": 0.05, "depth": 0.1, "radius": 0.05, "travel": 0.3, "length": 1.0, "height": 0.4, "width": None}
 SEED_GEOMETRY = {"depth": 0.6, "radius": 0.4, "travel": 2.2, "length": 3.7, "height": 1.8, "width": 1.0}
-PARAMETERS = {"cut2d.toml": COARSE, "cut3d.toml": COARSE,
+PARAMETERS = {"cut_plane.toml": COARSE, "cut2d.toml": COARSE, "cut3d.toml": COARSE,
               "seed2d.toml": {"h": 0.1, **SEED_GEOMETRY}, "seed3d.toml": {"h": 0.12, **SEED_GEOMETRY}}
 GEOMETRIC = ("h", "depth", "radius", "travel", "step", "length", "height", "width")
 SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "triangles_2d": 3163,
@@ -64,9 +65,10 @@ SEED = {"max_temperature_K": 1539.5, "tets_3d": 23814, "particles_3d": 4622, "tr
 
 
 def scene_path(case: str = "2d", seed: bool = False) -> Path:
-    """The scene file of a case ("2d" or "3d"), coarse or of the seed's geometry."""
-    if case not in ("2d", "3d"):
-        raise ValueError(f"case: expected '2d' or '3d', got {case!r}")
+    """The scene file of a case ("plane": plane strain on triangles, "2d": the slab, "3d"), coarse
+    or of the seed's geometry."""
+    if (seed, case) not in SCENES:
+        raise ValueError(f"case: expected one of {sorted({c for s, c in SCENES if s == seed})}, got {case!r}")
     return HERE / SCENES[(seed, case)]
 
 
@@ -99,6 +101,8 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
     nz = 1 if case == "2d" else max(2, round(W / h))
     c = {"geometry.upper": [length, height, W], "geometry.divisions": [round(length / h), round(height / h), nz],
          "regions.rear.plane.value": W}
+    if case == "plane":  # the section only: no width
+        c = {"geometry.upper": [length, height], "geometry.divisions": [round(length / h), round(height / h)]}
     if case == "3d":
         # a cubic lattice is co-spherical: its Delaunay (the α-shape after the first step) is
         # degenerate and full of slivers. Move the particles by up to 0.15 h in a pseudo-random
@@ -110,8 +114,8 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
                                    f"z + {0.15 * h}*sin(pi*z/{W})*{hx[2]}"]
     c["contact.tool.0.radius"] = radius
     # tip centre: the lowest point of the tool at y = H − d, the rake face 1 µm in front of x = L
-    c["contact.tool.0.tip"] = [length + radius + 1e-3, height - depth + radius, 0.5 * W]
-    c["contact.tool.0.velocity"] = [-V_CUT, 0.0, 0.0]
+    c["contact.tool.0.tip"] = [length + radius + 1e-3, height - depth + radius, 0.5 * W][:3 - (case == "plane")]
+    c["contact.tool.0.velocity"] = [-V_CUT, 0.0, 0.0][:3 - (case == "plane")]
     if friction is not None:
         c["contact.tool.0.friction"] = friction
     if formulation is not None:
@@ -148,7 +152,7 @@ def run_case(case: str, out: Path | None = None, progress: bool = False, reuse: 
         s = json.loads(done.read_text())
         d = scene.geometry.divisions
         same = (s["status"] == "completed" and s["title"] == scene.title and s["end_time"] == scene.time.end
-                and s["cells"] == 6 * d[0] * d[1] * d[2])
+                and s["cells"] == (2 * d[0] * d[1] if len(d) == 2 else 6 * d[0] * d[1] * d[2]))
         if same:
             return measures(case, scene, s, read_history(out / "history.csv"), s["wall_time"], out)
     t0 = time.perf_counter()
@@ -173,9 +177,10 @@ def read_run(out: Path, label: str | None = None) -> dict:
 
 
 def measures(label: str, scene, summary: dict, h: dict, wall: float, out) -> dict:
-    """The run's force histories [N/mm] against travel [mm] and its counts."""
+    """The run's force histories [N/mm] against travel [mm] and its counts (a plane-strain body's
+    forces are per unit thickness already: W = 1)."""
     tool = scene.tools[0]
-    W = scene.geometry.upper[2]
+    W = scene.geometry.upper[2] if scene.geometry.dimension == 3 else 1.0
     H = scene.geometry.upper[1]
     return {"case": label, "scene": scene, "status": summary["status"], "message": summary["message"],
             "travel": V_CUT * h["time"],  # mm: every scene here cuts at 200 m/min
@@ -238,7 +243,7 @@ def chip_measures(res: dict, snapshot: int = -1) -> dict:
     now = final_tool(res, snapshot_times(res["out"])[snapshot])
     gap = now.closest_point(x).gap
     rake_x = now.tip[0] - now.radius
-    xs, tri, _ = plane_section(x, tets, axis=2, offset=0.5 * res["width"])
+    xs, tri, _ = plane_section(x, tets, axis=2, offset=0.5 * res["width"]) if tets.shape[1] == 4 else (x, tets, {})
     spans = material_spans(xs, tri, H + 0.5 * d)
     spans = spans[spans[:, 1] > rake_x - 0.1 * d]  # the interval that reaches the rake face
     thickness = float(rake_x - spans[0, 0]) if len(spans) else 0.0
@@ -282,7 +287,8 @@ def write_outputs(results: list[dict], out: Path) -> str:
         fc, ff = steady(r, "Fc"), steady(r, "Ff")
         label = r["case"] + (f" (penalty continuation in {r['continued']} steps)" if r.get("continued") is not None
                              else "")
-        lines.append(f"| pfemx {label} | {int(r['cells0'])} → {int(r['cells'][-1])} tets, "
+        kind = "triangles" if r["scene"].geometry.dimension == 2 else "tets"
+        lines.append(f"| pfemx {label} | {int(r['cells0'])} → {int(r['cells'][-1])} {kind}, "
                      f"{int(r['particles0'])} → {int(r['particles'][-1])} particles | {r['depth']:g} | "
                      f"{r['radius']:g} | {r['travel'][-1]:.3f} | {fc.mean:.1f} ± {fc.ci:.1f} | "
                      f"{ff.mean:.1f} ± {ff.ci:.1f} | "
@@ -344,7 +350,10 @@ def section_png(res: dict, png: Path) -> None:
     fields = {"theta": pdata.get("theta", np.zeros(len(x)))}
     for k in ("ep", "ep_rate"):
         fields[k] = nodal_average(x, tets, cdata[k]) if k in cdata else np.zeros(len(x))
-    xs, tri, v = plane_section(x, tets, fields, axis=2, offset=0.5 * res["width"])
+    if tets.shape[1] == 4:
+        xs, tri, v = plane_section(x, tets, fields, axis=2, offset=0.5 * res["width"])
+    else:  # a plane-strain body is its section
+        xs, tri, v = x, tets, fields
     v["ep_rate"] = np.log10(np.maximum(v["ep_rate"], 1.0))  # 1/s; below 1 /s the flow is elastic here
     # particles on the plane (midpoints inserted across the width) leave zero-area triangles: not drawn
     e1, e2 = xs[tri[:, 1]] - xs[tri[:, 0]], xs[tri[:, 2]] - xs[tri[:, 0]]
@@ -374,7 +383,8 @@ def section_png(res: dict, png: Path) -> None:
         ax.set_aspect("equal")
         ax.set_ylabel("y [mm]")
     axes[-1].set_xlabel("x [mm]")
-    axes[0].set_title(f"{res['case']}: mid-section z = W/2 = {0.5 * res['width']:.3g} mm, "
+    where = "plane strain" if tets.shape[1] == 3 else f"mid-section z = W/2 = {0.5 * res['width']:.3g} mm"
+    axes[0].set_title(f"{res['case']}: {where}, "
                       f"tool travel {res['travel'][-1]:.2f} mm", fontsize=9)
     fig.savefig(png)
     plt.close(fig)
@@ -387,7 +397,7 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description="PFEM orthogonal cutting of Ti6Al4V (seed §4.3): runs the scenes "
                                 "cut2d/cut3d.toml (seed2d/seed3d.toml with --seed) and draws the figures")
     p.add_argument("--out", default="results/cutting")
-    p.add_argument("--case", default="2d", help="comma-separated: 2d, 3d")
+    p.add_argument("--case", default="2d", help="comma-separated: plane (plane strain), 2d (slab), 3d")
     p.add_argument("--seed", action="store_true",
                    help="the seed's geometry (seed2d.toml, seed3d.toml): 3.7 x 1.8 x 1 mm, d 0.6 mm, R 0.4 mm, "
                         "2.2 mm of travel, h 0.1 mm (2d) and 0.12 mm (3d)")
@@ -421,8 +431,8 @@ if __name__ == "__main__":
             p.error(f"--from: {err}")
     else:
         cases = a.case.split(",")
-        if bad := [c for c in cases if c not in ("2d", "3d")]:
-            p.error(f"--case: expected 2d and/or 3d (comma-separated), got {', '.join(bad)}")
+        if bad := [c for c in cases if (a.seed, c) not in SCENES]:
+            p.error(f"--case: expected plane, 2d and/or 3d (comma-separated; --seed: 2d, 3d), got {', '.join(bad)}")
         hs = [float(v) for v in a.h.split(",")] if a.h else [None]
         if len(hs) not in (1, len(cases)):
             p.error(f"--h: give one size or one per case ({len(cases)}), got {a.h}")

@@ -58,24 +58,29 @@ def plot_history(csv_path, x: str, ys: list[str] | str, out, *, labels: list[str
 
 
 def _volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Volumes |det(x₁ − x₀, x₂ − x₀, x₃ − x₀)| / 6 of the tetrahedra [mm³]."""
+    """Volumes |det(x₁ − x₀, x₂ − x₀, x₃ − x₀)| / 6 of the tetrahedra [mm³]; of triangles (3 columns,
+    in the x–y plane) the areas |det(x₁ − x₀, x₂ − x₀)| / 2 [mm²]."""
+    if tets.shape[1] == 3:
+        x = points[tets][:, :, :2]
+        return np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 2.0
     x = points[tets]
     return np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 6.0
 
 
 def nodal_average(points, tets, cell_values) -> np.ndarray:
-    """Nodal (P1) values of a field constant on each tetrahedron (the lumped L² projection).
+    """Nodal (P1) values of a field constant on each tetrahedron or triangle (the lumped L² projection).
 
     The value at node i is
 
         f_i = Σ_{c ∋ i} V_c f_c / Σ_{c ∋ i} V_c,
 
-    with V_c the volume of cell c [mm³]. With the lumped mass m_i = Σ_{c ∋ i} V_c / 4 it keeps the
-    integral, Σ_i m_i f_i = Σ_c V_c f_c, and the bounds min f_c ≤ f_i ≤ max f_c.
+    with V_c the volume of cell c [mm³] (a triangle's area [mm²]). With the lumped mass
+    m_i = Σ_{c ∋ i} V_c / 4 (triangles: / 3) it keeps the integral, Σ_i m_i f_i = Σ_c V_c f_c, and
+    the bounds min f_c ≤ f_i ≤ max f_c.
 
     Args:
         points: node coordinates ``(n, 3)`` [mm].
-        tets: tetrahedra ``(m, 4)``, indices into ``points``.
+        tets: tetrahedra ``(m, 4)`` or triangles ``(m, 3)``, indices into ``points``.
         cell_values: one value per tetrahedron ``(m,)`` (any unit; the result has it).
 
     Returns:
@@ -86,8 +91,9 @@ def nodal_average(points, tets, cell_values) -> np.ndarray:
     if f.shape != (len(tets),):
         raise ValueError(f"cell_values: expected one value per tetrahedron ({len(tets)},), got shape {f.shape}")
     V = _volumes(points, tets)
-    num = np.bincount(tets.ravel(), weights=np.repeat(V * f, 4), minlength=len(points))
-    den = np.bincount(tets.ravel(), weights=np.repeat(V, 4), minlength=len(points))
+    k = tets.shape[1]
+    num = np.bincount(tets.ravel(), weights=np.repeat(V * f, k), minlength=len(points))
+    den = np.bincount(tets.ravel(), weights=np.repeat(V, k), minlength=len(points))
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den > 0.0, num / np.where(den > 0.0, den, 1.0), np.nan)
 
