@@ -40,6 +40,11 @@ multiplier λ [MPa] per particle, the converged pressure of the last step (Uzawa
 the commit; with ``max_penetration`` also within the step, :meth:`Tools.augment`). The kernel
 stores the shifted gap g − λ/κ in g_k, so everything above holds with it (docs/contact.md).
 
+**Plane strain** (a 2D body): the tool is its profile in the section, the kernel's prism along z;
+the kernel runs on the particles at z = 0 and the in-plane parts of n, ∇∇g, t_T and D are kept
+(their z rows and columns vanish), so the forms above hold with 2-vectors and the forces are per
+unit thickness [N/mm].
+
 The tool is rigid and defined by the scene (its tip moves as tip + velocity·t): after a PFEM
 regeneration the effect is rebuilt with the same h_min (κ must not jump) and
 :meth:`Tools.memo` / :meth:`Tools.restore` put it back at the time it had, with its accumulated heat.
