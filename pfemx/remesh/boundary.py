@@ -26,6 +26,17 @@ which keeps the orientation; a triangle with several split edges is bisected in 
 rounds, longest edge first (each round splits a set of edges no two of which share a face).
 Lawson flips then make the smooth part of the surface Delaunay again (:func:`delaunay_flips`),
 which the constrained tetrahedralization needs to recover it without flat tets.
+
+In 2D (a body in z = 0) the boundary is a closed polyline, its "faces" the boundary edges
+(m, 2), each with the body on its left (:func:`refine_polyline`): a long edge (a, b) gets the
+same Hermite midpoint (a + b)/2 + |d| (τ_a − τ_b)/8, the unit tangents τ those of the circle
+through each end and its two polyline neighbours, ∝ |w|² u + |u|² w (u, w the edge vectors
+into and out of the vertex: exact on circles and lines), oriented along a → b. At a corner
+(the polyline turns by more than ``feature_angle``, or the vertex is not on exactly two boundary
+edges) the other end's tangent is mirrored in the chord (the same circle), with two such ends
+the straight midpoint; at a vertex on a symmetry line n·x = c the tangent is ±n (the mirrored
+boundary continues smoothly across the line only if it crosses it at right angles). The split
+edge is replaced by its two halves, in its orientation; there is nothing to flip.
 """
 
 from __future__ import annotations
@@ -37,7 +48,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 __all__ = ["BoundaryRefinement", "SurfaceEdges", "bisect", "corner_normals", "delaunay_flips", "face_normals",
-           "hermite_midpoints", "long_edges", "refine_surface", "sharp_edges", "surface_edges"]
+           "hermite_midpoints", "long_edges", "polyline_midpoints", "refine_polyline", "refine_surface", "sharp_edges",
+           "surface_edges"]
 
 #: local edge k of a triangle joins its vertices k and k+1 (mod 3)
 _LOCAL_EDGES = np.array([[0, 1], [1, 2], [2, 0]])
@@ -262,8 +274,10 @@ def _edge_index(topo: SurfaceEdges, pairs: np.ndarray, n: int) -> np.ndarray:
 
 
 def long_edges(x: np.ndarray, faces: np.ndarray, h_max: float) -> np.ndarray:
-    """(k, 2) surface edges longer than ``h_max`` [mm] (sorted vertex pairs)."""
-    e = surface_edges(faces).edges
+    """(k, 2) surface edges longer than ``h_max`` [mm] (sorted vertex pairs); of a 2D body's
+    boundary edges ``faces`` (m, 2) too."""
+    faces = np.asarray(faces, dtype=np.int64)
+    e = np.unique(np.sort(faces, axis=1), axis=0) if faces.shape[1] == 2 else surface_edges(faces).edges
     return e[np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1) > h_max]
 
 
@@ -387,9 +401,12 @@ def refine_surface(x: np.ndarray, faces: np.ndarray, split: np.ndarray, *, featu
     Each edge gets one new particle at its Hermite-corrected midpoint (:func:`hermite_midpoints`),
     numbered after the n old ones, and its two triangles are bisected (:func:`bisect`); with
     ``flip`` the smooth edges are then made Delaunay on the surface (:func:`delaunay_flips`).
+    Boundary edges ``faces`` (m, 2) of a 2D body go to :func:`refine_polyline`.
     """
     x = np.asarray(x, dtype=float)
     faces = np.asarray(faces, dtype=np.int64)
+    if faces.shape[1] == 2:
+        return refine_polyline(x, faces, split, feature_angle=feature_angle, symmetry_planes=symmetry_planes)
     split = np.unique(np.sort(np.asarray(split, dtype=np.int64).reshape(-1, 2), axis=1), axis=0)
     if len(split) == 0:
         return BoundaryRefinement(np.empty((0, 3)), split, faces.copy())
@@ -400,3 +417,87 @@ def refine_surface(x: np.ndarray, faces: np.ndarray, split: np.ndarray, *, featu
     if flip:
         new_faces = delaunay_flips(np.vstack([x, pts]), new_faces, feature_angle=feature_angle)
     return BoundaryRefinement(pts, split, new_faces)
+
+
+# ------------------------------------------------------------------------------------------ 2D
+def _plane_normal(n) -> np.ndarray:
+    """A symmetry line's normal (2 or 3 components) as a unit 3-vector in the xy-plane."""
+    n = np.asarray(n, dtype=float).ravel()
+    n = np.concatenate([n[:2], [0.0]])
+    return n / max(float(np.linalg.norm(n)), 1e-300)
+
+
+def polyline_midpoints(x: np.ndarray, edges: np.ndarray, split: np.ndarray, *, feature_angle: float = 30.0,
+                       symmetry_planes=()) -> np.ndarray:
+    """Hermite-corrected midpoints (k, 3) [mm] of the boundary edges ``split`` (k, 2) of the
+    closed polyline ``edges`` (m, 2) of a 2D body (module docstring), in z = 0.
+
+    Raises:
+        ValueError: an edge of ``split`` is not a boundary edge.
+    """
+    x = np.asarray(x, dtype=float)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    split = np.asarray(split, dtype=np.int64).reshape(-1, 2)
+    n = len(x)
+    skey = np.minimum(split[:, 0], split[:, 1]) * np.int64(n) + np.maximum(split[:, 0], split[:, 1])
+    ekey = np.minimum(edges[:, 0], edges[:, 1]) * np.int64(n) + np.maximum(edges[:, 0], edges[:, 1])
+    order = np.argsort(ekey)
+    i = np.clip(np.searchsorted(ekey[order], skey), 0, max(len(ekey) - 1, 0))
+    if len(skey) and (len(ekey) == 0 or np.any(ekey[order][i] != skey)):
+        raise ValueError("an edge to split is not a boundary edge")
+    oriented = edges[order[i]]  # each split edge in the polyline's direction (body on the left)
+    a, b = oriented[:, 0], oriented[:, 1]
+    # the polyline neighbours: the edge into each vertex and the edge out of it
+    deg = np.bincount(edges.ravel(), minlength=n)
+    prev = np.full(n, -1, dtype=np.int64)
+    nxt = np.full(n, -1, dtype=np.int64)
+    prev[edges[:, 1]] = edges[:, 0]
+    nxt[edges[:, 0]] = edges[:, 1]
+    d = x[b] - x[a]
+    c = _unit(d)
+    tangents, valid = [], []
+    for v, u, w in ((a, x[a] - x[np.maximum(prev[a], 0)], d), (b, d, x[np.maximum(nxt[b], 0)] - x[b])):
+        uu, ww = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", w, w)
+        turn_ok = np.einsum("ij,ij->i", u, w) >= np.cos(np.radians(feature_angle)) * np.sqrt(uu * ww)
+        t = _unit(ww[:, None] * u + uu[:, None] * w)
+        ok = (deg[v] == 2) & turn_ok & (uu > 0) & (ww > 0)
+        if len(symmetry_planes):  # the mirrored boundary continues smoothly: it crosses the line at right angles
+            tol = 1e-9 * float(np.ptp(x, axis=0).max(initial=1.0))
+            for n_k, c_k in symmetry_planes:
+                nk = _plane_normal(n_k)
+                cn = c @ nk
+                on = ~ok & (np.abs(x[v] @ nk - c_k) <= tol) & (np.abs(cn) > 1e-6)  # (an edge along it: straight)
+                t = np.where(on[:, None], np.sign(cn)[:, None] * nk, t)
+                ok |= on
+        tangents.append(t)
+        valid.append(ok)
+    (ta, tb), (va, vb) = tangents, valid
+    ta_m, tb_m = (2.0 * np.einsum("ij,ij->i", t, c)[:, None] * c - t for t in (tb, ta))
+    ta = np.where(va[:, None], ta, np.where(vb[:, None], ta_m, c))
+    tb = np.where(vb[:, None], tb, np.where(va[:, None], tb_m, c))
+    mid = 0.5 * (x[a] + x[b]) + np.linalg.norm(d, axis=1)[:, None] * (ta - tb) / 8.0
+    mid[:, 2] = 0.0  # (the body lies in z = 0 exactly)
+    return mid
+
+
+def refine_polyline(x: np.ndarray, edges: np.ndarray, split: np.ndarray, *, feature_angle: float = 30.0,
+                    symmetry_planes=()) -> BoundaryRefinement:
+    """Split the boundary edges ``split`` (k, 2) of the closed polyline ``edges`` (m, 2) of a 2D
+    body (each edge with the body on its left) at their Hermite midpoints
+    (:func:`polyline_midpoints`), numbered n … n + k − 1 after the old particles: each split
+    edge (a, b) becomes (a, p), (p, b). Returns the points, the split edges (sorted pairs, in
+    the order of the points) and the new boundary edges."""
+    x = np.asarray(x, dtype=float)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    split = np.unique(np.sort(np.asarray(split, dtype=np.int64).reshape(-1, 2), axis=1), axis=0)
+    if len(split) == 0:
+        return BoundaryRefinement(np.empty((0, 3)), split, edges.copy())
+    pts = polyline_midpoints(x, edges, split, feature_angle=feature_angle, symmetry_planes=symmetry_planes)
+    n = len(x)
+    skey = split[:, 0] * np.int64(n) + split[:, 1]
+    ekey = np.minimum(edges[:, 0], edges[:, 1]) * np.int64(n) + np.maximum(edges[:, 0], edges[:, 1])
+    j = np.clip(np.searchsorted(skey, ekey), 0, len(skey) - 1)
+    cut = skey[j] == ekey
+    p = n + j[cut]
+    halves = np.column_stack([edges[cut, 0], p, p, edges[cut, 1]]).reshape(-1, 2)
+    return BoundaryRefinement(pts, split, np.vstack([edges[~cut], halves]))

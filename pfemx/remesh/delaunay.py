@@ -5,6 +5,14 @@ with the boundary triangles recovered as faces. What lies outside the boundary s
 removed here by a flood fill over the tetrahedra that never crosses a constraint face, and
 every constraint face is checked to be present: when recovery fails, :class:`RemeshError` is
 raised so the caller can fall back (add auxiliary points, or keep the old mesh).
+
+In 2D (a body in z = 0, boundary edges as constraints: ``faces`` (m, 2)) gmsh has no
+constrained Delaunay of a point cloud: :func:`triangulate` takes Qhull's Delaunay triangulation
+of the particles (``scipy.spatial.Delaunay``, its default options: the 3D path has no joggle
+either), recovers every missing boundary edge by edge flips (Sloan 1993: flip the edges that
+cross the missing segment until it is an edge), makes the rest Delaunay again by Lawson flips
+that never flip a boundary edge, and removes what lies outside the boundary by the same flood
+fill (across non-constraint edges) as for tetrahedra.
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .quality import FACES, non_manifold_edges, surface_pinches, unique_rows, volumes
 
-__all__ = ["RemeshError", "tetrahedralize"]
+__all__ = ["RemeshError", "delaunay_triangles", "tetrahedralize", "triangulate"]
 
 #: a tetrahedron below this fraction of the median volume is flat (coplanar particles)
 FLAT_VOLUME = 1e-9
@@ -83,7 +91,8 @@ def _gmsh_tetrahedralize(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
 
 
 def tetrahedralize(x: np.ndarray, faces: np.ndarray, orphans: str = "raise"):
-    """Tetrahedra (c, 4), positively oriented, filling the region bounded by ``faces`` (m, 3).
+    """Tetrahedra (c, 4), positively oriented, filling the region bounded by ``faces`` (m, 3);
+    with boundary edges ``faces`` (m, 2) of a 2D body, the triangles of :func:`triangulate`.
 
     Args:
         x: particle positions (n, 3) [mm]; every particle must be used.
@@ -97,6 +106,8 @@ def tetrahedralize(x: np.ndarray, faces: np.ndarray, orphans: str = "raise"):
         RemeshError: a boundary face was not recovered, gmsh added Steiner points, or (with
             ``orphans = "raise"``) a particle ended up outside every tetrahedron.
     """
+    if np.ndim(faces) == 2 and np.shape(faces)[1] == 2:
+        return triangulate(x, faces, orphans=orphans)
     x = np.ascontiguousarray(x, dtype=float)
     tets, steiner = _gmsh_tetrahedralize(x, np.asarray(faces, dtype=np.int64))
     if len(steiner):
@@ -157,3 +168,207 @@ def _row_lookup(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
     i = np.searchsorted(tk, rk)
     i = np.clip(i, 0, len(tk) - 1)
     return np.where(tk[i] == rk, i, -1)
+
+
+# ------------------------------------------------------------------------------------------ 2D
+def _orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Twice the signed area of the triangles (a, b, c) in the xy-plane [mm²] (> 0: counter-clockwise)."""
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+
+
+def delaunay_triangles(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Qhull's Delaunay triangulation of the xy-positions of ``x`` (n, 3): counter-clockwise
+    triangles (c, 3), and (n,) True for the particles Qhull left out (coincident with another).
+    A triangle of collinear particles Qhull may return (on the hull) keeps its zero area."""
+    from scipy.spatial import Delaunay, QhullError
+
+    x2 = np.ascontiguousarray(x[:, :2], dtype=float)
+    try:
+        tri = Delaunay(x2)
+    except (QhullError, ValueError) as err:
+        raise RemeshError(f"Qhull's 2D Delaunay failed: {str(err).splitlines()[0]}") from err
+    t = np.asarray(tri.simplices, dtype=np.int64)
+    swap = _orient(x2[t[:, 0]], x2[t[:, 1]], x2[t[:, 2]]) < 0
+    t[swap] = t[swap][:, [0, 2, 1]]
+    left = np.ones(len(x), dtype=bool)
+    left[t.ravel()] = False
+    return t, left
+
+
+def _edge_pairs(tris: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Half-edge structure of a triangulation: key lo·n + hi (c, 3) of each triangle's local edge k
+    (vertices k, k+1), and the pairs (t1, k1), (t2, k2) of the half-edges of every interior edge
+    (rows of (p, 2) arrays of triangle and local edge)."""
+    a, b = tris, tris[:, [1, 2, 0]]
+    key = np.minimum(a, b) * np.int64(n) + np.maximum(a, b)
+    flat = key.ravel()
+    order = np.argsort(flat, kind="stable")
+    same = np.flatnonzero(flat[order][1:] == flat[order][:-1])
+    h1, h2 = order[same], order[same + 1]
+    return key, np.column_stack([h1 // 3, h1 % 3]), np.column_stack([h2 // 3, h2 % 3])
+
+
+def _lawson(x2: np.ndarray, tris: np.ndarray, fixed_keys: np.ndarray, max_rounds: int = 200) -> np.ndarray:
+    """Lawson flips of the interior edges that are not Delaunay (angles opposite them summing to
+    more than π), never of the edges whose keys are ``fixed_keys`` (the constraints): the
+    constrained Delaunay triangulation. Rounds of independent flips (no triangle in two), the
+    worst edge first."""
+    n = len(x2)
+    for _ in range(max_rounds):
+        key, e1, e2 = _edge_pairs(tris, n)
+        free = ~np.isin(key[e1[:, 0], e1[:, 1]], fixed_keys)
+        e1, e2 = e1[free], e2[free]
+        t1, k1, t2, k2 = e1[:, 0], e1[:, 1], e2[:, 0], e2[:, 1]
+        p, q = tris[t1, k1], tris[t1, (k1 + 1) % 3]
+        r, s_ = tris[t1, (k1 + 2) % 3], tris[t2, (k2 + 2) % 3]
+        excess = _angle(x2, p, q, r) + _angle(x2, q, p, s_) - np.pi
+        P, Q, R, S = x2[p], x2[q], x2[r], x2[s_]
+        scale = np.einsum("ij,ij->i", Q - P, Q - P)
+        # the quadrilateral p s q r must be strictly convex: both new triangles counter-clockwise
+        ok = (excess > 1e-9) & (_orient(P, S, R) > 1e-12 * scale) & (_orient(S, Q, R) > 1e-12 * scale)
+        if not np.any(ok):
+            break
+        idx = np.flatnonzero(ok)
+        rank = np.empty(len(idx), dtype=np.int64)
+        rank[np.lexsort((idx, excess[idx]))] = np.arange(len(idx))
+        worst = np.full(len(tris), -1, dtype=np.int64)
+        np.maximum.at(worst, t1[idx], rank)
+        np.maximum.at(worst, t2[idx], rank)
+        go = idx[(worst[t1[idx]] == rank) & (worst[t2[idx]] == rank)]
+        tris = tris.copy()
+        tris[t1[go]] = np.column_stack([p[go], s_[go], r[go]])
+        tris[t2[go]] = np.column_stack([s_[go], q[go], r[go]])
+    return tris
+
+
+def _angle(x2: np.ndarray, p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Angle [rad] at r of the triangles (p, q, r)."""
+    u, v = x2[p] - x2[r], x2[q] - x2[r]
+    return np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), np.einsum("ij,ij->i", u, v))
+
+
+def _recover_edge(x2: np.ndarray, tris: np.ndarray, a: int, b: int) -> tuple[np.ndarray, int]:
+    """``tris`` with the segment a–b made an edge by flipping the edges that cross it (Sloan):
+    each step flips a crossing edge whose quadrilateral is convex, one whose new diagonal no
+    longer crosses a–b first. Only the triangles whose bounding box meets the segment's take
+    part (a flip only changes triangles that the segment crosses). Returns the triangles and the
+    number of flips; raises :class:`RemeshError` if a particle lies on the open segment or the
+    flips do not end."""
+    pa, pb = x2[a], x2[b]
+    L2 = float(np.sum((pb - pa) ** 2))
+    tol = 1e-12 * L2
+    P = x2[tris]
+    lo, hi = np.minimum(pa, pb), np.maximum(pa, pb)
+    pad = 1e-9 * np.sqrt(L2)
+    S = np.flatnonzero(np.all((P.max(axis=1) >= lo - pad) & (P.min(axis=1) <= hi + pad), axis=1))
+    verts = np.setdiff1d(np.unique(tris[S]), [a, b])
+    t = ((x2[verts] - pa) @ (pb - pa)) / L2
+    on = (np.abs(_orient(pa, pb, x2[verts])) <= tol) & (t > 0) & (t < 1)
+    if np.any(on):
+        v = x2[verts[on][0]]
+        raise RemeshError(f"a particle at [{v[0]:.4g} {v[1]:.4g}] mm lies on the boundary edge "
+                          f"[{pa[0]:.4g} {pa[1]:.4g}]–[{pb[0]:.4g} {pb[1]:.4g}] mm")
+    tris = tris.copy()
+    flips = 0
+    for _ in range(20 * len(S) + 100):
+        T = tris[S]
+        p, q = T, T[:, [1, 2, 0]]
+        if np.any(((p == a) & (q == b)) | ((p == b) & (q == a))):
+            return tris, flips
+        Pp, Pq = x2[p], x2[q]
+        cross = (_orient(pa, pb, Pp) * _orient(pa, pb, Pq) < 0) & (_orient(Pp, Pq, pa) * _orient(Pp, Pq, pb) < 0)
+        i, k = np.nonzero(cross)  # every crossing edge appears once per side: take the (t, k) with p→q
+        if len(i) == 0:
+            break
+        p_, q_, r_ = T[i, k], T[i, (k + 1) % 3], T[i, (k + 2) % 3]
+        # the triangle on the other side: the one holding the half-edge q → p
+        other = np.nonzero((T[None, :, :] == q_[:, None, None]) & (T[None, :, [1, 2, 0]] == p_[:, None, None]))
+        j = np.full(len(i), -1)
+        kj = np.full(len(i), -1)
+        j[other[0]], kj[other[0]] = other[1], other[2]
+        has = j >= 0
+        s_ = np.where(has, T[np.maximum(j, 0), (np.maximum(kj, 0) + 2) % 3], -1)
+        Pr, Ps = x2[r_], x2[np.maximum(s_, 0)]
+        convex = has & (_orient(x2[p_], Ps, Pr) > tol) & (_orient(Ps, x2[q_], Pr) > tol)
+        if not np.any(convex):
+            break
+        still = _orient(pa, pb, Pr) * _orient(pa, pb, Ps) < 0
+        still &= _orient(Pr, Ps, pa) * _orient(Pr, Ps, pb) < 0
+        pick = np.flatnonzero(convex & ~still)
+        c = pick[0] if len(pick) else np.flatnonzero(convex)[0]
+        tris[S[i[c]]] = (p_[c], s_[c], r_[c])
+        tris[S[j[c]]] = (s_[c], q_[c], r_[c])
+        flips += 1
+    raise RemeshError(f"the boundary edge [{pa[0]:.4g} {pa[1]:.4g}]–[{pb[0]:.4g} {pb[1]:.4g}] mm was not "
+                      f"recovered by edge flips ({flips} flips)")
+
+
+def triangulate(x: np.ndarray, edges: np.ndarray, orphans: str = "raise"):
+    """Counter-clockwise triangles (c, 3) filling the region bounded by the boundary edges
+    ``edges`` (m, 2) of a 2D body (x (n, 3), z ignored; each edge with the body on its left): the
+    constrained Delaunay triangulation (module docstring). ``orphans`` as in
+    :func:`tetrahedralize`: a particle left in no triangle but flat ones at the boundary (or
+    coincident with another) is returned in the (n,) mask for the caller to drop.
+
+    Raises:
+        RemeshError: a boundary edge could not be recovered (named with its ends in mm), or a
+            particle ended up outside every triangle.
+    """
+    x2 = np.ascontiguousarray(np.asarray(x, dtype=float)[:, :2])
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    n = len(x2)
+    tris, left_out = delaunay_triangles(x)
+    if np.any(left_out[edges.ravel()]):
+        v = x2[edges.ravel()[left_out[edges.ravel()]][0]]
+        raise RemeshError(f"a boundary particle at [{v[0]:.4g} {v[1]:.4g}] mm coincides with another")
+    ck = np.minimum(edges[:, 0], edges[:, 1]) * np.int64(n) + np.maximum(edges[:, 0], edges[:, 1])
+    key = _edge_pairs(tris, n)[0]
+    missing = np.flatnonzero(~np.isin(ck, key))
+    for e in missing:  # (a loop over the few boundary edges the Delaunay lacks)
+        if not np.isin(ck[e], _edge_pairs(tris, n)[0]):
+            tris, _ = _recover_edge(x2, tris, int(edges[e, 0]), int(edges[e, 1]))
+    if len(missing):  # the flips leave non-Delaunay edges around the recovered ones
+        tris = _lawson(x2, tris, ck)
+    key, e1, e2 = _edge_pairs(tris, n)
+    absent = ~np.isin(ck, key)
+    if np.any(absent):
+        a, b = x2[edges[np.argmax(absent)]]
+        raise RemeshError(f"{int(absent.sum())} of {len(ck)} boundary edges were not recovered (one "
+                          f"[{a[0]:.4g} {a[1]:.4g}]–[{b[0]:.4g} {b[1]:.4g}] mm: the boundary crosses itself?)")
+    # flood fill across the edges that are no constraints; a component is outside when it holds a
+    # hull edge that is no constraint, or a constraint edge run against its orientation (the body
+    # lies on the left of each: so a hole enclosed by the boundary is outside too)
+    constraint = np.isin(key, ck)
+    t1, t2 = e1[:, 0], e2[:, 0]
+    open_ = ~constraint[e1[:, 0], e1[:, 1]]
+    g = coo_matrix((np.ones(int(open_.sum())), (t1[open_], t2[open_])), shape=(len(tris), len(tris)))
+    _, label = connected_components(g, directed=False)
+    _, inv, counts = np.unique(key.ravel(), return_inverse=True, return_counts=True)
+    on_hull = (counts[inv.ravel()] == 1).reshape(-1, 3) & ~constraint
+    directed = tris * np.int64(n) + tris[:, [1, 2, 0]]  # the half-edge p → q of each local edge
+    wanted = edges[:, 0] * np.int64(n) + edges[:, 1]
+    reversed_ = constraint & ~np.isin(directed, wanted)
+    outside = np.zeros(label.max(initial=-1) + 1, dtype=bool)
+    outside[label[(on_hull | reversed_).any(axis=1)]] = True
+    inside = ~outside[label]
+    area = 0.5 * _orient(x2[tris[:, 0]], x2[tris[:, 1]], x2[tris[:, 2]])
+    # collinear boundary particles give zero-area triangles against a constraint edge: dropped
+    # (what FLAT_VOLUME does for tetrahedra)
+    flat = area <= FLAT_VOLUME * np.median(area[inside]) if np.any(inside) else np.zeros(len(tris), bool)
+    flat &= constraint.any(axis=1)
+    kept = tris[inside & ~flat]
+    used = np.zeros(n, dtype=bool)
+    used[kept.ravel()] = True
+    if orphans == "return":
+        flat_only = left_out.copy()
+        flat_only[tris[flat & inside].ravel()] = True
+        if np.any(~used & ~flat_only):
+            v = x2[np.argmax(~used & ~flat_only)]
+            raise RemeshError(f"{int((~used & ~flat_only).sum())} particles are not in any triangle "
+                              f"(one at [{v[0]:.4g} {v[1]:.4g}] mm)")
+        return kept, ~used
+    if not used.all():
+        v = x2[np.argmax(~used)]
+        raise RemeshError(f"{int((~used).sum())} particles are not in any triangle of the new mesh "
+                          f"(one at [{v[0]:.4g} {v[1]:.4g}] mm)")
+    return kept

@@ -13,7 +13,9 @@ relative to the field's scale (the volume-weighted RMS of σ_e over the mesh),
     ε_e = |¼ Σ_{k ∈ e} σ*_k − σ_e| / σ_ref,    σ_ref = (Σ v_e σ_e² / Σ v_e)^½
 
 and a particle whose patch's mean error ε̄_i = mean_{e ∋ i} ε_e is below the tolerance (seed:
-ε_tol ≈ 2 %) is where the solution is resolved well enough to lose it.
+ε_tol ≈ 2 %) is where the solution is resolved well enough to lose it. For the triangles of a 2D
+body the fit is in the xy-plane (σ* = a + g · (x − x_i) with g in 2D), weighted by areas, and the
+centroid mean is over three vertices.
 """
 
 from __future__ import annotations
@@ -56,18 +58,19 @@ def recover(x: np.ndarray, cells: np.ndarray, values: np.ndarray) -> np.ndarray:
     not span 3D (a box corner) σ*_i is the mean of its neighbours' fits evaluated at x_i (where
     they have none either, the minimum-norm fit)."""
     n = len(x)
+    dim = cells.shape[1] - 1  # (a 2D body's triangles: the fit is in the xy-plane)
     v = volumes(x, cells)
     c = x[cells].mean(axis=1)
     node = cells.ravel()
     elem = np.repeat(np.arange(len(cells)), cells.shape[1])
-    d = c[elem] - x[node]
+    d = (c[elem] - x[node])[:, :dim]
     s = np.sqrt(np.bincount(node, weights=np.einsum("ij,ij->i", d, d), minlength=n)
                 / np.maximum(np.bincount(node, minlength=n), 1))
     p = np.column_stack([np.ones(len(node)), d / np.maximum(s[node], 1e-300)[:, None]])
     w = v[elem]
-    A = np.zeros((n, 4, 4))
+    A = np.zeros((n, dim + 1, dim + 1))
     np.add.at(A, node, w[:, None, None] * p[:, :, None] * p[:, None, :])
-    r = np.zeros((n, 4))
+    r = np.zeros((n, dim + 1))
     np.add.at(r, node, (w * values[elem])[:, None] * p)
     coef = np.einsum("nij,nj->ni", np.linalg.pinv(A, rcond=1e-10, hermitian=True), r)
     star = coef[:, 0]
@@ -80,7 +83,7 @@ def recover(x: np.ndarray, cells: np.ndarray, values: np.ndarray) -> np.ndarray:
     use = ~full[i] & full[j]
     i, j = i[use], j[use]
     grad = coef[:, 1:] / np.maximum(s, 1e-300)[:, None]
-    fit = coef[j, 0] + np.einsum("ij,ij->i", grad[j], x[i] - x[j])
+    fit = coef[j, 0] + np.einsum("ij,ij->i", grad[j], (x[i] - x[j])[:, :dim])
     count = np.bincount(i, minlength=n)
     mean = np.bincount(i, weights=fit, minlength=n) / np.maximum(count, 1)
     return np.where(count > 0, mean, star)

@@ -1,11 +1,16 @@
-"""Adding and removing particles (Box 1 steps 1 and 2), on arrays."""
+"""Adding and removing particles (Box 1 steps 1 and 2), on arrays.
+
+Cells are tetrahedra (c, 4) or the counter-clockwise triangles (c, 3) of a 2D body in z = 0
+(its faces are edges, its spheres circles in the xy-plane); new particles of a 2D body keep
+z = 0.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .quality import EDGES, FACES, boundary_faces, radius_ratio, unique_rows
+from .quality import boundary_faces, cell_edges, cell_faces, radius_ratio, unique_rows, volumes
 
 __all__ = ["boundary_particles", "cavities", "circumcenters", "edge_lengths", "insertion_points", "local_size",
            "sliver_removals", "sliver_repair_points", "too_close"]
@@ -19,14 +24,15 @@ def boundary_particles(n: int, cells: np.ndarray) -> np.ndarray:
 
 
 def edge_lengths(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """(c, 6) edge lengths of each tetrahedron [mm]."""
+    """(c, 6) edge lengths of each tetrahedron [mm] ((c, 3) of each triangle)."""
     p = x[cells]
-    return np.linalg.norm(p[:, EDGES[:, 1]] - p[:, EDGES[:, 0]], axis=2)
+    E = cell_edges(cells)
+    return np.linalg.norm(p[:, E[:, 1]] - p[:, E[:, 0]], axis=2)
 
 
 def local_size(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """(n,) mean length of the edges around each particle [mm]."""
-    e = np.sort(cells[:, EDGES].reshape(-1, 2), axis=1)
+    e = np.sort(cells[:, cell_edges(cells)].reshape(-1, 2), axis=1)
     e = unique_rows(e)
     L = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)
     total = np.bincount(e.ravel(), weights=np.repeat(L, 2), minlength=len(x))
@@ -48,7 +54,7 @@ def insertion_points(x: np.ndarray, cells: np.ndarray, flagged: np.ndarray,
     which = np.flatnonzero(flagged)
     c = cells[which]
     L = edge_lengths(x, c)
-    longest = EDGES[np.argmax(L, axis=1)]
+    longest = cell_edges(cells)[np.argmax(L, axis=1)]
     a = c[np.arange(len(c)), longest[:, 0]]
     b = c[np.arange(len(c)), longest[:, 1]]
     interior = ~(on_boundary[a] & on_boundary[b])
@@ -106,8 +112,16 @@ def sliver_removals(cells: np.ndarray, bad: np.ndarray, removable: np.ndarray) -
 
 
 def circumcenters(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """(c, 3) centres of the circumscribed spheres [mm] (inf-safe for flat elements)."""
+    """(c, 3) centres of the circumscribed spheres [mm] (inf-safe for flat elements); of the
+    circumscribed circles of triangles, in z = 0."""
     p = x[cells]
+    if cells.shape[1] == 3:
+        a, b = p[:, 1, :2] - p[:, 0, :2], p[:, 2, :2] - p[:, 0, :2]
+        det = 2.0 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        safe = np.where(np.abs(det) > 0, det, 1e-300)
+        aa, bb = np.einsum("ij,ij->i", a, a), np.einsum("ij,ij->i", b, b)
+        c = np.column_stack([b[:, 1] * aa - a[:, 1] * bb, a[:, 0] * bb - b[:, 0] * aa]) / safe[:, None]
+        return np.column_stack([p[:, 0, :2] + c, np.zeros(len(p))])
     a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
     num = (np.einsum("ij,ij->i", a, a)[:, None] * np.cross(b, c) + np.einsum("ij,ij->i", b, b)[:, None]
            * np.cross(c, a) + np.einsum("ij,ij->i", c, c)[:, None] * np.cross(a, b))
@@ -128,7 +142,7 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What inserting each of ``points`` alone into the tessellation would make (Bowyer–Watson).
 
-    The cavity of a point p is the face-connected set of tetrahedra, from its host (the one
+    The cavity of a point p is the face-connected set of tetrahedra (edge-connected triangles), from its host (the one
     holding p), whose circumspheres hold it, |p − c_e|² < R_e², never crossing a boundary face
     (``neighbours`` −1); the new elements join p to the faces of the cavity's boundary. The
     cavities of all points grow together, one layer of face neighbours at a time.
@@ -136,9 +150,10 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
     Returns, per point, the smallest radius ratio of its new elements (−1 if one is inverted or
     flat — p does not see that face — or the cavity exceeds ``max_cells``: it stops growing
     there), and the cavities as CSR: point j's cells are ``members[offsets[j]:offsets[j + 1]]``
-    (ascending).
+    (ascending). For triangles the new elements join p to the cavity's boundary edges.
     """
     m, nc = len(points), len(cells)
+    nv = cells.shape[1]
     if m == 0:
         return np.empty(0), np.zeros(1, dtype=np.int64), np.empty(0, dtype=np.int64)
     hosts = np.asarray(hosts, dtype=np.int64)
@@ -146,7 +161,7 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
     count = np.ones(m, dtype=np.int64)
     fp, fc = np.arange(m, dtype=np.int64), hosts  # the layer added last
     while len(fp):
-        pj, n = np.repeat(fp, 4), neighbours[fc].ravel()
+        pj, n = np.repeat(fp, nv), neighbours[fc].ravel()
         pj, n = pj[n >= 0], n[n >= 0]
         d = points[pj] - centres[n]
         inside = np.einsum("ij,ij->i", d, d) < radii2[n]
@@ -161,8 +176,16 @@ def cavities(x: np.ndarray, cells: np.ndarray, points: np.ndarray, hosts: np.nda
     offsets = np.searchsorted(pj, np.arange(m + 1))
     nb = neighbours[c]
     outer = ~((nb >= 0) & np.isin(pj[:, None] * nc + nb, keys))  # (k, 4): leaves the cavity
-    f = cells[c][:, FACES][outer]  # (b, 3), ordered with outward normals
+    f = cells[c][:, cell_faces(cells)][outer]  # (b, 3), ordered with outward normals
     owner = np.broadcast_to(pj[:, None], outer.shape)[outer]
+    if nv == 3:  # edges (b, 2) with the cavity on their left: p must be strictly left of each
+        z = np.vstack([x[f].reshape(-1, 3), points])
+        tris = np.column_stack([np.arange(2 * len(f)).reshape(-1, 2), 2 * len(f) + owner])
+        blind = np.bincount(owner, volumes(z, tris) <= 0, minlength=m) > 0
+        q = np.full(m, np.inf)
+        np.minimum.at(q, owner, radius_ratio(z, tris))
+        q[blind | (count > max_cells)] = -1.0
+        return q, offsets, c
     a = x[f[:, 0]]
     normal = np.cross(x[f[:, 1]] - a, x[f[:, 2]] - a)
     # p must lie strictly inside each face (new tet (a, b, c, p) with p behind the face)
@@ -204,6 +227,11 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     (steps of h̄/8 … h̄/64 along ±x, ±y, ±z) to where the smallest radius ratio of its cavity is
     largest.
 
+    For triangles (a 2D body) the repair is the circumcentre insertion of Delaunay refinement
+    (Ruppert): the candidates are the circumcentre, the segment to the centroid and the three
+    edge midpoints (there is no plane to step off), judged the same way, and the compass
+    search steps along ±x, ±y only: every point stays in z = 0.
+
     Returns the new points (m, 3), m ≤ number of slivers.
     """
     if not np.any(bad):
@@ -217,11 +245,15 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     finite = np.all(np.isfinite(cc), axis=1) & (np.linalg.norm(cc - g, axis=1) < 1e6 * np.abs(p - g[:, None]).max())
     cc = np.where(finite[:, None], cc, g)
     seg = _SEGMENT[None, :, None] * cc[:, None] + (1.0 - _SEGMENT)[None, :, None] * g[:, None]
-    mids = 0.5 * (p[:, EDGES[:, 0]] + p[:, EDGES[:, 1]])
-    nu = np.linalg.svd(p - g[:, None])[2][:, 2]  # (s, 3) unit normals of the best-fit planes
+    E = cell_edges(cells)
+    mids = 0.5 * (p[:, E[:, 0]] + p[:, E[:, 1]])
     hbar = edge_lengths(x, cells[which]).mean(axis=1)
-    off = (np.concatenate([_OFFSETS, -_OFFSETS])[None, :, None] * (hbar[:, None] * nu)[:, None]) + g[:, None]
-    cand = np.concatenate([seg, mids, off], axis=1)  # (s, k, 3)
+    if cells.shape[1] == 3:
+        cand = np.concatenate([seg, mids], axis=1)  # (s, k, 3)
+    else:
+        nu = np.linalg.svd(p - g[:, None])[2][:, 2]  # (s, 3) unit normals of the best-fit planes
+        off = (np.concatenate([_OFFSETS, -_OFFSETS])[None, :, None] * (hbar[:, None] * nu)[:, None]) + g[:, None]
+        cand = np.concatenate([seg, mids, off], axis=1)  # (s, k, 3)
     ns, k = cand.shape[:2]
     flat = cand.reshape(-1, 3)
     # inside the body or on an element face/edge (an edge midpoint): in some element, by the
@@ -275,7 +307,8 @@ def sliver_repair_points(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, spac
     score = score.reshape(ns, k)
     best = np.argmax(score, axis=1)
     best_score = score[np.arange(ns), best]
-    steps = np.vstack([np.eye(3), -np.eye(3)])
+    axes = np.eye(3)[: 2 if cells.shape[1] == 3 else 3]  # (a 2D body: in its plane)
+    steps = np.vstack([axes, -axes])
     for s in np.flatnonzero(np.isfinite(best_score) & (best_score < 2.0 * q_target)):
         i = s * k + best[s]
         pt, sc, cav = flat[i].copy(), best_score[s], cavity_of(i)

@@ -1,4 +1,9 @@
-"""Element measures on arrays: signed volume, radius ratio, minimum dihedral angle, edges."""
+"""Element measures on arrays: signed volume, radius ratio, minimum dihedral angle, edges.
+
+Cells are tetrahedra (c, 4) or, for a 2D body lying in z = 0, counter-clockwise triangles
+(c, 3); every function dispatches on the number of columns. In 2D a "face" is an edge (the
+boundary is a polyline) and a "volume" an area [mm²].
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,8 @@ from scipy.sparse.csgraph import connected_components
 
 __all__ = [
     "boundary_faces",
+    "cell_edges",
+    "cell_faces",
     "edges",
     "min_dihedral_deg",
     "non_manifold_edges",
@@ -21,6 +28,21 @@ __all__ = [
 #: the faces of a positively oriented tet (a, b, c, d), each ordered with an outward normal
 FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+#: the edges of a counter-clockwise triangle (a, b, c) opposite each vertex, each ordered with the
+#: triangle on its left (outward normal: the edge vector rotated by −90°)
+TRI_FACES = np.array([[1, 2], [2, 0], [0, 1]])
+TRI_EDGES = np.array([[0, 1], [0, 2], [1, 2]])
+
+
+def cell_faces(cells: np.ndarray) -> np.ndarray:
+    """The local faces of the cells' kind, opposite each vertex: :data:`FACES` for tetrahedra,
+    :data:`TRI_FACES` (edges) for triangles."""
+    return TRI_FACES if cells.shape[1] == 3 else FACES
+
+
+def cell_edges(cells: np.ndarray) -> np.ndarray:
+    """The local edges of the cells' kind: :data:`EDGES` for tetrahedra, :data:`TRI_EDGES` for triangles."""
+    return TRI_EDGES if cells.shape[1] == 3 else EDGES
 
 
 def unique_rows(a: np.ndarray, return_inverse: bool = False, return_counts: bool = False):
@@ -44,13 +66,25 @@ def unique_rows(a: np.ndarray, return_inverse: bool = False, return_counts: bool
 
 
 def volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Signed volumes [mm³]: (b − a)·((c − a) × (d − a)) / 6, positive for positive orientation."""
+    """Signed volumes [mm³]: (b − a)·((c − a) × (d − a)) / 6, positive for positive orientation;
+    for triangles the signed areas [mm²] in the xy-plane, ((b − a) × (c − a))_z / 2, positive
+    counter-clockwise (z ignored)."""
     p = x[cells]
+    if cells.shape[1] == 3:
+        u, v = p[:, 1, :2] - p[:, 0, :2], p[:, 2, :2] - p[:, 0, :2]
+        return 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
     return np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])) / 6.0
 
 
 def radius_ratio(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """3 r_in / R_circ: 1 for the regular tetrahedron, → 0 for slivers and flat elements."""
+    """3 r_in / R_circ: 1 for the regular tetrahedron, → 0 for slivers and flat elements; for
+    triangles 2 r_in / R_circ = 8 A² / (s a b c) (s the half perimeter): 1 for the equilateral
+    triangle, → 0 for caps and needles."""
+    if cells.shape[1] == 3:
+        p = x[cells][:, :, :2]
+        L = np.linalg.norm(p[:, [1, 2, 0]] - p, axis=2)  # (c, 3) the three side lengths
+        A = np.abs(volumes(x, cells))
+        return 8.0 * A**2 / np.maximum(0.5 * L.sum(axis=1) * L.prod(axis=1), 1e-300)
     p = x[cells]
     a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
     V6 = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c)))
@@ -78,13 +112,16 @@ def min_dihedral_deg(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 def edges(cells: np.ndarray) -> np.ndarray:
     """Unique edges (e, 2), sorted pairs."""
-    e = np.sort(cells[:, EDGES].reshape(-1, 2), axis=1)
+    e = np.sort(cells[:, cell_edges(cells)].reshape(-1, 2), axis=1)
     return unique_rows(e)
 
 
 def boundary_faces(cells: np.ndarray) -> np.ndarray:
-    """Faces that belong to one tetrahedron only, oriented outward (cells positively oriented)."""
-    f = cells[:, FACES].reshape(-1, 3)
+    """Faces that belong to one tetrahedron only, oriented outward (cells positively oriented);
+    for triangles the boundary edges (m, 2), each once, ordered with the body on their left
+    (outward normal: the edge vector rotated by −90°)."""
+    k = cells.shape[1] - 1
+    f = cells[:, cell_faces(cells)].reshape(-1, k)
     key = np.sort(f, axis=1)
     _, inv, counts = unique_rows(key, return_inverse=True, return_counts=True)
     return f[counts[inv.ravel()] == 1]
@@ -112,18 +149,23 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         bad = q < q_min
         if not np.any(bad):
             break
-        f = np.sort(cells[:, FACES].reshape(-1, 3), axis=1)
+        nv, F = cells.shape[1], cell_faces(cells)
+        f = np.sort(cells[:, F].reshape(-1, nv - 1), axis=1)
         _, inv, counts = unique_rows(f, return_inverse=True, return_counts=True)
-        on_surface = (counts[inv.ravel()] == 1).reshape(-1, 4)
+        on_surface = (counts[inv.ravel()] == 1).reshape(-1, nv)
         on_b = np.zeros(len(x), dtype=bool)
-        faces_b = cells[:, FACES][on_surface]
+        faces_b = cells[:, F][on_surface]
         on_b[faces_b.ravel()] = True
         vol = np.abs(volumes(x, cells))
         # only elements much smaller than usual: the surface may move by a sliver, not by a cell;
         # with ``thin`` also those thinner (height over the largest face) than a tenth of their
         # longest edge, whatever their volume
         flat = vol < 0.1 * np.median(vol)
-        if thin:
+        if thin and nv == 3:  # a triangle's height over its longest edge L is 2A / L
+            p = x[cells]
+            longest = np.linalg.norm(p[:, TRI_EDGES[:, 1]] - p[:, TRI_EDGES[:, 0]], axis=2).max(axis=1)
+            flat |= 2.0 * vol < 0.1 * longest**2
+        elif thin:
             p = x[cells]
             area = 0.5 * np.linalg.norm(np.cross(p[:, FACES[:, 1]] - p[:, FACES[:, 0]],
                                                  p[:, FACES[:, 2]] - p[:, FACES[:, 0]]), axis=2).max(axis=1)
@@ -139,7 +181,8 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
         if not np.any(cand):
             break
         # the new surface must stay a 2-manifold (every edge in exactly two boundary faces):
-        # HXT's face recovery is not robust to anything else
+        # HXT's face recovery is not robust to anything else (in 2D the boundary polyline has no
+        # such edges: only its pinches below count)
         for _ in range(4):
             bad_edges = non_manifold_edges(boundary_faces(cells[~cand]))
             if len(bad_edges) == 0:
@@ -168,9 +211,14 @@ def surface_pinches(faces: np.ndarray) -> np.ndarray:
     of a surface touching at a point), for a set whose edges are manifold (two faces each).
 
     The corners (face, vertex) are linked across every shared edge; a vertex is manifold when
-    its corners form one component.
+    its corners form one component. For a set of edges (m, 2), the boundary polyline of a 2D
+    body: the vertices not in exactly two of them (four or more: two parts of the body touch
+    at a point; one or three: the polyline is open).
     """
     m = len(faces)
+    if faces.ndim == 2 and faces.shape[1] == 2:
+        v, count = np.unique(faces, return_counts=True)
+        return v[count != 2]
     if m == 0:
         return np.empty(0, dtype=np.int64)
     k = np.arange(3)
@@ -192,7 +240,11 @@ def surface_pinches(faces: np.ndarray) -> np.ndarray:
 
 
 def non_manifold_edges(faces: np.ndarray) -> np.ndarray:
-    """Edges (k, 2) of a triangle set not shared by exactly two of its triangles."""
+    """Edges (k, 2) of a triangle set not shared by exactly two of its triangles; for a set of
+    edges (m, 2) (a 2D boundary polyline) those that appear more than once (sorted pairs)."""
+    if faces.ndim == 2 and faces.shape[1] == 2:
+        keys, counts = unique_rows(np.sort(faces, axis=1), return_counts=True)
+        return keys[counts > 1]
     e = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
     keys, counts = unique_rows(e, return_counts=True)
     return keys[counts != 2]

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .quality import EDGES, unique_rows
+from .quality import cell_edges, unique_rows
 
 __all__ = ["SizeField", "edge_distance", "grading_limit", "long_surface_edges", "mesh_edges", "metric", "nodal_max",
            "size_at_particles", "size_insertion_points", "splittable_edges"]
@@ -99,8 +99,8 @@ def metric(obstacles, profile: bool) -> np.ndarray:
 
 
 def mesh_edges(cells: np.ndarray) -> np.ndarray:
-    """(m, 2) the distinct edges of the tetrahedra, sorted vertex pairs."""
-    return unique_rows(np.sort(cells[:, EDGES].reshape(-1, 2), axis=1))
+    """(m, 2) the distinct edges of the tetrahedra (or triangles), sorted vertex pairs."""
+    return unique_rows(np.sort(cells[:, cell_edges(cells)].reshape(-1, 2), axis=1))
 
 
 def nodal_max(cells: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
@@ -144,10 +144,11 @@ def size_at_particles(x: np.ndarray, cells: np.ndarray, cell_data: dict, obstacl
 
 def splittable_edges(cells: np.ndarray, faces: np.ndarray, n: int) -> np.ndarray:
     """(c, 6) True for the cell edges that are not edges of a boundary face: their midpoints lie
-    inside the body, and splitting them leaves the surface triangulation as it is."""
-    key = np.sort(cells[:, EDGES], axis=2)
+    inside the body, and splitting them leaves the surface triangulation as it is. For triangles
+    (c, 3) and boundary edges ``faces`` (m, 2): the edges that are not boundary edges."""
+    key = np.sort(cells[:, cell_edges(cells)], axis=2)
     key = key[..., 0] * n + key[..., 1]
-    fe = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    fe = np.sort(faces if faces.shape[1] == 2 else faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
     return ~np.isin(key, fe[:, 0] * n + fe[:, 1])
 
 
@@ -167,7 +168,8 @@ def size_insertion_points(x: np.ndarray, cells: np.ndarray, h: np.ndarray, split
     h); deduplicated. With a profile projector P, only edges in the profile plane are split
     (:func:`_lengths`). Returns the points (m, 3) and (m,) a cell holding each one's edge."""
     P = np.eye(3) if P is None else P
-    a, b = cells[:, EDGES[:, 0]], cells[:, EDGES[:, 1]]
+    E = cell_edges(cells)
+    a, b = cells[:, E[:, 0]], cells[:, E[:, 1]]
     L, across = _lengths(x[b] - x[a], P)
     ratio = np.where(splittable & ~across, L / (0.5 * (h[a] + h[b])), 0.0)
     which = np.flatnonzero(ratio.max(axis=1) > 1.0)
@@ -183,10 +185,11 @@ def size_insertion_points(x: np.ndarray, cells: np.ndarray, h: np.ndarray, split
 
 def long_surface_edges(x: np.ndarray, faces: np.ndarray, h: np.ndarray, P: np.ndarray | None = None) -> np.ndarray:
     """(k, 2) the surface edges longer than the field at their midpoint, |P(x_b − x_a)| > ½(h_a + h_b)
-    (sorted vertex pairs): the boundary refinement's edges under the size field."""
+    (sorted vertex pairs): the boundary refinement's edges under the size field (of a 2D body's
+    boundary edges ``faces`` (m, 2) too)."""
     from .boundary import surface_edges
 
     P = np.eye(3) if P is None else P
-    e = surface_edges(faces).edges
+    e = unique_rows(np.sort(faces, axis=1)) if faces.shape[1] == 2 else surface_edges(faces).edges
     L, across = _lengths(x[e[:, 1]] - x[e[:, 0]], P)
     return e[(L > 0.5 * (h[e[:, 0]] + h[e[:, 1]])) & ~across]

@@ -1,10 +1,13 @@
-"""Local Laplacian smoothing of interior particles in plastic zones (Box 1, current mesh step 1)."""
+"""Local Laplacian smoothing of interior particles in plastic zones (Box 1, current mesh step 1).
+
+Tetrahedra or the triangles of a 2D body (areas in place of volumes; z stays 0).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .quality import EDGES, unique_rows, volumes
+from .quality import cell_edges, unique_rows, volumes
 
 __all__ = ["laplacian_smoothing"]
 
@@ -17,7 +20,7 @@ def laplacian_smoothing(x: np.ndarray, cells: np.ndarray, movable: np.ndarray, *
     undone for every particle of that element, so the tessellation stays valid and no element
     loses more than 90 % of its volume.
     """
-    e = unique_rows(np.sort(cells[:, EDGES].reshape(-1, 2), axis=1))
+    e = unique_rows(np.sort(cells[:, cell_edges(cells)].reshape(-1, 2), axis=1))
     count = np.bincount(e.ravel(), minlength=len(x)).astype(float)
     y = x.copy()
     v0 = volumes(x, cells)

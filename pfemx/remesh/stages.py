@@ -14,6 +14,10 @@ The working cloud carries, from the start to the smoothing, the nodal mean of th
 field (:data:`MEAN`) as one more nodal field: insertion interpolates it with the others and
 every :meth:`~pfemx.remesh.cloud.Cloud.take` keeps it aligned; a new boundary particle gets NaN
 (it never moves). The smoothing stage takes it off.
+
+A 2D body (triangles (c, 3) in z = 0, boundary edges (m, 2) as its "faces", nodal vectors with
+two components) runs the same stages: each dispatches on the number of vertices per cell of the
+cloud being regenerated, and new particles keep z = 0.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .alpha_shape import alpha_tessellation, clipped_tessellation, neighbour_spacing
+from .alpha_shape import SPACING_NEIGHBOURS, alpha_tessellation, clipped_tessellation, neighbour_spacing
 from .boundary import long_edges, refine_surface
 from .cavity import retessellate_region
 from .cloud import Cloud
@@ -99,7 +103,7 @@ def smoothing_mean(cloud: Cloud, criteria: RemeshCriteria) -> np.ndarray | None:
         return None
     cells, n = cloud.cells, cloud.n_particles
     field = cloud.cell_data[criteria.smooth_field].reshape(len(cells), -1)[:, 0]
-    return np.bincount(cells.ravel(), weights=np.repeat(field, 4), minlength=n) / \
+    return np.bincount(cells.ravel(), weights=np.repeat(field, cells.shape[1]), minlength=n) / \
         np.maximum(np.bincount(cells.ravel(), minlength=n), 1)
 
 
@@ -113,9 +117,10 @@ def size_field(cloud: Cloud, criteria: RemeshCriteria) -> np.ndarray | None:
 
 def start(src: Source) -> tuple[Cloud, np.ndarray]:
     """The working cloud the stages start from: the old particles with :attr:`Source.nodal`, no
-    cells; and the boundary faces a tessellation must keep (the old ones)."""
+    cells (as wide as the old ones: 4, or 3 for a 2D body); and the boundary faces a tessellation
+    must keep (the old ones)."""
     c = src.cloud
-    return Cloud(c.x, np.empty((0, 4), dtype=np.int64), dict(src.nodal), {}, c.ids, c.fixed), src.faces
+    return Cloud(c.x, np.empty((0, c.cells.shape[1]), dtype=np.int64), dict(src.nodal), {}, c.ids, c.fixed), src.faces
 
 
 def project_out(points: np.ndarray, obstacles) -> tuple[np.ndarray, int]:
@@ -145,8 +150,10 @@ def refine_boundary(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
     obstacles), appended to ``cloud`` (the old particles) with the mean of the edge's ends'
     values — the displacement also takes up the Hermite offset, so the reference position
     X = x − u of the new particle is the mean of its ends' (a displacement prescribed as a
-    function of X, e.g. simple shear u_x = γ t Y, then acts at the right X). Returns the cloud
-    and the re-triangulated boundary faces (unchanged, and nothing appended, when off)."""
+    function of X, e.g. simple shear u_x = γ t Y, then acts at the right X; of a 2D body, with
+    two components, the offset's in-plane part). Returns the cloud and the re-triangulated
+    boundary faces (the split boundary edges of a 2D body; unchanged, and nothing appended,
+    when off)."""
     c, x = src.criteria, src.x
     pts, edges = np.empty((0, 3)), np.empty((0, 2), dtype=np.int64)
     if c.refine_boundary and (c.h_max is not None or src.h is not None):
@@ -160,7 +167,8 @@ def refine_boundary(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
     a, b = edges[:, 0], edges[:, 1]
     vals = {k: 0.5 * (v[a] + v[b]) for k, v in src.nodal.items()}
     if "u" in vals:
-        vals["u"] = vals["u"] + (pts - 0.5 * (x[a] + x[b]))
+        gdim = vals["u"].shape[1] if vals["u"].ndim == 2 else 3
+        vals["u"] = vals["u"] + (pts - 0.5 * (x[a] + x[b]))[:, :gdim]
     if MEAN in vals:  # boundary particles never move
         vals[MEAN] = np.full(len(pts), np.nan)
     return cloud.append(pts, vals), faces
@@ -265,7 +273,9 @@ def tessellate(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud, np.
     dropped."""
     c = src.criteria
     if c.alpha is not None:
-        return _with_cells(cloud, alpha_tessellation(cloud.x, c.alpha, neighbour_spacing(cloud.x))), faces, 0
+        nv = src.cells.shape[1]
+        h = neighbour_spacing(cloud.x, SPACING_NEIGHBOURS[nv])
+        return _with_cells(cloud, alpha_tessellation(cloud.x, c.alpha, h, vertices=nv)), faces, 0
     if c.clip:
         return _with_cells(cloud, clipped_tessellation(cloud.x, src.x, src.cells)), faces, 0
     cells, orphan = tetrahedralize(cloud.x, faces, orphans="return")
@@ -341,7 +351,12 @@ def control_slivers(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
     re-tessellates only the changed stars and cavities (:mod:`pfemx.remesh.cavity`), the whole
     cloud where that fails. What is left of boundary slivers is peeled off the surface (flat
     elements rejected, seed §2.5); anything left after that, worse than the old mesh, is a
-    :class:`RemeshError` — the next step would fail on it whatever its size."""
+    :class:`RemeshError` — the next step would fail on it whatever its size.
+
+    A 2D body's slivers are caps and needles (radius ratio 2 r_in / R below ``min_quality``),
+    repaired the same way (a repair particle is a circumcentre insertion); its passes always
+    re-tessellate the whole cloud, which costs little in 2D (``local_passes`` is for
+    tetrahedra)."""
     c = src.criteria
     out = SliverControl(q=None)
     repair_ids = np.empty(0, dtype=cloud.ids.dtype)  # particles inserted by this quality control
@@ -362,7 +377,7 @@ def control_slivers(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
         if len(cand) == 0 and len(pts) == 0:
             break
         local = None
-        if c.local_passes and c.alpha is None and not c.clip:
+        if c.local_passes and c.alpha is None and not c.clip and cloud.cells.shape[1] == 4:
             try:
                 local, unchanged = retessellate_region(cloud.x, cloud.cells, gone, pts, also=bad)
                 out.local += 1
@@ -406,7 +421,8 @@ def _refuse_worse(cloud: Cloud, q: np.ndarray, src: Source):
         raise RemeshError(
             f"sliver control: {int((q < min_quality).sum())} elements keep a radius ratio below "
             f"min_quality = {min_quality:g} after repair (≤ {SLIVER_PASSES} passes) and peeling, the worst "
-            f"{q[worst]:.2e} (old mesh: {q_old:.2e}; {n_b} of its 4 particles on the boundary, centroid "
+            f"{q[worst]:.2e} (old mesh: {q_old:.2e}; {n_b} of its {cloud.cells.shape[1]} particles on the "
+            f"boundary, centroid "
             f"{np.array2string(cloud.x[cloud.cells[worst]].mean(axis=0), precision=4)} mm)")
 
 

@@ -30,6 +30,11 @@ Neither average can raise the stored isochoric energy μ/2 (tr b̄ᵉ − 3) (tr
 Jensen), so the transfer cannot inject energy. A new element whose samples all lie in one
 old element (an unchanged element, a child of a split one) takes that element's history
 bit for bit under every rule: an unchanged mesh carries its state exactly.
+
+Every function takes triangles (c, 3) of a 2D body in z = 0 as well: barycentric coordinates
+in the xy-plane, edge neighbours in place of face neighbours, and the 4^L centroids of the
+L-fold red refinement of a triangle (every child a quarter of its parent's area) as sample
+points; the history itself (bᵉ 3 × 3, J, ēᵖ) is dimension-free.
 """
 
 from __future__ import annotations
@@ -64,8 +69,16 @@ FLAT_TOLERANCE = 1e-12
 def _edge_matrices(x: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertices p (c, 4, 3), the maps T = [x₁ − x₀, x₂ − x₀, x₃ − x₀] (c, 3, 3) from barycentric
     coordinates λ₁..₃ to x − x₀, and which elements are flat (:data:`FLAT_TOLERANCE`; also those
-    with non-finite coordinates): LAPACK never sees their singular T."""
+    with non-finite coordinates): LAPACK never sees their singular T. For triangles the same
+    in the xy-plane: p (c, 3, 2), T (c, 2, 2)."""
     p = x[cells]
+    if cells.shape[1] == 3:
+        p = p[:, :, :2]
+        T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]], axis=2)
+        scale = np.prod(np.linalg.norm(T, axis=1), axis=1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            flat = ~(np.abs(np.linalg.det(T)) > FLAT_TOLERANCE * scale)
+        return p, T, flat
     T = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=2)
     scale = np.prod(np.linalg.norm(T, axis=1), axis=1)
     with np.errstate(invalid="ignore", over="ignore"):
@@ -74,19 +87,22 @@ def _edge_matrices(x: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def barycentric(x: np.ndarray, cells: np.ndarray, which: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Barycentric coordinates (n, 4) of ``points`` in tetrahedra ``cells[which]``; NaN in a flat
-    element (a point is in none: every comparison with NaN is false)."""
+    """Barycentric coordinates (n, 4) of ``points`` in tetrahedra ``cells[which]`` ((n, 3) in
+    triangles, in the xy-plane); NaN in a flat element (a point is in none: every comparison
+    with NaN is false)."""
     p, T, flat = _edge_matrices(x, cells[which])
-    lam = np.full((len(p), 3), np.nan)
+    d = p.shape[2]
+    lam = np.full((len(p), d), np.nan)
     ok = ~flat
-    lam[ok] = np.linalg.solve(T[ok], (points[ok] - p[ok, 0])[..., None])[..., 0]
+    lam[ok] = np.linalg.solve(T[ok], (points[ok, :d] - p[ok, 0])[..., None])[..., 0]
     return np.column_stack([1.0 - lam.sum(axis=1), lam])
 
 
 def inverse_maps(x: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, cKDTree]:
     """What point location needs of a mesh, built once: the element vertices (c, 4, 3), the
     inverse of each element's map from barycentric coordinates (c, 3, 3; NaN for a flat element,
-    which then never holds a point) and a k-d tree of the centroids."""
+    which then never holds a point) and a k-d tree of the centroids (triangles: (c, 3, 2),
+    (c, 2, 2) and the centroids in the xy-plane)."""
     p, T, flat = _edge_matrices(x, cells)
     Tinv = np.full_like(T, np.nan)
     Tinv[~flat] = np.linalg.inv(T[~flat])
@@ -104,8 +120,10 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16,
     """
     # the inverse map of every old element once, then cheap vectorized passes over candidates
     p, Tinv, tree = maps if maps is not None else inverse_maps(x, cells)
+    nv, d = p.shape[1], p.shape[2]
+    points = points[:, :d]  # (triangles: the xy-plane)
     best_cell = np.zeros(len(points), dtype=np.int64)
-    best_lam = np.zeros((len(points), 4))
+    best_lam = np.zeros((len(points), nv))
     best_score = np.full(len(points), -np.inf)
     todo = np.arange(len(points))
     # k nearest centroids first; the few points not inside any of them (elongated elements)
@@ -135,7 +153,7 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16,
     lost = np.isneginf(best_score)  # every candidate flat: the nearest centroid's element, its centroid's value
     if np.any(lost):
         best_cell[lost] = tree.query(points[lost])[1]
-        best_lam[lost] = 0.25
+        best_lam[lost] = 1.0 / nv
         best_score[lost] = 0.0
     outside = best_score < -1e-10
     if np.any(outside):
@@ -145,16 +163,18 @@ def locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, k: int = 16,
 
 
 def face_neighbours(cells: np.ndarray) -> np.ndarray:
-    """(c, 4) index of the tetrahedron across the face opposite each vertex (−1: boundary)."""
-    opposite = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
-    faces = np.sort(cells[:, opposite], axis=2).reshape(-1, 3)
+    """(c, 4) index of the tetrahedron across the face opposite each vertex (−1: boundary);
+    for triangles (c, 3), across the edge opposite each vertex."""
+    nv = cells.shape[1]
+    opposite = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]) if nv == 4 else np.array([[1, 2], [0, 2], [0, 1]])
+    faces = np.sort(cells[:, opposite], axis=2).reshape(-1, nv - 1)
     order = np.lexsort(faces.T[::-1])
     f = faces[order]
     pair = np.flatnonzero(np.all(f[1:] == f[:-1], axis=1))  # an interior face appears twice
     nb = np.full(len(faces), -1, dtype=np.int64)
     a, b = order[pair], order[pair + 1]
-    nb[a], nb[b] = b // 4, a // 4
-    return nb.reshape(-1, 4)
+    nb[a], nb[b] = b // nv, a // nv
+    return nb.reshape(-1, nv)
 
 
 def walk_locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, start: np.ndarray,
@@ -168,7 +188,8 @@ def walk_locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, start: np.
     p, Tinv, _ = maps
     nb = face_neighbours(cells)
     cell = np.asarray(start, dtype=np.int64).copy()
-    lam_out = np.zeros((len(points), 4))
+    lam_out = np.zeros((len(points), cells.shape[1]))
+    full, points = points, points[:, :p.shape[2]]  # (triangles: the xy-plane)
     found = np.zeros(len(points), dtype=bool)
     active = np.arange(len(points))
     for _ in range(max_steps):
@@ -188,7 +209,7 @@ def walk_locate(x: np.ndarray, cells: np.ndarray, points: np.ndarray, start: np.
             break
     rest = np.flatnonzero(~found)
     if len(rest):
-        cell[rest], lam_out[rest] = locate(x, cells, points[rest], maps=maps)
+        cell[rest], lam_out[rest] = locate(x, cells, full[rest], maps=maps)
     return cell, lam_out
 
 
@@ -218,9 +239,20 @@ def closest_cells(old_x, old_cells, new_x, new_cells) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- averaged history
-def red_refinement(level: int = 1) -> np.ndarray:
+def red_refinement(level: int = 1, vertices: int = 4) -> np.ndarray:
     """Barycentric coordinates (8^level, 4 vertices, 4) of the children of the ``level``-fold
-    red (Bey) refinement of a tetrahedron: every child has 1/8 of its parent's volume."""
+    red (Bey) refinement of a tetrahedron: every child has 1/8 of its parent's volume; with
+    ``vertices`` 3, (4^level, 3, 3) of the red refinement of a triangle (the three corner
+    triangles and the middle one, each a quarter of the area)."""
+    if vertices == 3:
+        tris = np.eye(3)[None]
+        # children of (x0, x1, x2) by vertex/midpoint indices 0-2, 01 02 12 = 3-5 (orientation kept)
+        children = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2], [3, 5, 4]])
+        pairs = np.array([[0, 1], [0, 2], [1, 2]])
+        for _ in range(level):
+            mids = 0.5 * (tris[:, pairs[:, 0]] + tris[:, pairs[:, 1]])
+            tris = np.concatenate([tris, mids], axis=1)[:, children].reshape(-1, 3, 3)
+        return tris
     tets = np.eye(4)[None]  # (t, 4 vertices, 4 barycentric)
     # children of (x0, x1, x2, x3) by vertex/midpoint indices 0-3, 01 02 03 12 13 23 = 4-9
     children = np.array([[0, 4, 5, 6], [4, 1, 7, 8], [5, 7, 2, 9], [6, 8, 9, 3],
@@ -233,11 +265,11 @@ def red_refinement(level: int = 1) -> np.ndarray:
     return tets
 
 
-def red_refinement_points(level: int = 1) -> np.ndarray:
+def red_refinement_points(level: int = 1, vertices: int = 4) -> np.ndarray:
     """Barycentric coordinates (8^level, 4) of the centroids of the children of
     :func:`red_refinement`: each stands for the same volume fraction 8^(−level) (level 0: the
-    centroid)."""
-    return red_refinement(level).mean(axis=1)
+    centroid); with ``vertices`` 3, (4^level, 3) for a triangle (area fraction 4^(−level))."""
+    return red_refinement(level, vertices).mean(axis=1)
 
 
 def _sym_fn(a: np.ndarray, fn) -> np.ndarray:
@@ -301,14 +333,20 @@ def recover_nodal(x: np.ndarray, cells: np.ndarray, variables: dict[str, np.ndar
     """Cell mean variables → particle values (n_particles, k): the volume-weighted mean of 1/J
     and the mass-weighted mean (weights |v_c| / J_c) of the others over the elements around each
     particle. A constant field is reproduced exactly; a linear one exactly at a particle whose
-    patch is point-symmetric (a regular grid)."""
+    patch is point-symmetric (a regular grid). Triangles: areas in place of volumes."""
     p = x[cells]
-    vol = np.abs(np.einsum("ni,ni->n", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))) / 6.0
+    if cells.shape[1] == 3:
+        from .quality import volumes
+
+        vol = np.abs(volumes(x, cells))
+    else:
+        vol = np.abs(np.einsum("ni,ni->n", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))) / 6.0
     n = len(x)
     idx = cells.ravel()
+    nv = cells.shape[1]
 
     def scatter(weight):
-        return np.bincount(idx, weights=np.repeat(weight, 4), minlength=n)
+        return np.bincount(idx, weights=np.repeat(weight, nv), minlength=n)
 
     wv = scatter(vol)
     out = {}
@@ -346,7 +384,8 @@ def transfer_cells(old_x: np.ndarray, old_cells: np.ndarray, cell_data: dict[str
         tensor = None  # a field of that name that is not a 3 × 3 tensor is averaged plainly
     if jacobian in cell_data and np.any(np.asarray(cell_data[jacobian]) <= 0.0):
         raise ValueError("transfer: J must be > 0 in every old element")
-    bary = red_refinement_points(level)  # (m, 4)
+    nv = new_cells.shape[1]
+    bary = red_refinement_points(level, nv)  # (m, 4); triangles (m, 3)
     m = len(bary)
     pts = np.einsum("sk,nkj->nsj", bary, new_x[new_cells]).reshape(-1, 3)
     maps = inverse_maps(old_x, old_cells)
@@ -364,7 +403,7 @@ def transfer_cells(old_x: np.ndarray, old_cells: np.ndarray, cell_data: dict[str
         at = {k: v[cell[mixed]] for k, v in variables.items()}  # (n_mixed, m, k)
     else:
         nodal = recover_nodal(old_x, old_cells, variables, jacobian)
-        lam = lam.reshape(len(new_cells), m, 4)[mixed]
+        lam = lam.reshape(len(new_cells), m, nv)[mixed]
         nodes = old_cells[cell[mixed]]  # (n_mixed, m, 4)
         at = {k: np.einsum("nsi,nsik->nsk", lam, v[nodes]) for k, v in nodal.items()}
     shapes = {k: np.asarray(v).shape[1:] for k, v in cell_data.items()}
