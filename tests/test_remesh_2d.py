@@ -6,7 +6,7 @@ import pytest
 from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, remesh, remesh_with_fallbacks
 from pfemx.remesh.alpha_shape import alpha_tessellation, components, neighbour_spacing
 from pfemx.remesh.boundary import refine_polyline
-from pfemx.remesh.delaunay import _recover_edge, delaunay_triangles, triangulate
+from pfemx.remesh.delaunay import _edge_pairs, _recover_edge, delaunay_triangles, triangulate
 from pfemx.remesh.particles import boundary_particles, edge_lengths
 from pfemx.remesh.quality import boundary_faces, edges, radius_ratio, volumes
 from pfemx.remesh.transfer import interpolate_nodal, transfer_cells
@@ -123,6 +123,16 @@ def test_constrained_triangulation_of_a_slotted_domain_keeps_every_boundary_edge
     c = x[tris].mean(axis=1)
     assert not np.any((c[:, 0] > 1.9) & (c[:, 0] < 2.1) & (c[:, 1] > 0.5)), "a triangle fills the slot"
     assert {tuple(sorted(e)) for e in boundary_faces(tris)} == {tuple(sorted(e)) for e in bnd}
+    # constrained Delaunay: every interior edge that is no boundary edge is locally Delaunay (the
+    # angles opposite it sum to at most π)
+    key, e1, e2 = _edge_pairs(tris, len(x))
+    t1, k1, t2, k2 = e1[:, 0], e1[:, 1], e2[:, 0], e2[:, 1]
+
+    def angle(t, k):
+        p, q, r = (x[tris[t, (k + j) % 3], :2] for j in range(3))
+        u, v = p - r, q - r
+        return np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), np.einsum("ij,ij->i", u, v))
+    assert np.all(angle(t1, k1) + angle(t2, k2) <= np.pi + 1e-9)
 
 
 def test_a_missing_constraint_edge_is_recovered_by_a_flip():
@@ -357,6 +367,7 @@ def test_full_regeneration_of_a_2d_solid_state(criteria):
     cloud.fixed = fixed
     new, rep = remesh_with_fallbacks(cloud, criteria)
     assert rep.fallback is None and rep.inserted > 0
+    assert rep.smoothed > 0 if criteria.smooth_threshold < 0.5 else rep.smoothed == 0
     assert_ccw_and_consistent(new)
     assert new.nodal["u"].shape == (new.n_particles, 2) and new.nodal["T"].shape == (new.n_particles,)
     assert new.nodal["region:left"].shape == (new.n_particles,)
@@ -399,3 +410,51 @@ def test_hermite_midpoints_of_a_polygonal_circle_and_its_half_on_a_symmetry_line
     assert np.all(sym < 0.2 * straight) and np.all(plain < 0.2 * straight)
     assert np.all(sym[[0, -1]] < 0.6 * plain[[0, -1]])
     assert np.array_equal(sym[1:-1], plain[1:-1])  # only the ends on the line change
+
+
+# ------------------------------------------------------------------ cavities, size field, ZZ
+def test_bowyer_watson_cavity_of_a_point_is_the_triangles_whose_circle_holds_it():
+    from pfemx.remesh.particles import cavities, circumcenters
+    from pfemx.remesh.transfer import face_neighbours, locate
+
+    x = rect_points(nx=8, ny=4, jitter=0.2, seed=11)
+    cells = delaunay_mesh(x)
+    p = np.array([[0.93, 0.41, 0.0]])
+    centres = circumcenters(x, cells)
+    r2 = np.sum((x[cells[:, 0]] - centres) ** 2, axis=1)
+    host, _ = locate(x, cells, p)
+    q, off, members = cavities(x, cells, p, host, centres, r2, face_neighbours(cells))
+    inside = np.flatnonzero(np.sum((p[0] - centres) ** 2, axis=1) < r2)
+    assert np.array_equal(members[off[0]:off[1]], inside)
+    # the new triangles are those of the Delaunay with p inserted around p
+    y = np.vstack([x, p])
+    t = delaunay_mesh(y)
+    star = t[np.any(t == len(x), axis=1)]
+    assert q[0] == pytest.approx(radius_ratio(y, star).min(), rel=1e-12)
+
+
+def test_patch_recovery_reproduces_a_linear_field_on_triangles():
+    from pfemx.remesh.estimator import patch_errors, recover
+
+    x = rect_points(nx=10, ny=5, jitter=0.2, seed=9)
+    cells = delaunay_mesh(x)
+    g = x[cells].mean(axis=1)
+    star = recover(x, cells, 1.0 + 2.0 * g[:, 0] - g[:, 1])
+    assert np.abs(star - (1.0 + 2.0 * x[:, 0] - x[:, 1])).max() < 1e-12
+    assert patch_errors(x, cells, 1.0 + 2.0 * g[:, 0] - g[:, 1])[0].max() < 1e-12
+
+
+def test_size_field_insertion_reaches_the_field_on_a_2d_body():
+    from pfemx.remesh.sizing import SizeField
+
+    x = rect_points(nx=10, ny=5, jitter=0.2, seed=9)
+    cloud = solver_like(x, delaunay_mesh(x))
+    criteria = RemeshCriteria(size=SizeField(edge=None, far=0.12), refine_boundary=True)
+    for _ in range(6):
+        cloud, rep = remesh(cloud, criteria)
+        if rep.inserted == 0:
+            break
+    assert rep.inserted == 0  # no edge exceeds the field any more
+    assert edge_lengths(cloud.x, cloud.cells).max() <= 0.12 * (1 + 1e-12)
+    assert_ccw_and_consistent(cloud)
+    assert float(volumes(cloud.x, cloud.cells).sum()) == pytest.approx(2.0, rel=1e-12)

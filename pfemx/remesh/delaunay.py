@@ -247,20 +247,24 @@ def _angle(x2: np.ndarray, p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.nd
     return np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), np.einsum("ij,ij->i", u, v))
 
 
-def _recover_edge(x2: np.ndarray, tris: np.ndarray, a: int, b: int) -> tuple[np.ndarray, int]:
+def _recover_edge(x2: np.ndarray, tris: np.ndarray, a: int, b: int,
+                  boxes: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, int]:
     """``tris`` with the segment a–b made an edge by flipping the edges that cross it (Sloan):
     each step flips a crossing edge whose quadrilateral is convex, one whose new diagonal no
     longer crosses a–b first. Only the triangles whose bounding box meets the segment's take
-    part (a flip only changes triangles that the segment crosses). Returns the triangles and the
-    number of flips; raises :class:`RemeshError` if a particle lies on the open segment or the
-    flips do not end."""
+    part (a flip only changes triangles that the segment crosses); ``boxes``: their (c, 2) lower
+    and upper corners, when several edges share them (updated here for the flipped triangles).
+    Returns the triangles and the number of flips; raises :class:`RemeshError` if a particle lies
+    on the open segment or the flips do not end."""
     pa, pb = x2[a], x2[b]
     L2 = float(np.sum((pb - pa) ** 2))
     tol = 1e-12 * L2
-    P = x2[tris]
+    if boxes is None:
+        P = x2[tris]
+        boxes = (P.min(axis=1), P.max(axis=1))
     lo, hi = np.minimum(pa, pb), np.maximum(pa, pb)
     pad = 1e-9 * np.sqrt(L2)
-    S = np.flatnonzero(np.all((P.max(axis=1) >= lo - pad) & (P.min(axis=1) <= hi + pad), axis=1))
+    S = np.flatnonzero(np.all((boxes[1] >= lo - pad) & (boxes[0] <= hi + pad), axis=1))
     verts = np.setdiff1d(np.unique(tris[S]), [a, b])
     t = ((x2[verts] - pa) @ (pb - pa)) / L2
     on = (np.abs(_orient(pa, pb, x2[verts])) <= tol) & (t > 0) & (t < 1)
@@ -298,6 +302,8 @@ def _recover_edge(x2: np.ndarray, tris: np.ndarray, a: int, b: int) -> tuple[np.
         c = pick[0] if len(pick) else np.flatnonzero(convex)[0]
         tris[S[i[c]]] = (p_[c], s_[c], r_[c])
         tris[S[j[c]]] = (s_[c], q_[c], r_[c])
+        for t in (S[i[c]], S[j[c]]):
+            boxes[0][t], boxes[1][t] = x2[tris[t]].min(axis=0), x2[tris[t]].max(axis=0)
         flips += 1
     raise RemeshError(f"the boundary edge [{pa[0]:.4g} {pa[1]:.4g}]–[{pb[0]:.4g} {pb[1]:.4g}] mm was not "
                       f"recovered by edge flips ({flips} flips)")
@@ -324,9 +330,10 @@ def triangulate(x: np.ndarray, edges: np.ndarray, orphans: str = "raise"):
     ck = np.minimum(edges[:, 0], edges[:, 1]) * np.int64(n) + np.maximum(edges[:, 0], edges[:, 1])
     key = _edge_pairs(tris, n)[0]
     missing = np.flatnonzero(~np.isin(ck, key))
+    P = x2[tris]
+    boxes = (P.min(axis=1), P.max(axis=1))
     for e in missing:  # (a loop over the few boundary edges the Delaunay lacks)
-        if not np.isin(ck[e], _edge_pairs(tris, n)[0]):
-            tris, _ = _recover_edge(x2, tris, int(edges[e, 0]), int(edges[e, 1]))
+        tris, _ = _recover_edge(x2, tris, int(edges[e, 0]), int(edges[e, 1]), boxes)
     if len(missing):  # the flips leave non-Delaunay edges around the recovered ones
         tris = _lawson(x2, tris, ck)
     key, e1, e2 = _edge_pairs(tris, n)
