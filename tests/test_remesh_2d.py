@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pfemx.remesh import Cloud, RemeshCriteria, RemeshError, remesh, remesh_with_fallbacks
-from pfemx.remesh.alpha_shape import alpha_tessellation, components, neighbour_spacing
+from pfemx.remesh.alpha_shape import alpha_shape, alpha_tessellation, components, neighbour_spacing
 from pfemx.remesh.boundary import refine_polyline
 from pfemx.remesh.delaunay import _edge_pairs, _recover_edge, delaunay_triangles, triangulate
 from pfemx.remesh.particles import boundary_particles, edge_lengths
@@ -175,6 +175,9 @@ def test_alpha_shape_separates_two_blocks_and_keeps_a_deep_notch_open():
     hull_of_each = sum(float(volumes(x, t).sum()) for t in
                        (delaunay_mesh(x[:121]), delaunay_mesh(x[121:])))
     assert area == pytest.approx(hull_of_each, rel=0.02)
+    shape = alpha_shape(x, alpha, neighbour_spacing(x, 4), vertices=3)
+    assert not shape.free.any() and triangle_set(shape.tets, np.arange(len(x))) == triangle_set(tris, np.arange(len(x)))
+    assert shape.faces.shape[1] == 2 and len(shape.faces) == len(boundary_faces(tris))
     # a U: a slot 5 h wide and 6 h deep is not bridged (its triangles have R ≥ 2.5 h > α h, h the
     # spacing, up to 1.3 h at the corners where the 4 nearest particles take in a diagonal)
     U = grid_block(0, 0, 12, 10, h, rng, jitter=0.0)

@@ -18,7 +18,8 @@ Where stars and cavities touch along an edge or at a vertex, the elements around
 region (up to 4 rounds). Where that cannot be done — the surface stays non-manifold, gmsh would
 add Steiner points, a particle would end up outside every element, or the region's volume
 changes — or where the region holds more than a tenth of the elements, :class:`RemeshError`
-tells the caller to tessellate the whole cloud. (Growing the whole region by rings of
+tells the caller to tessellate the whole cloud. (A 2D body's passes never come here: they
+re-tessellate the whole cloud, which is cheap in 2D.) (Growing the whole region by rings of
 elements and trying again was measured to cost more than that: at 3·10⁵ particles a first pass
 region of 7 % grew to 49 % and 89 % of the elements and still failed.)
 """

@@ -1,4 +1,4 @@
-"""The particle cloud: positions, tetrahedra, nodal fields and cell (Gauss-point) history."""
+"""The particle cloud: positions, tetrahedra (or triangles), nodal fields and cell (Gauss-point) history."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ __all__ = ["Cloud"]
 class Cloud:
     """Particles and their tessellation (P1 tetrahedra: one Gauss point of history per cell).
 
-    ``x`` (n, 3) positions [mm]; ``cells`` (c, 4) particle indices, positively oriented;
+    ``x`` (n, 3) positions [mm]; ``cells`` (c, 4) particle indices, positively oriented (a 2D
+    body: x[:, 2] = 0 and ``cells`` (c, 3) counter-clockwise triangles, nodal vectors (n, 2));
     ``nodal`` name → (n, k) values carried by the particles (displacement, velocity, p/φ, θ …);
     ``cell_data`` name → (c, k) history (bᵉ, J, ēᵖ …); ``ids`` (n,) persistent particle
     identifiers (new particles get fresh ones); ``fixed`` (n,) particles that must survive
@@ -78,5 +79,5 @@ class Cloud:
 
     @property
     def n_cells(self) -> int:
-        """Number of tetrahedra."""
+        """Number of tetrahedra (triangles of a 2D body)."""
         return len(self.cells)

@@ -1,5 +1,6 @@
 """One domain regeneration (seed Box 1): the stages of :mod:`pfemx.remesh.stages` — boundary
-refinement, refinement, removal, tessellation, smoothing, sliver control, transfer — in order."""
+refinement, refinement, removal, tessellation, smoothing, sliver control, transfer — in order;
+of a tetrahedral cloud, or of a 2D body's triangles (volumes are then areas [mm²])."""
 
 from __future__ import annotations
 
@@ -37,14 +38,17 @@ class RemeshCriteria:
     ``refine_boundary``: also split the boundary edges longer than ``h_max`` at their
     Hermite-corrected midpoints (:mod:`pfemx.remesh.boundary`: a curved surface stays curved;
     edges sharper than ``feature_angle`` [deg] stay straight unless ``curve_ridges``), which
-    re-triangulates the boundary; off by default, so the boundary surface is kept exactly.
+    re-triangulates the boundary; off by default, so the boundary surface is kept exactly. A 2D
+    body's boundary polyline is split the same way (its corners sharper than ``feature_angle``
+    take the circle of the edge's other end; ``curve_ridges`` does not apply).
     ``symmetry_planes``: ((n, c), …) planes n·x = c of a symmetric part model (quarter Taylor
-    bar), which make the normals of the curved surface at its rim on them exact (mirrored).
+    bar), which make the normals of the curved surface at its rim on them exact (mirrored); for a
+    2D body lines n·x = c (n with 2 or 3 components), where its boundary's tangent is n.
     ``reconnect``: False keeps the tessellation when no particle is added, removed or moved.
     ``alpha``: tessellate by the α-shape of the unconstrained Delaunay (R_e < α h_e, h the local
     spacing) instead of the constrained one, so the boundary follows separation, folding and
-    contact (seed §2.1); h is the mean distance to the six nearest particles; None keeps the
-    boundary surface.
+    contact (seed §2.1); h is the mean distance to the six nearest particles (four for a 2D
+    body); None keeps the boundary surface.
     ``clip`` (with ``alpha`` None): tessellate by the unconstrained Delaunay clipped to the old
     mesh's domain (:func:`~pfemx.remesh.alpha_shape.clipped_tessellation`) — the fallback when
     the boundary surface cannot be recovered; the surface moves by at most its departure from

@@ -99,7 +99,7 @@ def radius_ratio(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 
 def min_dihedral_deg(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Smallest dihedral angle of each tetrahedron [degrees]."""
+    """Smallest dihedral angle of each tetrahedron [degrees] (tetrahedra only)."""
     p = x[cells]
     f = p[:, FACES]
     n = np.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0])
@@ -140,6 +140,10 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
     insertion has refined the interior, the flat tets of a coarse curved surface exceed a tenth
     of the refined median. A sliver is kept if deleting it would leave a particle without an
     element, or the surface not a 2-manifold.
+
+    In 2D the same for triangles (caps): three boundary particles and a boundary edge, area
+    below a tenth of the median (with ``thin`` also a height below a tenth of the longest edge);
+    the boundary polyline must stay free of pinches (a vertex on four boundary edges).
 
     Returns the remaining cells and the number of elements removed.
     """
