@@ -461,3 +461,17 @@ def test_size_field_insertion_reaches_the_field_on_a_2d_body():
     assert edge_lengths(cloud.x, cloud.cells).max() <= 0.12 * (1 + 1e-12)
     assert_ccw_and_consistent(cloud)
     assert float(volumes(cloud.x, cloud.cells).sum()) == pytest.approx(2.0, rel=1e-12)
+
+
+def test_a_mesh_with_clockwise_triangles_is_regenerated_as_its_counter_clockwise_twin():
+    # DOLFINx does not orient a 2D mesh's triangles: half of a box mesh's are clockwise
+    x = rect_points(seed=1)
+    cells = delaunay_mesh(x)
+    mixed = cells.copy()
+    mixed[::2] = mixed[::2][:, [0, 2, 1]]
+    a, _ = remesh(solver_like(x, cells), RemeshCriteria(h_max=0.2))
+    b, rep = remesh(solver_like(x, mixed), RemeshCriteria(h_max=0.2))
+    assert rep.fallback is None and rep.volume_before == pytest.approx(2.0, rel=1e-12)
+    assert np.array_equal(a.cells, b.cells) and np.array_equal(a.x, b.x)
+    for k in a.cell_data:
+        assert np.array_equal(a.cell_data[k], b.cell_data[k]), k

@@ -17,8 +17,8 @@ from .quality import boundary_faces, radius_ratio, volumes
 from .sizing import SizeField
 from .stages import project_out
 
-__all__ = ["FALLBACK_HOW", "RemeshCriteria", "RemeshReport", "fallbacks", "project_out", "remesh",
-           "remesh_with_fallbacks"]
+__all__ = ["FALLBACK_HOW", "RemeshCriteria", "RemeshReport", "counter_clockwise", "fallbacks", "project_out",
+           "remesh", "remesh_with_fallbacks"]
 
 
 @dataclass(frozen=True)
@@ -131,13 +131,29 @@ def remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]
     ``criteria.refine_boundary``, refined with new particles on the Hermite curves of its edges).
 
     Raises only :class:`RemeshError` when the cloud cannot be regenerated (any of
-    :data:`GEOMETRY_ERRORS` is reported as one, naming its type)."""
+    :data:`GEOMETRY_ERRORS` is reported as one, naming its type). A 2D body's triangles are made
+    counter-clockwise first (:func:`counter_clockwise`)."""
     try:
-        return _remesh(cloud, criteria)
+        return _remesh(counter_clockwise(cloud), criteria)
     except RemeshError:
         raise
     except GEOMETRY_ERRORS as err:
         raise RemeshError(f"{type(err).__name__}: {err}") from err
+
+
+def counter_clockwise(cloud: Cloud) -> Cloud:
+    """``cloud`` with its clockwise triangles' last two vertices swapped (a 2D body; tetrahedra,
+    and triangles that are all counter-clockwise, are returned as they are): DOLFINx does not
+    orient the triangles of a 2D mesh, and the stages need the body on the left of its boundary
+    edges. The history is per cell: it stays with the cell whatever its vertex order."""
+    if cloud.cells.shape[1] != 3:
+        return cloud
+    cw = volumes(cloud.x, cloud.cells) < 0
+    if not np.any(cw):
+        return cloud
+    cells = cloud.cells.copy()
+    cells[cw] = cells[cw][:, [0, 2, 1]]
+    return Cloud(cloud.x, cells, cloud.nodal, cloud.cell_data, cloud.ids, cloud.fixed)
 
 
 def _remesh(cloud: Cloud, criteria: RemeshCriteria) -> tuple[Cloud, RemeshReport]:
