@@ -475,3 +475,23 @@ def test_a_mesh_with_clockwise_triangles_is_regenerated_as_its_counter_clockwise
     assert np.array_equal(a.cells, b.cells) and np.array_equal(a.x, b.x)
     for k in a.cell_data:
         assert np.array_equal(a.cell_data[k], b.cell_data[k]), k
+
+
+def test_peeling_keeps_a_2d_cap_that_would_orphan_its_apex_or_pinch_the_boundary():
+    from pfemx.remesh.quality import peel_boundary_slivers
+
+    x = rect_points(nx=8, ny=4, jitter=0.0)
+    cells = delaunay_mesh(x)
+    a, b = [int(np.flatnonzero(np.all(np.isclose(x[:, :2], p), axis=1))[0]) for p in ((0.5, 0.0), (0.75, 0.0))]
+    x = np.vstack([x, [[0.625, -1e-4, 0.0]]])
+    capped = np.vstack([cells, [[a, len(x) - 1, b]]])  # the apex is in the cap only
+    out, removed = peel_boundary_slivers(x, capped, 0.05)
+    assert removed == 0 and np.array_equal(out, capped)
+    # a strip one triangle thick whose top particle 4 dips onto the bottom edge: its two caps
+    # (0, 1, 4), (1, 2, 4) hold particle 1 alone, and one of them peeled would make 4 a pinch
+    X = np.array([[0, 0], [1, 0], [2, 0], [0, 1], [1, 1e-3], [2, 1]], dtype=float)
+    y = np.column_stack([X, np.zeros(6)])
+    strip = np.array([[0, 1, 4], [0, 4, 3], [1, 2, 4], [2, 5, 4]])
+    assert np.all(volumes(y, strip) > 0) and radius_ratio(y, strip).min() < 0.05
+    out, removed = peel_boundary_slivers(y, strip, 0.05)
+    assert removed == 0 and np.array_equal(out, strip)

@@ -143,7 +143,10 @@ def peel_boundary_slivers(x: np.ndarray, cells: np.ndarray, q_min: float, rounds
 
     In 2D the same for triangles (caps): three boundary particles and a boundary edge, area
     below a tenth of the median (with ``thin`` also a height below a tenth of the longest edge);
-    the boundary polyline must stay free of pinches (a vertex on four boundary edges).
+    the boundary polyline must stay free of pinches (a vertex on four boundary edges). A cap with
+    two boundary edges is the only triangle of the vertex between them, and one with a single
+    boundary edge makes its third vertex a pinch: a 2D cap is kept unless removing several at
+    once avoids both (the constrained Delaunay makes none that a fan of interior edges avoids).
 
     Returns the remaining cells and the number of elements removed.
     """
