@@ -495,3 +495,10 @@ def test_peeling_keeps_a_2d_cap_that_would_orphan_its_apex_or_pinch_the_boundary
     assert np.all(volumes(y, strip) > 0) and radius_ratio(y, strip).min() < 0.05
     out, removed = peel_boundary_slivers(y, strip, 0.05)
     assert removed == 0 and np.array_equal(out, strip)
+
+
+def test_boundary_edges_run_clockwise_are_refused_with_a_message():
+    x = rect_points(nx=4, ny=2, jitter=0.1)
+    f = boundary_faces(delaunay_mesh(x))
+    with pytest.raises(RemeshError, match="counter-clockwise"):
+        triangulate(x, f[:, ::-1])

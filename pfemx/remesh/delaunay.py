@@ -334,7 +334,10 @@ def triangulate(x: np.ndarray, edges: np.ndarray, orphans: str = "raise"):
     boxes = (P.min(axis=1), P.max(axis=1))
     for e in missing:  # (a loop over the few boundary edges the Delaunay lacks)
         tris, _ = _recover_edge(x2, tris, int(edges[e, 0]), int(edges[e, 1]), boxes)
-    if len(missing):  # the flips leave non-Delaunay edges around the recovered ones
+    area = _orient(x2[tris[:, 0]], x2[tris[:, 1]], x2[tris[:, 2]])
+    if len(missing) or np.any(area <= FLAT_VOLUME * np.median(area)):
+        # the flips leave non-Delaunay edges around the recovered ones, and Lawson's flips also
+        # take out the zero-area triangles Qhull may return for collinear particles
         tris = _lawson(x2, tris, ck)
     key, e1, e2 = _edge_pairs(tris, n)
     absent = ~np.isin(ck, key)
@@ -358,11 +361,13 @@ def triangulate(x: np.ndarray, edges: np.ndarray, orphans: str = "raise"):
     outside = np.zeros(label.max(initial=-1) + 1, dtype=bool)
     outside[label[(on_hull | reversed_).any(axis=1)]] = True
     inside = ~outside[label]
+    if not np.any(inside):
+        raise RemeshError(f"no triangle lies on the left of the {len(ck)} boundary edges (they must run "
+                          "counter-clockwise around the body)")
     area = 0.5 * _orient(x2[tris[:, 0]], x2[tris[:, 1]], x2[tris[:, 2]])
     # collinear boundary particles give zero-area triangles against a constraint edge: dropped
     # (what FLAT_VOLUME does for tetrahedra)
-    flat = area <= FLAT_VOLUME * np.median(area[inside]) if np.any(inside) else np.zeros(len(tris), bool)
-    flat &= constraint.any(axis=1)
+    flat = (area <= FLAT_VOLUME * np.median(area[inside])) & constraint.any(axis=1)
     kept = tris[inside & ~flat]
     used = np.zeros(n, dtype=bool)
     used[kept.ravel()] = True
