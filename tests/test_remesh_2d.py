@@ -502,3 +502,30 @@ def test_boundary_edges_run_clockwise_are_refused_with_a_message():
     f = boundary_faces(delaunay_mesh(x))
     with pytest.raises(RemeshError, match="counter-clockwise"):
         triangulate(x, f[:, ::-1])
+
+
+def test_boundary_refinement_of_a_disk_keeps_it_round_and_the_reference_position_of_new_particles():
+    N, R = 24, 1.0
+    t = 2 * np.pi * np.arange(N) / N
+    ring = np.column_stack([R * np.cos(t), R * np.sin(t)])
+    rng = np.random.default_rng(12)
+    r, s = np.sqrt(rng.uniform(0, 0.8, 60)), rng.uniform(0, 2 * np.pi, 60)
+    X = np.vstack([ring, np.column_stack([r * np.cos(s), r * np.sin(s)])])
+    x = np.column_stack([X, np.zeros(len(X))])
+    cloud = solver_like(x, delaunay_mesh(x))
+    cloud.nodal["u"] = np.column_stack([0.1 * x[:, 0] + 0.02 * x[:, 1], -0.05 * x[:, 1]])
+    h_edge = 2 * R * np.sin(np.pi / N)
+    new, rep = remesh(cloud, RemeshCriteria(h_max=0.9 * h_edge, refine_boundary=True))
+    assert rep.fallback is None and rep.inserted >= N
+    assert_ccw_and_consistent(new)
+    added = ~np.isin(new.ids, cloud.ids)
+    on_b = boundary_particles(new.n_particles, new.cells)
+    fresh = np.flatnonzero(added & on_b)
+    assert len(fresh) == N  # every boundary edge split once
+    rad = np.linalg.norm(new.x[fresh, :2], axis=1)
+    assert np.abs(rad - R).max() < 0.02 * R * (1 - np.cos(np.pi / N))  # on the circle, not on the chord
+    # the reference position X = x − u of a new particle is the mean of its edge's ends'
+    ends = np.argsort(np.linalg.norm(new.x[fresh, None, :2] - ring[None], axis=2), axis=1)[:, :2]
+    X_ref = x[:, :2] - cloud.nodal["u"]
+    X_new = new.x[fresh, :2] - new.nodal["u"][fresh]
+    np.testing.assert_allclose(X_new, X_ref[ends].mean(axis=1), rtol=0, atol=1e-12)
