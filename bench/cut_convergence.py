@@ -1,8 +1,9 @@
-"""Mesh convergence of the 2D-slab orthogonal cut (demos/cutting_ti6al4v/cut2d.toml).
+"""Mesh convergence of the plane-strain orthogonal cut (demos/cutting_ti6al4v/cut_plane.toml, or the slab cut2d.toml).
 
-The coarse cut of ``cut2d.toml`` (Ti6Al4V, depth d = 0.1 mm, tip radius 0.05 mm, 200 m/min,
+The coarse cut of ``cut_plane.toml`` (``--case plane``, P1 triangles; ``--case 2d``: the same cut
+as the one-element slab of ``cut2d.toml``) (Ti6Al4V, depth d = 0.1 mm, tip radius 0.05 mm, 200 m/min,
 a regeneration every step, the thermoelastic source on) rebuilt by ``run_cutting.cut_scene`` at
-element sizes h: divisions round(L/h) × round(H/h) × 1, the slab one element wide (W = h),
+element sizes h: divisions round(L/h) × round(H/h) (× 1, the slab one element wide, W = h),
 travel per step h/10 (Δt = h/(10 v)) and Newton step bound 0.1 h. The workpiece is 1.2 mm long
 and the tool travels 0.6 mm (6 d), so that at least 5 d of steady cutting follow the transient.
 
@@ -51,9 +52,9 @@ LABELS = {"Fc": "Fc [N/mm]", "Ff": "Ff [N/mm]", "chip": "chip thickness [mm]", "
           "theta": "max θ [K]"}
 
 
-def level(h: float, out: Path) -> dict:
-    """Run (or read back) the cut at element size h [mm]; its steady-state measures."""
-    res = rc.run_case("2d", out / f"h{h}" / "2d", reuse=True, h=h, travel=TRAVEL, length=LENGTH)
+def level(h: float, out: Path, case: str = "plane") -> dict:
+    """Run (or read back) the cut ``case`` at element size h [mm]; its steady-state measures."""
+    res = rc.run_case(case, out / f"h{h}" / case, reuse=True, h=h, travel=TRAVEL, length=LENGTH)
     if res["status"] != "completed":
         raise RuntimeError(f"h {h}: the run {res['status']}: {res['message']}")
     x = res["travel"]
@@ -68,7 +69,7 @@ def level(h: float, out: Path) -> dict:
     chips = [rc.chip_measures(res, i) for i in snaps]
     chip = batch_means(np.array([c["chip_thickness"] for c in chips]), n_batches=len(chips))
     contact = batch_means(np.array([c["contact_length"] for c in chips]), n_batches=len(chips))
-    return {"h": h, "limit": limit, "cells0": res["cells0"], "cells": int(res["cells"][-1]),
+    return {"h": h, "case": case, "limit": limit, "cells0": res["cells0"], "cells": int(res["cells"][-1]),
             "steps": res["steps"], "cutbacks": res["cutbacks"], "newton": res["newton"], "wall": res["wall_s"],
             "window": (start, float(x[-1])), "snapshots": len(chips),
             "Fc": fc, "Ff": ff, "theta": theta, "chip": chip, "contact": contact}
@@ -97,7 +98,7 @@ def checks(rows: list[dict]) -> list[str]:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| h [mm] | tets (start → end) | steps / cutbacks | Newton | steady window [mm] | Fc [N/mm] | Ff [N/mm] "
+    head = ("| h [mm] | cells (start → end) | steps / cutbacks | Newton | steady window [mm] | Fc [N/mm] | Ff [N/mm] "
             "| chip thickness [mm] | contact length [mm] | max θ [K] | wall [s] |\n"
             "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|\n")
 
@@ -111,7 +112,7 @@ def table(rows: list[dict]) -> str:
         for r in rows)
 
 
-def figure(rows: list[dict], path: Path) -> None:
+def figure(rows: list[dict], path: Path, case: str = "plane") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -128,7 +129,8 @@ def figure(rows: list[dict], path: Path) -> None:
         ax.set_xlabel("h [mm]")
         ax.set_title(LABELS[k])
         ax.grid(alpha=0.3)
-    fig.suptitle("2D-slab cut (cut2d.toml), steady means ± 95 % intervals, 0.6 mm of travel")
+    what = "plane-strain cut (cut_plane.toml)" if case == "plane" else "2D-slab cut (cut2d.toml)"
+    fig.suptitle(f"{what}, steady means ± 95 % intervals, 0.6 mm of travel")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -136,11 +138,13 @@ def figure(rows: list[dict], path: Path) -> None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--h", default=",".join(map(str, LEVELS)), help="element sizes [mm], comma-separated")
+    p.add_argument("--case", default="plane", choices=("plane", "2d"),
+                   help="plane: plane strain on triangles (cut_plane.toml); 2d: the one-element slab (cut2d.toml)")
     p.add_argument("--out", default="results/cut_convergence")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = [level(float(h), out) for h in sorted({float(v) for v in a.h.split(",")}, reverse=True)]
+    rows = [level(float(h), out, a.case) for h in sorted({float(v) for v in a.h.split(",")}, reverse=True)]
     with open(out / "convergence.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["h_mm", "cells0", "cells", "steps", "cutbacks", "newton", "wall_s", "window0_mm", "window1_mm"]
@@ -151,7 +155,7 @@ def main(argv=None) -> int:
                                          for v in (r[k].mean, r[k].ci, r[k].std)])
     text = table(rows) + "\n" + "\n".join(f"- {c}" for c in checks(rows)) + "\n"
     (out / "convergence.md").write_text(text)
-    figure(rows, out / "convergence.png")
+    figure(rows, out / "convergence.png", a.case)
     print(text)
     return 0 if all(math.isfinite(r["Fc"].mean) for r in rows) else 1
 

@@ -330,12 +330,11 @@ def _bad(edit):
      "list of 2 numbers"),
     (lambda d: d.update(contact={"wall": [{"point": [0, 0, 0], "normal": [0, 1]}]}), r"contact.wall\[0\].point",
      "list of 2 numbers"),
-    (lambda d: d.update(remesh={}), "remesh", "not supported for a 2D body"),
     (lambda d: d.update(solver={"linear": "fieldsplit"}), "solver.linear", "not supported for a 2D body"),
     (lambda d: (d["geometry"].update(lower=[-1.0, 0.0]), d["formulation"].update(plane="axisymmetric")),
      "geometry.lower", "x >= 0"),
 ], ids=["dimension", "divisions", "type", "plane", "uz", "traction", "axis", "dynamics", "tool",
-        "wall-point", "remesh", "fieldsplit", "axisymmetric-x"])
+        "wall-point", "fieldsplit", "axisymmetric-x"])
 def test_2d_scene_errors_name_the_key(edit, key, text):
     with pytest.raises(SceneError, match=f"{key}.*{text}"):
         scene(_bad(edit))

@@ -86,7 +86,8 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
     The rebuilt entries: divisions round(L/h), round(H/h), round(W/h); the 3d lattice jitter of
     0.15 h; the tip centre (L + R + 0.001, H − d + R, W/2), so the tool's lowest point is at
     y = H − d and its rake face 1 µm in front of x = L; velocity −200 m/min along x;
-    dt = dt_max = step / v; end = travel / v; ``solver.max_step`` = 0.1 h [mm].
+    dt = dt_max = step / v; end = travel / v; ``solver.max_step`` = 0.1 h [mm]; a size field's
+    ``size_edge`` and ``size_far`` in proportion to h.
     """
     path = scene_path(case, seed)
     scene = pfemx.load_scene(path)
@@ -125,6 +126,11 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
     elif thermoelastic:  # the thermoelastic source with seed Table 2's α, on the element or mixed volume
         c["thermal.expansion"], c["thermal.thermoelastic_volume"] = ALPHA_TI6AL4V, thermoelastic
     c["solver.max_step"] = 0.1 * h  # mm per Newton update
+    if scene.remesh is not None and scene.remesh.size_edge is not None:  # the size field in proportion to h
+        ratio = h / PARAMETERS[path.name]["h"]
+        c["remesh.size_edge"] = scene.remesh.size_edge * ratio
+        if scene.remesh.size_far is not None:
+            c["remesh.size_far"] = scene.remesh.size_far * ratio
     if continuation:  # retry a failed step with the tool's penalty scaled by these factors first
         c["solver.penalty_continuation"] = list(continuation)
     dt = step / V_CUT

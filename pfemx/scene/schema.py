@@ -1317,10 +1317,6 @@ def _check_arc_length(r: _Reader, raw: dict, bcs: tuple[BoundaryCondition, ...],
         r.fail("time.control", "'arc_length' scales the traction and pressure loads; the scene has none")
 
 
-#: the sections a 2D body does not support yet, and why
-UNSUPPORTED_2D = {"remesh": "PFEM regeneration"}
-
-
 def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formulation: Formulation) -> None:
     """Refuse what a 2D body (``geometry.dimension = 2``) does not support yet, on the key that asks for it,
     and an axisymmetric box reaching x < 0 (x is the radius; a gmsh body is checked once meshed)."""
@@ -1329,10 +1325,6 @@ def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formula
     if formulation.plane == "axisymmetric" and "tool" in raw.get("contact", {}):
         r.fail("contact.tool", "a cutting tool needs a plane-strain or 3D body (its profile is a prism along z); "
                "set formulation.plane = 'strain', or use a [[contact.wall]] in axisymmetry")
-    for k, what in UNSUPPORTED_2D.items():
-        if k in raw:
-            r.fail(k, f"{what} is not supported for a 2D body (geometry.dimension = 2) yet; "
-                   "remove the section or use a 3D body")
     if solver.linear == "fieldsplit":
         r.fail("solver.linear", "'fieldsplit' (3D rigid-body modes) is not supported for a 2D body "
                "(geometry.dimension = 2) yet; use 'mumps'")
