@@ -259,6 +259,40 @@ def chip_measures(res: dict, snapshot: int = -1) -> dict:
             "chip_height": float(x[:, 1].max() - H)}
 
 
+def mesh_measures(res: dict, snapshot: int = -1) -> dict:
+    """How a plane-strain cut (triangles) resolves the chip, from field snapshot ``snapshot``:
+    ``edge_size`` the median longest edge [mm] of the triangles whose centroid lies within
+    R + d/4 of the tip centre (the cutting edge), ``across`` = d / edge_size (elements across the
+    uncut chip thickness there), ``grading`` the 95th percentile and ``grading_max`` the largest
+    size ratio of two triangles sharing an edge (size: √(2 area)), ``particles`` and
+    ``uniform_3`` the particles of the uniform mesh of the initial box with d/3 elements
+    (three across the uncut chip)."""
+    x, tri, _, _ = read_snapshot(res["out"], snapshot)
+    if tri.shape[1] != 3:
+        raise ValueError("mesh_measures: a plane-strain run (triangles) is needed")
+    d, R = res["depth"], res["radius"]
+    now = final_tool(res, snapshot_times(res["out"])[snapshot])
+    p = x[tri][:, :, :2]
+    e = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)  # (t, 3) edge lengths
+    c = p.mean(axis=1)
+    near = np.hypot(c[:, 0] - now.tip[0], c[:, 1] - now.tip[1]) < R + 0.25 * d
+    edge_size = float(np.median(e[near].max(axis=1))) if np.any(near) else float("nan")
+    a = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                     - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
+    size = np.sqrt(2.0 * a)
+    pairs = np.sort(np.stack([tri, np.roll(tri, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    owner = np.repeat(np.arange(len(tri)), 3)
+    order = np.lexsort(pairs.T[::-1])
+    pairs, owner = pairs[order], owner[order]
+    twin = np.flatnonzero(np.all(pairs[1:] == pairs[:-1], axis=1))  # an interior edge: two triangles
+    s0, s1 = size[owner[twin]], size[owner[twin + 1]]
+    ratio = np.maximum(s0, s1) / np.minimum(s0, s1)
+    L, H = res["scene"].geometry.upper[:2]
+    n3 = (round(3 * L / d) + 1) * (round(3 * H / d) + 1)
+    return {"edge_size": edge_size, "across": d / edge_size, "grading": float(np.percentile(ratio, 95)),
+            "grading_max": float(ratio.max()), "particles": len(x), "uniform_3": n3}
+
+
 def steady(res: dict, key: str):
     """Steady-state statistics of a force [N/mm] over the travel [mm] (:mod:`pfemx.stats`): the
     window detected by MSER (the transient of chip formation is left out), the mean weighted by
