@@ -339,6 +339,31 @@ def test_a_boundary_cap_is_regenerated_away_with_the_area_kept():
     assert float(volumes(new.x, new.cells).sum()) == pytest.approx(area, rel=1e-12)
 
 
+def test_a_boundary_cap_of_a_free_boundary_loses_its_apex():
+    """α-shape or clipped tessellation (the boundary is the tessellation's): a cap of three
+    boundary particles has no interior particle to lose and cannot be repaired; its apex goes
+    (the boundary moves by the cap's altitude), on the kept boundary it stays."""
+    from pfemx.remesh.stages import _sliver_candidates
+
+    x = rect_points(nx=8, ny=4, jitter=0.0)
+    cells = delaunay_mesh(x)
+    a, b = [int(np.flatnonzero(np.all(np.isclose(x[:, :2], p), axis=1))[0]) for p in ((0.5, 0.0), (0.75, 0.0))]
+    x = np.vstack([x, [[0.625, -1e-4, 0.0]]])
+    m = len(x) - 1
+    cells = np.vstack([cells, [[a, m, b]]])
+    cloud = solver_like(x, cells)
+    bad = radius_ratio(x, cells) < 0.05
+    assert bad.sum() == 1 and boundary_particles(len(x), cells)[[a, m, b]].all()
+    cand, gone, pts = _sliver_candidates(cloud, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=True)
+    assert list(cand) == [m] and gone[m] and gone.sum() == 1
+    cand, gone, _ = _sliver_candidates(cloud, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=False)
+    assert len(cand) == 0 and not gone.any()
+    # a fixed apex (a probe) stays
+    fixed = Cloud(x, cells, cloud.nodal, cloud.cell_data, fixed=np.arange(len(x)) == m)
+    cand, _, _ = _sliver_candidates(fixed, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=True)
+    assert len(cand) == 0
+
+
 # ------------------------------------------------------------------------------- fallbacks
 def test_a_boundary_crossing_itself_falls_back_to_the_clipped_tessellation():
     x = rect_points(nx=8, ny=4, jitter=0.1, seed=8)

@@ -326,14 +326,37 @@ class SliverControl:
     peeled: int = 0
 
 
-def _sliver_candidates(cloud: Cloud, bad: np.ndarray, repair_ids: np.ndarray, min_quality: float):
+def _flattest_vertex(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(t,) the vertex of each triangle closest to the line through the other two (the apex of a
+    cap, one end of a needle's short edge), the altitude 2 A / |opposite edge| being smallest."""
+    p = x[tri][:, :, :2]
+    opposite = np.linalg.norm(np.roll(p, -1, axis=1) - np.roll(p, 1, axis=1), axis=2)  # edge facing vertex k
+    return tri[np.arange(len(tri)), np.argmax(opposite, axis=1)]
+
+
+def _sliver_candidates(cloud: Cloud, bad: np.ndarray, repair_ids: np.ndarray, min_quality: float,
+                       free_boundary: bool = False):
     """One pass's changes for the slivers ``bad``: the interior particles to remove (not fixed,
     not inserted by an earlier pass), as indices and as a mask, and the repair points of the
-    slivers whose star loses no particle (the cavity estimate holds only there)."""
-    removable = ~boundary_particles(cloud.n_particles, cloud.cells) & ~cloud.fixed & ~np.isin(cloud.ids, repair_ids)
-    cand = sliver_removals(cloud.cells, bad, removable)
+    slivers whose star loses no particle (the cavity estimate holds only there).
+
+    ``free_boundary`` (triangles whose boundary the tessellation finds, α-shape or clipped): a cap
+    or needle that loses no interior particle and has its flattest vertex (:func:`_flattest_vertex`)
+    on the boundary loses that particle — the boundary moves by the cap's altitude, a small
+    fraction of its edge. Such a sliver cannot be repaired (an insertion inside it, on the
+    boundary, makes two flatter ones) nor peeled (its apex would be orphaned, or pinch the
+    boundary), and it stopped whole regenerations of the fine plane-strain cut."""
+    on_b = boundary_particles(cloud.n_particles, cloud.cells)
+    keep = cloud.fixed | np.isin(cloud.ids, repair_ids)
+    cand = sliver_removals(cloud.cells, bad, ~on_b & ~keep)
     gone = np.zeros(cloud.n_particles, dtype=bool)
     gone[cand] = True
+    if free_boundary and cloud.cells.shape[1] == 3:
+        left = np.flatnonzero(bad & ~gone[cloud.cells].any(axis=1))
+        apex = _flattest_vertex(cloud.x, cloud.cells[left])
+        apex = np.unique(apex[on_b[apex] & ~keep[apex]])
+        cand = np.concatenate([cand, apex])
+        gone[apex] = True
     star = gone[cloud.cells].any(axis=1)
     pts = sliver_repair_points(cloud.x, cloud.cells, bad & ~star, q_target=min_quality, avoid=star)
     return cand, gone, pts
@@ -354,7 +377,9 @@ def control_slivers(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
     :class:`RemeshError` — the next step would fail on it whatever its size.
 
     A 2D body's slivers are caps and needles (radius ratio 2 r_in / R below ``min_quality``),
-    repaired the same way (a repair particle is a circumcentre insertion); its passes always
+    repaired the same way (a repair particle is a circumcentre insertion), and where the
+    tessellation finds the boundary (α-shape, clipped) a cap without an interior particle loses
+    its apex if that lies on the boundary (:func:`_sliver_candidates`); its passes always
     re-tessellate the whole cloud, which costs little in 2D (``local_passes`` is for
     tetrahedra)."""
     c = src.criteria
@@ -373,7 +398,8 @@ def control_slivers(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud
         best = (min(best[0], now[0]), max(best[1], now[1]))
         if stalled >= 3:
             break
-        cand, gone, pts = _sliver_candidates(cloud, bad, repair_ids, c.min_quality)
+        cand, gone, pts = _sliver_candidates(cloud, bad, repair_ids, c.min_quality,
+                                             free_boundary=c.alpha is not None or c.clip)
         if len(cand) == 0 and len(pts) == 0:
             break
         local = None
