@@ -69,3 +69,32 @@ def test_2d_axisymmetric_wall_two_ranks_equal_serial(tmp_path):
     for col in ("axis_uy", "rim_uy", "rim_ux", "kinetic_energy", "strain_energy"):
         np.testing.assert_allclose(h2[col], h1[col], rtol=1e-8, atol=1e-14, err_msg=col)
     np.testing.assert_allclose(h2["F_floor"], h1["F_floor"], rtol=1e-7, atol=1e-9 * force)
+
+
+def test_plane_strain_cut_two_ranks_gives_the_serial_steady_forces(tmp_path):
+    """The coarse plane-strain cut (demos/cutting_ti6al4v/cut_plane.toml on the CI workpiece, 0.6 ×
+    0.25 mm, 0.3 mm of travel): each regeneration gathers the cloud on rank 0, regenerates the
+    triangles and DOLFINx distributes them again. On 2 ranks the steady means of Fc and Ff agree
+    with the serial ones within their intervals and within 2 % and 5 % (asserting the means, not
+    the histories: another partition may flip a regeneration's decision)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v"))
+    from run_cutting import cut_scene, read_run
+
+    from pfemx.cli import main
+    from pfemx.stats import steady_stats
+    from pfemx.study import to_toml
+
+    s = cut_scene("plane", h=0.05, travel=0.3, length=0.6, height=0.25)
+    path = tmp_path / "cut.toml"
+    path.write_text(to_toml(s.raw))
+    args = ["--set", "output.interval=60"]
+    assert main(["run", str(path), "--out", str(tmp_path / "serial"), "--quiet", *args]) == 0
+    run_mpi(2, ["-m", "pfemx.cli", "run", str(path), "--out", str(tmp_path / "np2"), "--quiet", *args])
+    s2 = json.loads((tmp_path / "np2" / "summary.json").read_text())
+    assert s2["ranks"] == 2 and s2["status"] == "completed"
+    runs = [read_run(tmp_path / k) for k in ("serial", "np2")]
+    for key, tol in (("Fc", 0.02), ("Ff", 0.05)):
+        a, b = (steady_stats(r["travel"], r[key]) for r in runs)
+        assert a.mean > 100.0 and abs(a.mean - b.mean) <= min(a.ci + b.ci, tol * a.mean), (key, a, b)
