@@ -354,7 +354,7 @@ def test_a_boundary_cap_of_a_free_boundary_loses_its_apex():
     cloud = solver_like(x, cells)
     bad = radius_ratio(x, cells) < 0.05
     assert bad.sum() == 1 and boundary_particles(len(x), cells)[[a, m, b]].all()
-    cand, gone, pts = _sliver_candidates(cloud, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=True)
+    cand, gone, _ = _sliver_candidates(cloud, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=True)
     assert list(cand) == [m] and gone[m] and gone.sum() == 1
     cand, gone, _ = _sliver_candidates(cloud, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=False)
     assert len(cand) == 0 and not gone.any()
