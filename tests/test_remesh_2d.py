@@ -342,7 +342,8 @@ def test_a_boundary_cap_is_regenerated_away_with_the_area_kept():
 def test_a_boundary_cap_of_a_free_boundary_loses_its_apex():
     """α-shape or clipped tessellation (the boundary is the tessellation's): a cap of three
     boundary particles has no interior particle to lose and cannot be repaired; its apex goes
-    (the boundary moves by the cap's altitude), on the kept boundary it stays."""
+    (the boundary moves by the cap's altitude), on the kept boundary it stays. A needle on two
+    close boundary particles loses one of them."""
     from pfemx.remesh.stages import _sliver_candidates
 
     x = rect_points(nx=8, ny=4, jitter=0.0)
@@ -362,6 +363,17 @@ def test_a_boundary_cap_of_a_free_boundary_loses_its_apex():
     fixed = Cloud(x, cells, cloud.nodal, cloud.cell_data, fixed=np.arange(len(x)) == m)
     cand, _, _ = _sliver_candidates(fixed, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=True)
     assert len(cand) == 0
+    # a needle on two boundary particles 1e-3 h apart (an interior third vertex): one of the close
+    # pair goes, not the interior vertex (which would only leave the next needle on the same pair)
+    x = rect_points(nx=8, ny=4, jitter=0.0)
+    x = np.vstack([x, [[0.5 + 2.5e-4, 0.0, 0.0]]])
+    cells = delaunay_mesh(x)
+    cloud = solver_like(x, cells)
+    bad = radius_ratio(x, cells) < 0.05
+    pair = {len(x) - 1, int(np.flatnonzero(np.all(np.isclose(x[:, :2], (0.5, 0.0)), axis=1))[0])}
+    assert bad.any() and all(pair & set(c) for c in cells[bad])
+    cand, _, _ = _sliver_candidates(cloud, bad, np.empty(0, dtype=np.int64), 0.05, free_boundary=True)
+    assert len(cand) >= 1 and set(cand) <= pair
 
 
 # ------------------------------------------------------------------------------- fallbacks

@@ -341,22 +341,26 @@ def _sliver_candidates(cloud: Cloud, bad: np.ndarray, repair_ids: np.ndarray, mi
     slivers whose star loses no particle (the cavity estimate holds only there).
 
     ``free_boundary`` (triangles whose boundary the tessellation finds, α-shape or clipped): a cap
-    or needle that loses no interior particle and has its flattest vertex (:func:`_flattest_vertex`)
-    on the boundary loses that particle — the boundary moves by the cap's altitude, a small
-    fraction of its edge. Such a sliver cannot be repaired (an insertion inside it, on the
-    boundary, makes two flatter ones) nor peeled (its apex would be orphaned, or pinch the
-    boundary), and it stopped whole regenerations of the fine plane-strain cut."""
+    or needle with two or three boundary particles whose flattest vertex
+    (:func:`_flattest_vertex`) is one of them loses that particle first — the apex of a cap of boundary particles, or one of two boundary particles
+    closer than the rest of their needle (the boundary moves by the altitude, a small fraction
+    of the edge). Removing the needle's interior vertex instead only makes the next needle on
+    the same close pair, and an insertion inside a boundary cap makes two flatter ones; peeling
+    would orphan the apex or pinch the boundary. Such slivers stopped whole regenerations of the
+    fine plane-strain cut (two boundary particles 1.4·10⁻⁴ mm apart on the machined surface)."""
     on_b = boundary_particles(cloud.n_particles, cloud.cells)
     keep = cloud.fixed | np.isin(cloud.ids, repair_ids)
-    cand = sliver_removals(cloud.cells, bad, ~on_b & ~keep)
     gone = np.zeros(cloud.n_particles, dtype=bool)
-    gone[cand] = True
+    first = np.empty(0, dtype=np.int64)
     if free_boundary and cloud.cells.shape[1] == 3:
-        left = np.flatnonzero(bad & ~gone[cloud.cells].any(axis=1))
-        apex = _flattest_vertex(cloud.x, cloud.cells[left])
-        apex = np.unique(apex[on_b[apex] & ~keep[apex]])
-        cand = np.concatenate([cand, apex])
-        gone[apex] = True
+        tri = cloud.cells[bad]
+        apex = _flattest_vertex(cloud.x, tri)
+        edge = on_b[tri].sum(axis=1) >= 2  # a needle or cap on the boundary (one boundary vertex: interior rule)
+        first = np.unique(apex[edge & on_b[apex] & ~keep[apex]])
+        gone[first] = True
+    cand = sliver_removals(cloud.cells, bad & ~gone[cloud.cells].any(axis=1), ~on_b & ~keep)
+    gone[cand] = True
+    cand = np.concatenate([first, cand]) if len(first) else cand
     star = gone[cloud.cells].any(axis=1)
     pts = sliver_repair_points(cloud.x, cloud.cells, bad & ~star, q_target=min_quality, avoid=star)
     return cand, gone, pts
