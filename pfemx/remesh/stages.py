@@ -345,9 +345,10 @@ def _sliver_candidates(cloud: Cloud, bad: np.ndarray, repair_ids: np.ndarray, mi
     (:func:`_flattest_vertex`) is one of them loses that particle first — the apex of a cap of
     boundary particles, or one of two boundary particles closer than the rest of their needle
     (the boundary moves by the altitude, a small fraction of the edge). Removing the needle's
-    interior vertex instead only makes the next needle on the same close pair, and an insertion inside a boundary cap makes two flatter ones; peeling
-    would orphan the apex or pinch the boundary. Such slivers stopped whole regenerations of the
-    fine plane-strain cut (two boundary particles 1.4·10⁻⁴ mm apart on the machined surface)."""
+    interior vertex instead only makes the next needle on the same close pair, and an insertion
+    inside a boundary cap makes two flatter ones; peeling would orphan the apex or pinch the
+    boundary. Such slivers stopped whole regenerations of the fine plane-strain cut (two boundary
+    particles 1.4·10⁻⁴ mm apart on the machined surface)."""
     on_b = boundary_particles(cloud.n_particles, cloud.cells)
     keep = cloud.fixed | np.isin(cloud.ids, repair_ids)
     gone = np.zeros(cloud.n_particles, dtype=bool)
