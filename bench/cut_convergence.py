@@ -19,9 +19,10 @@ thickness and max θ) and whether the successive differences shrink.
     .venv/bin/python bench/cut_convergence.py --h 0.05,0.035 --out /tmp/conv   # a quick look
 
 A run already in ``--out`` with the same scene is read back, not run again. Serial, one run
-after the other; about 2, 4 and 12 min on a 2-core machine for h = 0.05, 0.035, 0.025 mm. A
-fourth level, ``--h 0.05,0.035,0.025,0.0175``, took over 80 min and failed at 0.53 mm of travel
-(repeated cutbacks) with PETSc's cubic line-search fit; it has not been tried with halving.
+after the other. Plane strain (the default, ``--case plane``): about 0.5, 1, 3, 5 and 13 min on
+a 2-core machine for h = 0.0707, 0.05, 0.0354, 0.025, 0.0177 mm (the default levels). The slab
+(``--case 2d --h 0.05,0.035,0.025``): about 2, 4 and 12 min; at h 0.0175 mm it took over 80 min
+and failed at 0.53 mm of travel (repeated cutbacks, PETSc's cubic line-search fit).
 Writes ``convergence.csv``, ``convergence.md`` (the table of docs/results.md) and
 ``convergence.png`` (the four quantities against h with their intervals).
 """
@@ -44,7 +45,7 @@ import run_cutting as rc
 from pfemx.io import snapshot_times
 from pfemx.stats import batch_means, steady_stats
 
-LEVELS = (0.05, 0.035, 0.025)  # mm
+LEVELS = (0.0707, 0.05, 0.0354, 0.025, 0.0177)  # mm, h/√2 per level
 TRAVEL, LENGTH = 0.6, 1.2  # mm
 #: the issue's agreement of the two finest levels: relative difference allowed per quantity
 TARGETS = {"Fc": 0.03, "Ff": 0.08, "chip": 0.05, "theta": 0.05}
@@ -125,6 +126,8 @@ def figure(rows: list[dict], path: Path, case: str = "plane") -> None:
         e = np.array([r[k].ci for r in rows])
         ax.errorbar(h, m, yerr=e, marker="o", capsize=4)
         ax.set_xscale("log")
+        ax.minorticks_off()
+        ax.set_xticks(h, [f"{v:g}" for v in h], fontsize=8)
         ax.invert_xaxis()
         ax.set_xlabel("h [mm]")
         ax.set_title(LABELS[k])
