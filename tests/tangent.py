@@ -45,3 +45,40 @@ def assert_tangent_matches_fd(mech, plast, w0: np.ndarray, scale: np.ndarray, rn
     A.mult(x, y)
     fd = (residual(w0 + h * dw) - residual(w0 - h * dw)) / (2 * h)
     assert np.linalg.norm(fd - y.getArray()) <= rtol * np.linalg.norm(fd)
+
+
+def tool_operators(mech, tools):
+    """The residual and tangent of the tool terms alone (``tools``: the model's Tools effect), as
+    ``(set_iterate, R, J)``: ``set_iterate(du)`` puts the iterate Δu = du (at the Vu dofs) and
+    refreshes the tool kernel there; ``R(du)`` the assembled residual at it; ``J(delta)`` the
+    assembled tangent at the current iterate times ``delta`` (a W-sized array; the owned rows)."""
+    from pfemx._dolfinx import PETSc
+
+    residual = fem.form(tools.residual())
+    jacobian = fem.form(ufl.derivative(tools.residual(), mech.w))
+
+    def set_iterate(du):
+        mech.w.x.array[mech.u_map] = du
+        mech.w.x.scatter_forward()
+        tools.refresh()
+
+    def R(du):
+        set_iterate(du)
+        b = petsc.assemble_vector(residual)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        out = b.getArray().copy()
+        b.destroy()
+        return out
+
+    def J(delta):
+        A = petsc.assemble_matrix(jacobian)
+        A.assemble()
+        x, y = A.createVecRight(), A.createVecLeft()
+        x.array[:] = delta[: x.getLocalSize()]
+        A.mult(x, y)
+        out = y.getArray().copy()
+        for o in (A, x, y):
+            o.destroy()
+        return out
+
+    return set_iterate, R, J

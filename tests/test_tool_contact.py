@@ -11,11 +11,11 @@ import tomllib
 
 import numpy as np
 import pytest
-import ufl
 from scenes import BLOCK, CUTTER, cube, scene, toml
+from tangent import tool_operators
 
 import pfemx
-from pfemx._dolfinx import MPI, PETSc, fem, petsc
+from pfemx._dolfinx import MPI
 from pfemx.effects.tools import cutting_tool
 from pfemx.geometry import create_body
 from pfemx.scene import SceneError, scene_from_dict, scene_from_text
@@ -304,40 +304,13 @@ def test_contact_tangent_matches_finite_differences(zone):
     model = _Model(sc, create_body(MPI.COMM_WORLD, sc.geometry, sc.base_dir), dict.fromkeys(PHASES, 0.0))
     mech, tools = model.mech, model.find("tools")
     term = tools.terms[0]
-    residual = fem.form(tools.residual())
-    jacobian = fem.form(ufl.derivative(tools.residual(), mech.w))
-
-    def set_iterate(du):
-        mech.w.x.array[mech.u_map] = du
-        mech.w.x.scatter_forward()
-        tools.refresh()
-
-    def R(du):
-        set_iterate(du)
-        b = petsc.assemble_vector(residual)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        out = b.getArray().copy()
-        b.destroy()
-        return out
-
+    set_iterate, R, J = tool_operators(mech, tools)
     rng = np.random.default_rng(3)
     du0 = 2e-3 * rng.uniform(-1, 1, len(mech.u_map))  # an iterate away from the mesh configuration
     delta = np.zeros(mech.w.x.array.size)
     delta[mech.u_map] = rng.uniform(-1, 1, len(mech.u_map))
-
-    def J_delta():
-        A = petsc.assemble_matrix(jacobian)
-        A.assemble()
-        x, y = A.createVecRight(), A.createVecLeft()
-        x.array[:] = delta[: x.getLocalSize()]
-        A.mult(x, y)
-        out = y.getArray().copy()
-        for o in (A, x, y):
-            o.destroy()
-        return out
-
     set_iterate(du0)
-    Jd = J_delta()
+    Jd = J(delta)
     proj = term.now.closest_point(tools.positions()[term.nodes])
     active = (proj.gap < 0) & (proj.zone == Zone[zone.upper()])
     assert active.sum() >= 3 and np.abs(proj.gap).min() > 1e-3  # well away from the kink at g = 0
@@ -350,6 +323,6 @@ def test_contact_tangent_matches_finite_differences(zone):
     if zone == "tip":  # the curvature term −κ⟨−g⟩∇∇g of eq. (40) is what makes it agree
         set_iterate(du0)
         term.H.x.array[:] = 0.0
-        bad = J_delta()
+        bad = J(delta)
         assert np.linalg.norm(fd[rows] - bad[rows]) > 1e-3 * np.linalg.norm(Jd[rows])
     model.destroy()

@@ -19,11 +19,11 @@ import re
 
 import numpy as np
 import pytest
-import ufl
 from scenes import scene
+from tangent import tool_operators
 
 import pfemx
-from pfemx._dolfinx import MPI, PETSc, fem, petsc
+from pfemx._dolfinx import MPI
 from pfemx.effects.tools import cutting_tool
 from pfemx.geometry import create_body
 from pfemx.scene import SceneError, scene_from_dict
@@ -157,19 +157,6 @@ def test_2d_tip_indentation_force_is_the_sum_of_the_particle_forces():
 
 
 # ------------------------------------------------------------------------------ tangent vs FD
-def _apply(jacobian, delta):
-    """The assembled tangent times ``delta`` (the owned rows)."""
-    A = petsc.assemble_matrix(jacobian)
-    A.assemble()
-    x, y = A.createVecRight(), A.createVecLeft()
-    x.array[:] = delta[: x.getLocalSize()]
-    A.mult(x, y)
-    out = y.getArray().copy()
-    for o in (A, x, y):
-        o.destroy()
-    return out
-
-
 @pytest.mark.integration
 @pytest.mark.parametrize("zone", ["rake", "tip", "friction"])
 def test_2d_contact_tangent_matches_finite_differences(zone):
@@ -192,22 +179,8 @@ def test_2d_contact_tangent_matches_finite_differences(zone):
     model = _Model(sc, create_body(MPI.COMM_WORLD, sc.geometry, sc.base_dir), dict.fromkeys(PHASES, 0.0))
     mech, tools = model.mech, model.find("tools")
     term = tools.terms[0]
-    residual = fem.form(tools.residual())
-    jacobian = fem.form(ufl.derivative(tools.residual(), mech.w))
+    set_iterate, R_of, J = tool_operators(mech, tools)
     tools.update(1.0, 0.0)  # a step of 1 s with the tool at rest: the slip is the displacement
-
-    def set_iterate(du):
-        mech.w.x.array[mech.u_map] = du
-        mech.w.x.scatter_forward()
-        tools.refresh()
-
-    def R_of(du):
-        set_iterate(du)
-        b = petsc.assemble_vector(residual)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        out = b.getArray().copy()
-        b.destroy()
-        return out
 
     rng = np.random.default_rng(5)
     du0 = 2e-3 * rng.uniform(-1, 1, len(mech.u_map))
@@ -216,7 +189,7 @@ def test_2d_contact_tangent_matches_finite_differences(zone):
     delta = np.zeros(mech.w.x.array.size)
     delta[mech.u_map] = rng.uniform(-1, 1, len(mech.u_map))
     set_iterate(du0)
-    Jd = _apply(jacobian, delta)
+    Jd = J(delta)
     proj = term.now.closest_point(tools.positions()[term.nodes])
     want = Zone.TIP if zone == "tip" else Zone.RAKE
     active = (proj.gap < 0) & (proj.zone == want)
@@ -227,13 +200,13 @@ def test_2d_contact_tangent_matches_finite_differences(zone):
     if zone == "tip":  # the curvature term −κ⟨−g⟩∇∇g of eq. (40) is what makes it agree
         set_iterate(du0)
         term.H.x.array[:] = 0.0
-        assert np.linalg.norm(fd - _apply(jacobian, delta)) > 1e-3 * np.linalg.norm(Jd)
+        assert np.linalg.norm(fd - J(delta)) > 1e-3 * np.linalg.norm(Jd)
     if zone == "friction":  # the friction term is in the residual and its tangent
         set_iterate(du0)
         t_k = term.t_k.x.array.reshape(-1, 2)
         assert np.abs(t_k[:, 0]).max() > 0.1 * P
         term.D.x.array[:] = 0.0
-        assert np.linalg.norm(fd - _apply(jacobian, delta)) > 1e-3 * np.linalg.norm(Jd)
+        assert np.linalg.norm(fd - J(delta)) > 1e-3 * np.linalg.norm(Jd)
     model.destroy()
 
 
