@@ -10,11 +10,11 @@ import re
 
 import numpy as np
 import pytest
-import ufl
 from scenes import BLOCK, CUTTER, cube, scene, toml
+from tangent import tool_operators
 
 import pfemx
-from pfemx._dolfinx import MPI, PETSc, fem, petsc
+from pfemx._dolfinx import MPI
 from pfemx.geometry import create_body
 from pfemx.scene import SceneError, scene_from_text
 from pfemx.simulation import PHASES, _Model
@@ -173,30 +173,13 @@ def test_assembled_tangent_matches_finite_differences(zone, mu):
     term = tools.terms[0]
     rng = np.random.default_rng(4)
     term.t_n.x.array[:] = 5.0 * rng.normal(size=term.t_n.x.array.size)  # a traction history [MPa]
-    residual = fem.form(tools.residual())
-    jacobian = fem.form(ufl.derivative(tools.residual(), mech.w))
-
-    def R(du):
-        mech.w.x.array[mech.u_map] = du
-        mech.w.x.scatter_forward()
-        tools.refresh()
-        b = petsc.assemble_vector(residual)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        out = b.getArray().copy()
-        b.destroy()
-        return out
-
+    _, R, J = tool_operators(mech, tools)
     du0 = 2e-3 * rng.uniform(-1, 1, len(mech.u_map))
     delta = rng.uniform(-1, 1, len(mech.u_map))
     R(du0)
-    A = petsc.assemble_matrix(jacobian)
-    A.assemble()
-    x, y = A.createVecRight(), A.createVecLeft()
     full = np.zeros(mech.w.x.array.size)
     full[mech.u_map] = delta
-    x.array[:] = full[: x.getLocalSize()]
-    A.mult(x, y)
-    Jd = y.getArray().copy()
+    Jd = J(full)
     p = term.now.closest_point(tools.positions()[term.nodes])
     s = coulomb_return_map(term.t_n.x.array.reshape(-1, 3)[mech.g2v[term.nodes]], p,
                            mech.nodal(tools.du_k.x.array, 3)[term.nodes] - term.shift, term.kappa, term.eps_t, mu)
@@ -206,8 +189,6 @@ def test_assembled_tangent_matches_finite_differences(zone, mu):
     h = 1e-7
     fd = (R(du0 + h * delta) - R(du0 - h * delta)) / (2 * h)
     assert np.linalg.norm(fd - Jd) < 1e-6 * np.linalg.norm(Jd)
-    for o in (A, x, y):
-        o.destroy()
     model.destroy()
 
 
