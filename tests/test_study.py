@@ -171,6 +171,23 @@ def test_cut_study_links_the_step_to_the_element_size():
     assert {q.name: q.params["scale"] for q in s.study.quantities} == {"Fc": 20.0, "Ff": 20.0}  # 1/W, W = 0.05 mm
 
 
+def test_plane_cut_study_links_the_size_field_to_the_element_size():
+    """demos/cutting_ti6al4v/cut_plane.toml declares 4 linked levels: each run's travel per step
+    equals its Newton step bound, 0.1 h, and its size field is h/4 at the edge and h far from it,
+    with h from its divisions (the rule bench/cut_convergence.py rebuilds the scene by)."""
+    s = load_scene(CUT.with_name("cut_plane.toml"))
+    runs = resolve_runs(s, s.study.vary, link=s.study.link)
+    assert len(runs) == 4
+    v = 3333.333  # mm/s, the tool's speed
+    for r in runs:
+        t, sol, g, rm = r.scene.time, r.scene.solver, r.scene.geometry, r.scene.remesh
+        h = (g.upper[0] - g.lower[0]) / g.divisions[0]
+        assert t.dt == t.dt_max and t.dt * v == pytest.approx(sol.max_step, rel=2e-3)
+        assert sol.max_step == pytest.approx(0.1 * h, rel=0.02)
+        assert rm.size_far == pytest.approx(h, rel=0.02) and rm.size_edge == pytest.approx(0.25 * rm.size_far, rel=1e-9)
+    assert {q.name for q in s.study.quantities} == {"Fc", "Ff"}
+
+
 @pytest.mark.unit
 @pytest.mark.parametrize("edit, key, what", [
     ({"reference": 0.0}, "reference", "non-zero"),
