@@ -267,6 +267,8 @@ def mesh_measures(res: dict, snapshot: int = -1) -> dict:
     size ratio of two triangles sharing an edge (size: √(2 area)), ``particles`` and
     ``uniform_3`` the particles of the uniform mesh of the initial box with d/3 elements
     (three across the uncut chip)."""
+    from pfemx.remesh.quality import volumes
+
     x, tri, _, _ = read_snapshot(res["out"], snapshot)
     if tri.shape[1] != 3:
         raise ValueError("mesh_measures: a plane-strain run (triangles) is needed")
@@ -277,9 +279,7 @@ def mesh_measures(res: dict, snapshot: int = -1) -> dict:
     c = p.mean(axis=1)
     near = np.hypot(c[:, 0] - now.tip[0], c[:, 1] - now.tip[1]) < R + 0.25 * d
     edge_size = float(np.median(e[near].max(axis=1))) if np.any(near) else float("nan")
-    a = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-                     - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
-    size = np.sqrt(2.0 * a)
+    size = np.sqrt(2.0 * np.abs(volumes(x, tri)))
     pairs = np.sort(np.stack([tri, np.roll(tri, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
     owner = np.repeat(np.arange(len(tri)), 3)
     order = np.lexsort(pairs.T[::-1])
