@@ -37,12 +37,16 @@ def plane_cut(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def shifted_cuts(tmp_path_factory):
-    """The same cut with Δt (and its bounds) one unit in the last place shorter and longer."""
+    """The same cut with Δt (and its bounds) one unit in the last place shorter, and one longer
+    with the tool's penalty factor and Newton's tolerance also changed by 1e-15 (relative)."""
     out = []
     for direction in (-np.inf, np.inf):
         s = cut_scene("plane", **CASE)
         dt = float(np.nextafter(s.time.dt, direction))
         s = s.replace(**{"time.dt": dt, "time.dt_max": dt})
+        if direction > 0:
+            s = s.replace(**{"contact.tool.0.penalty_factor": s.tools[0].penalty_factor * (1 + 1e-15),
+                             "solver.rtol": s.solver.rtol * (1 + 1e-15)})
         folder = tmp_path_factory.mktemp("ulp")
         r = pfemx.run(s, folder, progress=False, overwrite=True)
         out.append(measures("ulp", s, r.summary, r.history, r.summary["wall_time"], folder))
@@ -117,8 +121,9 @@ def test_plane_cut_chip_and_heat(plane_cut):
 def test_plane_cut_means_do_not_depend_on_the_last_bit_of_dt(plane_cut, shifted_cuts):
     """Reproducibility: Δt ± 1 ulp may change which particles the regenerations insert and remove;
     the steady means agree within their intervals and within 2 % (Fc) and 5 % (Ff) of each other.
-    Measured on the demo scene (Δt −2 … +2 ulps): every run took the same regeneration decisions
-    (532 particles at the end, Fc to 1e-12), unlike the slab and 3D cuts, whose decisions flip."""
+    Measured on the demo scene (Δt −2 … +2 ulps; the tool's penalty, its velocity or Newton's
+    rtol × (1 + 1e-15)): every run took the same regeneration decisions (532 particles at the end,
+    Fc to 1e-12), unlike the slab and 3D cuts, whose decisions flip."""
     runs = [plane_cut, *shifted_cuts]
     for key, tol in (("Fc", 0.02), ("Ff", 0.05)):
         stats = [steady_stats(r["travel"], r[key]) for r in runs]
