@@ -98,3 +98,23 @@ def test_plane_strain_cut_two_ranks_gives_the_serial_steady_forces(tmp_path):
     for key, tol in (("Fc", 0.02), ("Ff", 0.05)):
         a, b = (steady_stats(r["travel"], r[key]) for r in runs)
         assert a.mean > 100.0 and abs(a.mean - b.mean) <= min(a.ci + b.ci, tol * a.mean), (key, a, b)
+
+
+def test_axisymmetric_thermal_necking_two_ranks_equal_serial(tmp_path):
+    """The round necking bar (J2 with Voce hardening and thermal softening, the heat equation by
+    the isothermal split, axisymmetric u–p) at h = 1.6 mm over 8 mm of elongation: 2 ranks give
+    the serial force, neck and temperature through the peak and the softening."""
+    from pfemx.cli import main
+
+    scene = str(Path(__file__).resolve().parents[1] / "demos" / "necking" / "necking_axi.toml")
+    args = ["--quiet", "--set", "geometry.divisions=[4,17]", "--set", "output.fields=false", "--set", "time.end=4.0"]
+    assert main(["run", scene, "--out", str(tmp_path / "serial"), *args]) == 0
+    h1 = read_history(tmp_path / "serial" / "history.csv")
+    run_mpi(2, ["-m", "pfemx.cli", "run", scene, "--out", str(tmp_path / "np2"), *args])
+    h2 = read_history(tmp_path / "np2" / "history.csv")
+    s2 = json.loads((tmp_path / "np2" / "summary.json").read_text())
+    assert s2["ranks"] == 2 and s2["status"] == "completed"
+    np.testing.assert_array_equal(h1["time"], h2["time"])
+    assert h1["R_end_y"].max() > 7e4 and h1["R_end_y"][-1] < 0.9 * h1["R_end_y"].max()  # peaks, softens
+    for col in ("R_end_y", "neck_ux", "quarter_ux", "theta_max", "ep_max", "plastic_work", "volume"):
+        np.testing.assert_allclose(h2[col], h1[col], rtol=1e-7, err_msg=col)
