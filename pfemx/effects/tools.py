@@ -40,6 +40,33 @@ multiplier λ [MPa] per particle, the converged pressure of the last step (Uzawa
 the commit; with ``max_penetration`` also within the step, :meth:`Tools.augment`). The kernel
 stores the shifted gap g − λ/κ in g_k, so everything above holds with it (docs/contact.md).
 
+**Frozen contact set** (``active_set = "frozen"``). With the set of the default (``"iterate"``)
+the penalty acts on the particles with g ≤ 0 at each iterate: the residual has a kink wherever a
+particle crosses the tool's surface along a Newton update, and Newton, with its line search,
+stalls there while particles change sides. A frozen set 𝒜 (a P1 indicator a_I ∈ {0, 1}) is chosen
+at the first iterate of a step's attempt, 𝒜 = {I : g_I < ε} at the predictor, and kept through the
+Newton solve: the pressure is
+
+    p = κ a (−g)        (g of either sign: a particle of 𝒜 pulled off the tool is held by a tension)
+
+so the residual is smooth (its tangent κ A_I a_I(n⊗n − (−g)∇∇g) is exact on both sides of the
+surface) and Newton converges quadratically. After a converged solve :meth:`Tools.augment` checks
+the set at the converged gaps: a particle of 𝒜 in tension beyond the tolerance, g > ε (p < −κε),
+leaves it; one outside it that penetrates deeper than the tolerance, g < −ε, joins it; when one
+did, the step is solved again from the converged iterate (the outer passes of
+:meth:`pfemx.model.Model.solve`). The band |g| ≤ ε where either state is accepted keeps a
+particle that hovers on the surface from cycling between passes; a set still wrong when the
+passes are spent cuts the step back (:meth:`Tools.judge`). When it is right the converged state
+is the plain penalty's (a particle of 𝒜 with 0 < g ≤ ε carries at most κε, one outside it
+penetrates at most ε). ε = ``active_set_tolerance`` [mm] (default 1e-4 h_min).
+
+``active_set = "grow"``: the same, but a particle that touches or penetrates the tool at an iterate
+(g ≤ 0, as in the default set) joins 𝒜 for the rest of the solve; none leaves it before the outer
+check. The residual then has a kink only where a particle first reaches the tool, never one that
+cycles in and out, and no particle outside 𝒜 sinks into the tool during a solve. With
+``augmented = true`` everything holds for the shifted gap g − λ/κ; with friction the return map
+sees no normal pressure outside 𝒜.
+
 **Plane strain** (a 2D body): the tool is its profile in the section, the kernel's prism along z;
 the kernel runs on the particles at z = 0 and the in-plane parts of n, ∇∇g, t_T and D are kept
 (their z rows and columns vanish), so the forms above hold with 2-vectors and the forces are per
@@ -63,7 +90,10 @@ from ..regions import node_to_vertex
 from ..tools import CuttingTool, coulomb_return_map
 from .base import Effect
 
-__all__ = ["Tools", "cutting_tool"]
+__all__ = ["SET_TOLERANCE", "Tools", "cutting_tool"]
+
+#: default gap tolerance ε of a frozen contact set, as a fraction of h_min
+SET_TOLERANCE = 1e-4
 
 
 def cutting_tool(tool) -> CuttingTool:
@@ -91,6 +121,10 @@ class _Term:
         self.mu = tool.friction
         self.friction = tool.friction > 0.0
         self.augmented = tool.augmented
+        self.frozen = tool.active_set in ("frozen", "grow")
+        self.grow = tool.active_set == "grow"
+        if self.frozen:  # a_I ∈ {0, 1}: the particles the penalty acts on during a Newton solve
+            self.active = fem.Function(V1, name=f"contact_set_{tool.name}")
         if self.augmented:  # λ at the particles [MPa], the converged pressure of the last step
             self.lam = fem.Function(V1, name=f"contact_multiplier_{tool.name}")
             self.lam_n = self.lam.x.array.copy()  # committed: the start of every attempt
@@ -139,6 +173,10 @@ class Tools(Effect):
             self.terms.append(_Term(tool, mech.boundary.request(facets), nodes, kappa, (V1, mech.Vu, V33), m))
         self._force_forms = self._power_forms = None
         self.t_start = mech.scene.time.start
+        self._choose_set = True  # a frozen set is chosen at the first iterate of an attempt
+        for term in self.terms:
+            if term.frozen:
+                term.eps = term.tool.active_set_tolerance or SET_TOLERANCE * self.h_min
         self.update(mech.scene.time.start)
         registry["contact_tools"] = len(self.terms)
         registry["tool_gap"], registry["tool_hessian"] = V1, V33
@@ -155,13 +193,19 @@ class Tools(Effect):
 
     def begin_step(self, t_new: float, dt: float) -> None:
         self.update(t_new)
+        self._choose_set = True
         for term in self.terms:  # an attempt starts from the committed multipliers
             if term.augmented:
                 term.lam.x.array[:] = term.lam_n
 
     def augment(self) -> bool:
-        """Uzawa update within the step, λ ← ⟨λ − κ g⟩, when a particle penetrates an augmented
-        tool deeper than its ``max_penetration``; True when a multiplier changed (solve again)."""
+        """After a converged solve: the frozen sets' check (:meth:`update_sets`), and the Uzawa update
+        within the step, λ ← ⟨λ − κ g⟩, when a particle penetrates an augmented tool deeper than its
+        ``max_penetration``; True when a set or a multiplier changed (solve again)."""
+        changed = self.update_sets()
+        return self._augment_multipliers() or changed
+
+    def _augment_multipliers(self) -> bool:
         terms = [term for term in self.terms if term.augmented and term.tool.max_penetration is not None]
         if not terms:
             return False
@@ -176,8 +220,52 @@ class Tools(Effect):
         self._update_multipliers(terms)
         return True
 
+    # ---------------------------------------------------------------- frozen contact sets
+    def _set_violations(self, term) -> tuple[np.ndarray, np.ndarray]:
+        """(release, join) masks over ``term.nodes`` from the last refresh: particles of the set with
+        g > ε (in tension beyond κε) and particles outside it with g < −ε (g: the shifted gap)."""
+        g = term.g.x.array[self._maps[0][term.nodes]]
+        a = term.active.x.array[self._maps[0][term.nodes]] > 0.5
+        return a & (g > term.eps), ~a & (g < -term.eps)
+
+    def choose_sets(self) -> None:
+        """The frozen sets of the attempt from the last refresh (the predictor): 𝒜 = {I : g_I < ε}."""
+        m1 = self._maps[0]
+        for term in self.terms:
+            if term.frozen:
+                term.active.x.array[:] = 0.0
+                term.active.x.array[m1[term.nodes]] = (term.g.x.array[m1[term.nodes]] < term.eps).astype(float)
+
+    def update_sets(self) -> bool:
+        """Check the frozen sets at the converged iterate: release the particles in tension beyond ε,
+        add those outside that penetrate deeper than ε; True when a set changed on any rank."""
+        terms = [term for term in self.terms if term.frozen]
+        if not terms:
+            return False
+        self.refresh()
+        m1 = self._maps[0]
+        changed = 0
+        for term in terms:
+            release, join = self._set_violations(term)
+            nodes = m1[term.nodes]
+            term.active.x.array[nodes[release]] = 0.0
+            term.active.x.array[nodes[join]] = 1.0
+            changed += int(release.sum() + join.sum())
+        return bool(self.mech.mesh.comm.allreduce(changed, op=MPI.SUM))
+
     def judge(self, dt: float) -> str | None:
-        """A converged step whose penetration still exceeds a tool's ``max_penetration`` is cut back."""
+        """A converged step whose frozen set is still wrong after the outer passes, or whose
+        penetration still exceeds a tool's ``max_penetration``, is cut back."""
+        comm = self.mech.mesh.comm
+        frozen = [term for term in self.terms if term.frozen]
+        if frozen:
+            self.refresh()
+        owned = self.mech.mesh.geometry.index_map().size_local
+        for term in frozen:
+            wrong = sum(int(np.count_nonzero(m[term.nodes < owned])) for m in self._set_violations(term))
+            wrong = comm.allreduce(wrong, op=MPI.SUM)
+            if wrong:
+                return f"contact set of tool {term.tool.name!r} still wrong at {wrong} particles after the outer passes"
         x = self.positions()
         for term in self.terms:
             tol = term.tool.max_penetration
@@ -198,6 +286,14 @@ class Tools(Effect):
 
     def iterate(self) -> None:
         self.refresh()
+        if self._choose_set:  # the first iterate of an attempt (the predictor): freeze the sets
+            self._choose_set = False
+            self.choose_sets()
+        m1 = self._maps[0]
+        for term in self.terms:
+            if term.grow:  # a particle that touches or penetrates at an iterate joins for the solve
+                nodes = m1[term.nodes]
+                term.active.x.array[nodes[term.g.x.array[nodes] <= 0.0]] = 1.0
 
     def converged(self) -> dict[str, float]:
         return self.forces()
@@ -270,6 +366,9 @@ class Tools(Effect):
             term.n.x.array.reshape(-1, d)[m3[term.nodes]] = p.normal[:, :d]
             term.H.x.array.reshape(-1, d * d)[m33[term.nodes]] = p.hessian[:, :d, :d].reshape(-1, d * d)
             if term.friction:
+                if term.frozen:  # no normal pressure outside the set, none in tension
+                    a = term.active.x.array[m1[term.nodes]] > 0.5
+                    p = p._replace(gap=np.where(a, p.gap, np.maximum(p.gap, 0.0)))
                 t_old = self._padded_rows(term.t_n.x.array.reshape(-1, d)[m3[term.nodes]])
                 fr = coulomb_return_map(t_old, p, du[term.nodes] - term.shift, term.kappa, term.eps_t, term.mu)
                 term.t_k.x.array.reshape(-1, d)[m3[term.nodes]] = fr.traction[:, :d]
@@ -286,7 +385,10 @@ class Tools(Effect):
     @staticmethod
     def _pressure(term, g):
         """κ⟨−g⟩ [MPa]; a particle touching the tool (g = 0) is active in the tangent, so that the
-        first iterate of a body resting on a tool has its contact stiffness (the value is the same)."""
+        first iterate of a body resting on a tool has its contact stiffness (the value is the same).
+        A frozen set: κ a (−g), smooth in g (a particle of the set pulled off carries a tension)."""
+        if term.frozen:
+            return term.kc * term.active * (-g)
         return term.kc * ufl.conditional(ufl.le(g, 0.0), -g, 0.0)
 
     def _ds(self, group):

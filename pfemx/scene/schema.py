@@ -236,7 +236,12 @@ class Tool:
     fraction ``heat_partition`` of the frictional power that heats the workpiece and
     ``augmented``: carry a contact multiplier per particle from step to step (augmented
     Lagrangian, :mod:`pfemx.effects.tools`), updated within the step until no particle penetrates
-    deeper than ``max_penetration`` [mm] (``None``: once per step)."""
+    deeper than ``max_penetration`` [mm] (``None``: once per step). ``active_set``: which particles
+    the penalty acts on during a Newton solve, "iterate" (those with g < 0 at every iterate) or
+    "frozen" (a set fixed for the solve, checked after it and solved again when a particle of it
+    is in tension by more than ``active_set_tolerance`` [mm] of gap or one outside it penetrates
+    deeper than that; ``None``: 1e-4 h_min) or "grow" (frozen, but a particle joins it at the
+    iterate it reaches the tool)."""
 
     name: str
     radius: float
@@ -256,6 +261,8 @@ class Tool:
     heat_partition: float = 1.0
     augmented: bool = False
     max_penetration: float | None = None
+    active_set: str = "iterate"
+    active_set_tolerance: float | None = None
 
     def tip_at(self, t: float) -> tuple[float, float, float]:
         """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
@@ -1168,9 +1175,16 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region], di
     if not 0.0 <= share <= 1.0:
         r.fail(f"{wkey}.heat_partition", f"the fraction of the frictional power that heats the workpiece must lie "
                                          f"in [0, 1], got {share}")
+    active_set = r.choice(w, wkey, "active_set", ("iterate", "frozen", "grow"), D.active_set)
+    set_tol = r.number(w, wkey, "active_set_tolerance", D.active_set_tolerance)
+    if set_tol is not None and set_tol <= 0:
+        r.fail(f"{wkey}.active_set_tolerance", f"must be > 0 [mm], got {set_tol}")
+    if set_tol is not None and active_set == "iterate":
+        r.fail(f"{wkey}.active_set_tolerance", "is the gap tolerance of a frozen contact set: it needs "
+                                               "active_set = \"frozen\" or \"grow\"")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], vector(w["tip"], f"{wkey}.tip"), c, f,
                 width, inclination, velocity, penalty, factor, region, mu, eps_t, share,
-                *_augmentation(r, wkey, w, Tool))
+                *_augmentation(r, wkey, w, Tool), active_set, set_tol)
 
 
 def _size_keys(r: _Reader, d: dict, key: str, D: Remesh, h_max: float | None, tools: tuple) -> dict:
