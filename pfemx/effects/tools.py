@@ -56,9 +56,14 @@ leaves it; one outside it that penetrates deeper than the tolerance, g < −ε, 
 did, the step is solved again from the converged iterate (the outer passes of
 :meth:`pfemx.model.Model.solve`). The band |g| ≤ ε where either state is accepted keeps a
 particle that hovers on the surface from cycling between passes; a set still wrong when the
-passes are spent cuts the step back (:meth:`Tools.judge`). When it is right the converged state
-is the plain penalty's (a particle of 𝒜 with 0 < g ≤ ε carries at most κε, one outside it
-penetrates at most ε). ε = ``active_set_tolerance`` [mm] (default 1e-4 h_min).
+passes are spent cuts the step back (:meth:`Tools.judge`). The tolerance is relative to the
+deepest penetration of the tool's particles at the check,
+
+    ε = τ · max(0, −min_I g_I) [mm],   τ = ``active_set_tolerance`` (default 0.01),
+
+so a particle of 𝒜 carries a tension of at most τ times the peak contact pressure κ max⟨−g⟩ and one
+outside it penetrates at most τ times the deepest one: when the set is right the converged state
+is the plain penalty's to that fraction of the peak pressure at the edges of the contact zone.
 
 ``active_set = "grow"``: the same, but a particle that touches or penetrates the tool at an iterate
 (g ≤ 0, as in the default set) joins 𝒜 for the rest of the solve; none leaves it before the outer
@@ -90,10 +95,7 @@ from ..regions import node_to_vertex
 from ..tools import CuttingTool, coulomb_return_map
 from .base import Effect
 
-__all__ = ["SET_TOLERANCE", "Tools", "cutting_tool"]
-
-#: default gap tolerance ε of a frozen contact set, as a fraction of h_min
-SET_TOLERANCE = 1e-4
+__all__ = ["Tools", "cutting_tool"]
 
 
 def cutting_tool(tool) -> CuttingTool:
@@ -174,9 +176,6 @@ class Tools(Effect):
         self._force_forms = self._power_forms = None
         self.t_start = mech.scene.time.start
         self._choose_set = True  # a frozen set is chosen at the first iterate of an attempt
-        for term in self.terms:
-            if term.frozen:
-                term.eps = term.tool.active_set_tolerance or SET_TOLERANCE * self.h_min
         self.update(mech.scene.time.start)
         registry["contact_tools"] = len(self.terms)
         registry["tool_gap"], registry["tool_hessian"] = V1, V33
@@ -221,20 +220,30 @@ class Tools(Effect):
         return True
 
     # ---------------------------------------------------------------- frozen contact sets
+    def _set_tolerance(self, term, g: np.ndarray) -> float:
+        """ε = τ · max(0, −min g) over the tool's particles on every rank [mm] (g: the shifted gap)."""
+        deepest = float(-g.min()) if len(g) else 0.0
+        deepest = self.mech.mesh.comm.allreduce(deepest, op=MPI.MAX)
+        return term.tool.active_set_tolerance * max(deepest, 0.0)
+
     def _set_violations(self, term) -> tuple[np.ndarray, np.ndarray]:
         """(release, join) masks over ``term.nodes`` from the last refresh: particles of the set with
         g > ε (in tension beyond κε) and particles outside it with g < −ε (g: the shifted gap)."""
         g = term.g.x.array[self._maps[0][term.nodes]]
         a = term.active.x.array[self._maps[0][term.nodes]] > 0.5
-        return a & (g > term.eps), ~a & (g < -term.eps)
+        eps = self._set_tolerance(term, g)
+        return a & (g > eps), ~a & (g < -eps)
 
     def choose_sets(self) -> None:
-        """The frozen sets of the attempt from the last refresh (the predictor): 𝒜 = {I : g_I < ε}."""
+        """The frozen sets of the attempt from the last refresh (the predictor): 𝒜 = {I : g_I < ε}, or
+        {I : g_I ≤ 0} when no particle penetrates (ε = 0)."""
         m1 = self._maps[0]
         for term in self.terms:
             if term.frozen:
+                g = term.g.x.array[m1[term.nodes]]
+                eps = self._set_tolerance(term, g)
                 term.active.x.array[:] = 0.0
-                term.active.x.array[m1[term.nodes]] = (term.g.x.array[m1[term.nodes]] < term.eps).astype(float)
+                term.active.x.array[m1[term.nodes]] = ((g < eps) | (g <= 0.0)).astype(float)
 
     def update_sets(self) -> bool:
         """Check the frozen sets at the converged iterate: release the particles in tension beyond ε,

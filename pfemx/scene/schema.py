@@ -239,9 +239,9 @@ class Tool:
     deeper than ``max_penetration`` [mm] (``None``: once per step). ``active_set``: which particles
     the penalty acts on during a Newton solve, "iterate" (those with g < 0 at every iterate) or
     "frozen" (a set fixed for the solve, checked after it and solved again when a particle of it
-    is in tension by more than ``active_set_tolerance`` [mm] of gap or one outside it penetrates
-    deeper than that; ``None``: 1e-4 h_min) or "grow" (frozen, but a particle joins it at the
-    iterate it reaches the tool)."""
+    is in tension beyond ``active_set_tolerance`` times the peak contact pressure or one outside
+    it penetrates deeper than that fraction of the deepest particle) or "grow" (frozen, but a
+    particle joins it at the iterate it reaches the tool)."""
 
     name: str
     radius: float
@@ -262,7 +262,7 @@ class Tool:
     augmented: bool = False
     max_penetration: float | None = None
     active_set: str = "iterate"
-    active_set_tolerance: float | None = None
+    active_set_tolerance: float = 0.01
 
     def tip_at(self, t: float) -> tuple[float, float, float]:
         """Centre of the tip circle at time t [s]: tip + velocity·t [mm]."""
@@ -1177,9 +1177,10 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region], di
                                          f"in [0, 1], got {share}")
     active_set = r.choice(w, wkey, "active_set", ("iterate", "frozen", "grow"), D.active_set)
     set_tol = r.number(w, wkey, "active_set_tolerance", D.active_set_tolerance)
-    if set_tol is not None and set_tol <= 0:
-        r.fail(f"{wkey}.active_set_tolerance", f"must be > 0 [mm], got {set_tol}")
-    if set_tol is not None and active_set == "iterate":
+    if not 0.0 < set_tol < 1.0:
+        r.fail(f"{wkey}.active_set_tolerance", f"must lie in (0, 1) (a fraction of the peak contact pressure), "
+                                               f"got {set_tol}")
+    if "active_set_tolerance" in w and active_set == "iterate":
         r.fail(f"{wkey}.active_set_tolerance", "is the gap tolerance of a frozen contact set: it needs "
                                                "active_set = \"frozen\" or \"grow\"")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], vector(w["tip"], f"{wkey}.tip"), c, f,
