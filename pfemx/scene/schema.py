@@ -237,7 +237,7 @@ class Tool:
     ``augmented``: carry a contact multiplier per particle from step to step (augmented
     Lagrangian, :mod:`pfemx.effects.tools`), updated within the step until no particle penetrates
     deeper than ``max_penetration`` [mm] (``None``: once per step). ``active_set``: which particles
-    the penalty acts on during a Newton solve, "iterate" (those with g < 0 at every iterate) or
+    the penalty acts on during a Newton solve, "iterate" (those with g ≤ 0 at every iterate) or
     "frozen" (a set fixed for the solve, checked after it and solved again when a particle of it
     is in tension beyond ``active_set_tolerance`` times the peak contact pressure or one outside
     it penetrates deeper than that fraction of the deepest particle) or "grow" (frozen, but a
@@ -1181,7 +1181,7 @@ def _tool(r: _Reader, wkey: str, i: int, w: dict, regions: dict[str, Region], di
         r.fail(f"{wkey}.active_set_tolerance", f"must lie in (0, 1) (a fraction of the peak contact pressure), "
                                                f"got {set_tol}")
     if "active_set_tolerance" in w and active_set == "iterate":
-        r.fail(f"{wkey}.active_set_tolerance", "is the gap tolerance of a frozen contact set: it needs "
+        r.fail(f"{wkey}.active_set_tolerance", "is the tolerance of a frozen contact set: it needs "
                                                "active_set = \"frozen\" or \"grow\"")
     return Tool(name, radius, angles["rake_angle"], angles["flank_angle"], vector(w["tip"], f"{wkey}.tip"), c, f,
                 width, inclination, velocity, penalty, factor, region, mu, eps_t, share,
