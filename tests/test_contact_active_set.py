@@ -126,7 +126,7 @@ def test_outer_check_releases_tension_and_adds_penetration():
     model, mech, tools = _model(_frozen(ANVIL))
     term = tools.terms[0]
     m1 = tools._maps[0]
-    set_iterate, R_of, _ = tool_operators(mech, tools)
+    set_iterate, _, _ = tool_operators(mech, tools)
     tools.update(1.0, 0.0)
     lift = np.zeros(len(mech.u_map))
     lift.reshape(-1, 2)[:, 1] = 1e-3  # mm, the block rigidly off the face
