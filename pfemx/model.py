@@ -107,13 +107,15 @@ class Model:
         return admissible
 
     def _fieldsplit(self):
-        """Owned u dofs (Vu node order), p dofs of W and u coordinates, for ``solver.linear = "fieldsplit"``."""
+        """Owned u dofs (Vu node order), p dofs of W and u coordinates (gdim columns: 3 in 3D, 2 for
+        a 2D body), for ``solver.linear = "fieldsplit"``."""
         mech = self.mech
         if self.scene.solver.linear != "fieldsplit":
             return None
         n_u = mech.Vu.dofmap.index_map.size_local
-        return (mech.u_map[:3 * n_u], mech.s_map[:mech.Vs.dofmap.index_map.size_local],
-                mech.Vu.tabulate_dof_coordinates()[:n_u])
+        gdim = mech.mesh.geometry.dim
+        return (mech.u_map[:gdim * n_u], mech.s_map[:mech.Vs.dofmap.index_map.size_local],
+                mech.Vu.tabulate_dof_coordinates()[:n_u, :gdim])
 
     # ---------------------------------------------------------------- effects
     def find(self, key: str) -> Effect | None:

@@ -244,6 +244,21 @@ def test_cook_triangles_compressible():
     assert abs(r.history["tip_uy"][-1] - ref) / ref < 0.01, r.history["tip_uy"][-1]
 
 
+@pytest.mark.parametrize("plane", ["strain", "axisymmetric"])
+def test_fieldsplit_on_triangles_gives_the_direct_answer(plane):
+    """solver.linear = "fieldsplit" on a 2D u–p body (block size 2, the three rigid-body modes of
+    the plane for GAMG): Cook's membrane at ν = 0.4999 gives MUMPS's tip deflection and clamp
+    reaction, in plane strain and axisymmetric (the panel revolved about x = 0)."""
+    base = cook_scene(32, "u-p", dimension=2).replace(**{"formulation.plane": plane})
+    direct = pfemx.run(base, progress=False)
+    split = pfemx.run(base.replace(**{"solver.linear": "fieldsplit"}), progress=False)
+    assert direct.completed and split.completed
+    for col in ("tip_uy", "R_clamp_y"):
+        ref = direct.history[col][-1]
+        assert abs(ref) > 1e-3
+        assert split.history[col][-1] == pytest.approx(ref, rel=1e-6), col
+
+
 VOCE = {"hardening": "voce", "sigma_y": 450.0, "K_inf": 715.0, "delta": 16.93, "H": 129.24}
 
 
@@ -330,11 +345,10 @@ def _bad(edit):
      "list of 2 numbers"),
     (lambda d: d.update(contact={"wall": [{"point": [0, 0, 0], "normal": [0, 1]}]}), r"contact.wall\[0\].point",
      "list of 2 numbers"),
-    (lambda d: d.update(solver={"linear": "fieldsplit"}), "solver.linear", "not supported for a 2D body"),
     (lambda d: (d["geometry"].update(lower=[-1.0, 0.0]), d["formulation"].update(plane="axisymmetric")),
      "geometry.lower", "x >= 0"),
 ], ids=["dimension", "divisions", "type", "plane", "uz", "traction", "axis", "dynamics", "tool",
-        "wall-point", "fieldsplit", "axisymmetric-x"])
+        "wall-point", "axisymmetric-x"])
 def test_2d_scene_errors_name_the_key(edit, key, text):
     with pytest.raises(SceneError, match=f"{key}.*{text}"):
         scene(_bad(edit))

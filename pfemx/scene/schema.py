@@ -1340,9 +1340,6 @@ def _check_2d(r: _Reader, raw: dict, solver: Solver, geometry: Geometry, formula
     if formulation.plane == "axisymmetric" and "tool" in raw.get("contact", {}):
         r.fail("contact.tool", "a cutting tool needs a plane-strain or 3D body (its profile is a prism along z); "
                "set formulation.plane = 'strain', or use a [[contact.wall]] in axisymmetry")
-    if solver.linear == "fieldsplit":
-        r.fail("solver.linear", "'fieldsplit' (3D rigid-body modes) is not supported for a 2D body "
-               "(geometry.dimension = 2) yet; use 'mumps'")
 
 
 # ---------------------------------------------------------------------------------------- Dirichlet overlaps

@@ -297,28 +297,31 @@ class StepSolver:
 
 
 def _set_fields(pc, W, u_dofs, p_dofs, u_coords) -> tuple:
-    """Name the u (block size 3, rigid-body near-null space) and p splits of a Schur field split.
+    """Name the u (block size gdim, rigid-body near-null space) and p splits of a Schur field split.
 
     A mixed DOLFINx space is not interleaved in a way ``pc_fieldsplit_block_size`` could describe,
     so the splits are given as index sets; PCFieldSplit attaches a near-null space composed on an
-    index set to that block's matrix, where GAMG finds it: the six rigid-body modes from the nodes'
-    coordinates (with the translations only, GAMG's default for block size 3, the J2 step at 10⁴
-    tets takes ≈ 15 % more FGMRES iterations).
+    index set to that block's matrix, where GAMG finds it: the rigid-body modes from the nodes'
+    coordinates, six in 3D and three for a 2D body (``u_coords`` has gdim columns; with the
+    translations only, GAMG's default for block size 3, the J2 step at 10⁴ tets takes ≈ 15 % more
+    FGMRES iterations).
     """
     comm = W.mesh.comm
     imap = W.dofmap.index_map
     bs = W.dofmap.index_map_bs
     u_dofs, p_dofs = np.asarray(u_dofs, dtype=np.int64), np.asarray(p_dofs, dtype=np.int64)
     n_own = imap.size_local * bs
-    if len(u_dofs) != 3 * len(u_coords) or (len(u_dofs) and u_dofs.max() >= n_own) or \
+    u_coords = np.asarray(u_coords).reshape(len(u_coords), -1)
+    gdim = u_coords.shape[1]
+    if gdim not in (2, 3) or len(u_dofs) != gdim * len(u_coords) or (len(u_dofs) and u_dofs.max() >= n_own) or \
             (len(p_dofs) and p_dofs.max() >= n_own) or len(u_dofs) + len(p_dofs) != n_own:
-        raise ValueError("fieldsplit: u and p must partition the owned dofs, 3 u dofs per coordinate")
+        raise ValueError("fieldsplit: u and p must partition the owned dofs, gdim (2 or 3) u dofs per coordinate")
     start = imap.local_range[0] * bs  # owned dofs are contiguous in the global PETSc numbering
     is_u = PETSc.IS().createGeneral((start + u_dofs).astype(PETSc.IntType), comm=comm)
-    is_u.setBlockSize(3)
+    is_u.setBlockSize(gdim)
     is_p = PETSc.IS().createGeneral((start + p_dofs).astype(PETSc.IntType), comm=comm)
     coords = PETSc.Vec().createWithArray(np.ascontiguousarray(u_coords, dtype=PETSc.ScalarType).ravel(),
-                                         bsize=3, comm=comm)
+                                         bsize=gdim, comm=comm)
     near = PETSc.NullSpace().createRigidBody(coords)
     coords.destroy()
     is_u.compose("nearnullspace", near)
