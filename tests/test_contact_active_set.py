@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scenes import scene
 from tangent import tool_operators
-from test_tool_contact_2d import ANVIL, GAP0, NX, R_TIP, V_TOOL, _block, _tip_up
+from test_tool_contact_2d import ANVIL, _block, indentation_block
 
 import pfemx
 from pfemx._dolfinx import MPI
@@ -177,18 +177,10 @@ def test_frozen_set_indentation_gives_the_penalty_answer(mode):
     grows step by step, the outer check (growing: the iterate) adds the particles the tip reaches,
     and the converged forces and gaps are the plain penalty's to round-off (here no particle at
     the edge of the zone lies within the band of τ = 1 % of the peak pressure)."""
-    c, f = _tip_up()
-    tool = {"name": "tool", "radius": R_TIP, "rake_angle": 10.0, "flank_angle": 6.0, "tip": [0.5, -R_TIP - GAP0],
-            "cutting_direction": c, "feed_direction": f, "velocity": [0.0, V_TOOL], "region": "bottom"}
-    d = _block(divisions=(NX, 4), tool=tool)
-    d["geometry"]["upper"] = [1.0, 0.5]
-    d["regions"]["top"] = {"plane": {"axis": "y", "value": 0.5}}
-    d["bc"] = [{"region": "top", "type": "displacement", "ux": 0.0, "uy": 0.0}]
-    d["time"] = {"end": 1.0, "dt": 0.1, "dt_max": 0.1}
-    d["solver"] = {"rtol": 1e-10}
+    d = indentation_block()
     d["output"]["probes"] = {"mid": [0.5, 0.0], "side": [0.375, 0.0]}
     plain = pfemx.run(scene(copy.deepcopy(d)), progress=False)
-    d["contact"]["tool"] = [_frozen(tool, mode)]
+    d["contact"]["tool"] = [_frozen(d["contact"]["tool"][0], mode)]
     frozen = pfemx.run(scene(d), progress=False)
     assert plain.completed and frozen.completed
     hp, hf = plain.history, frozen.history

@@ -116,19 +116,29 @@ def _tip_up(gamma=10.0, alpha=6.0):
     return [float(np.cos(psi)), float(np.sin(psi))], [float(-np.sin(psi)), float(np.cos(psi))]
 
 
-@pytest.mark.integration
-def test_2d_tip_indentation_force_is_the_sum_of_the_particle_forces():
+def indentation_block(**tool_keys) -> dict:
     """Block 1 × 0.5 held on its top; the tip (bisector +y) starts GAP0 below the bottom and rises
-    at V_TOOL: contact from t = 1/3 s, 0.02 mm deep at 1 s."""
+    at V_TOOL: contact from t = 1/3 s, 0.02 mm deep at 1 s (10 steps). ``tool_keys`` are added to
+    the tool's table."""
     c, f = _tip_up()
     tool = {"name": "tool", "radius": R_TIP, "rake_angle": 10.0, "flank_angle": 6.0, "tip": [0.5, -R_TIP - GAP0],
-            "cutting_direction": c, "feed_direction": f, "velocity": [0.0, V_TOOL], "region": "bottom"}
+            "cutting_direction": c, "feed_direction": f, "velocity": [0.0, V_TOOL], "region": "bottom",
+            **tool_keys}
     d = _block(divisions=(NX, 4), tool=tool)
     d["geometry"]["upper"] = [1.0, 0.5]
     d["regions"]["top"] = {"plane": {"axis": "y", "value": 0.5}}
     d["bc"] = [{"region": "top", "type": "displacement", "ux": 0.0, "uy": 0.0}]
     d["time"] = {"end": 1.0, "dt": 0.1, "dt_max": 0.1}
     d["solver"] = {"rtol": 1e-10}
+    return d
+
+
+@pytest.mark.integration
+def test_2d_tip_indentation_force_is_the_sum_of_the_particle_forces():
+    """The rounded tip rising into a block (:func:`indentation_block`): the force is minus the sum
+    of the particle forces κ L⟨−g⟩n."""
+    d = indentation_block()
+    c = d["contact"]["tool"][0]["cutting_direction"]
     xs = np.linspace(0.0, 1.0, NX + 1)
     d["output"]["probes"] = {f"b{i}": [float(x), 0.0] for i, x in enumerate(xs)}
     sc = scene(d)
