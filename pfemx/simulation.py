@@ -170,7 +170,7 @@ def _criteria(scene: Scene, h_mean: float, plastic: bool) -> RemeshCriteria:
         smooth_threshold=r.smooth_threshold, min_quality=r.min_quality, reconnect=r.reconnect,
         refine_boundary=r.refine_boundary, curve_ridges=r.refine_boundary, symmetry_planes=planes,
         alpha=r.alpha, transfer=r.transfer, size=_size_field(r, h_mean), zz_field=r.zz_field,
-        zz_tolerance=r.zz_tolerance)
+        zz_tolerance=r.zz_tolerance, coarsen=r.coarsen)
 
 
 def _size_field(r, h_mean: float):
@@ -182,7 +182,7 @@ def _size_field(r, h_mean: float):
         return None
     far = r.size_far if r.size_far is not None else (r.h_max if r.h_max is not None else r.h_factor * h_mean)
     return SizeField(edge=r.size_edge, far=far, slope=r.size_slope, grading=r.size_grading, zone=r.size_zone,
-                     work=r.size_work, profile=r.size_profile)
+                     work=r.size_work, profile=r.size_profile, band=r.size_band)
 
 
 def regenerate(model: Model, criteria: RemeshCriteria | None, fixed_ids: np.ndarray | None = None,

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .particles import independent_set
 from .quality import volumes
 from .sizing import mesh_edges
 
@@ -115,16 +116,4 @@ def zz_removals(x: np.ndarray, cells: np.ndarray, values: np.ndarray, tolerance:
     e = mesh_edges(cells)
     rank = np.empty(len(x), dtype=np.int64)
     rank[np.lexsort((np.arange(len(x)), mean))] = np.arange(len(x))  # error, then index
-    gone = np.zeros(len(x), dtype=bool)
-    while np.any(pool):  # rounds of local minima of the pool: a maximal independent set
-        both = pool[e[:, 0]] & pool[e[:, 1]]
-        a, b = e[both, 0], e[both, 1]
-        beaten = np.zeros(len(x), dtype=bool)
-        beaten[np.where(rank[a] < rank[b], b, a)] = True
-        chosen = pool & ~beaten
-        gone |= chosen
-        near = np.zeros(len(x), dtype=bool)
-        near[e[chosen[e[:, 0]], 1]] = True
-        near[e[chosen[e[:, 1]], 0]] = True
-        pool &= ~chosen & ~near
-    return gone
+    return independent_set(e, pool, rank)

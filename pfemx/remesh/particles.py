@@ -12,8 +12,9 @@ from scipy.spatial import cKDTree
 
 from .quality import boundary_faces, cell_edges, cell_faces, radius_ratio, unique_rows, volumes
 
-__all__ = ["boundary_particles", "cavities", "circumcenters", "edge_lengths", "insertion_points", "local_size",
-           "sliver_removals", "sliver_repair_points", "too_close"]
+__all__ = ["FLAT_SAGITTA", "HOLE_FACTOR", "boundary_particles", "cavities", "circumcenters", "coarsen_removals",
+           "edge_lengths", "flat_boundary_particles", "independent_set", "insertion_points", "local_size",
+           "sliver_removals", "sliver_repair_points", "star_diameters", "too_close"]
 
 
 def boundary_particles(n: int, cells: np.ndarray) -> np.ndarray:
@@ -88,6 +89,107 @@ def too_close(x: np.ndarray, h: np.ndarray, fraction: float, keep: np.ndarray) -
     out[j[drop_j]] = True
     out[i[drop_i]] = True
     return out
+
+
+def independent_set(edges: np.ndarray, pool: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """(n,) a maximal independent set of the particles in ``pool`` over the mesh ``edges`` (m, 2):
+    rounds of the pool's particles that come before every pool neighbour in ``order`` (n,) (a
+    strict ranking, smaller first), their neighbours then out of the running; no two neighbours
+    are in the set, and every pool particle left out has a neighbour in it."""
+    pool = pool.copy()
+    gone = np.zeros(len(pool), dtype=bool)
+    while np.any(pool):
+        both = pool[edges[:, 0]] & pool[edges[:, 1]]
+        a, b = edges[both, 0], edges[both, 1]
+        beaten = np.zeros(len(pool), dtype=bool)
+        beaten[np.where(order[a] < order[b], b, a)] = True
+        chosen = pool & ~beaten
+        gone |= chosen
+        near = np.zeros(len(pool), dtype=bool)
+        near[edges[chosen[edges[:, 0]], 1]] = True
+        near[edges[chosen[edges[:, 1]], 0]] = True
+        pool &= ~chosen & ~near
+    return gone
+
+
+def star_diameters(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(n,) the largest distance [mm] between two mesh neighbours of each particle (over the
+    ``edges`` (m, 2)): the longest edge the hole left by removing the particle can get (0 for a
+    particle with fewer than two neighbours)."""
+    n = len(x)
+    src = np.concatenate([edges[:, 0], edges[:, 1]])
+    nbr = np.concatenate([edges[:, 1], edges[:, 0]])
+    order = np.argsort(src, kind="stable")
+    src, nbr = src[order], nbr[order]
+    count = np.bincount(src, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(len(src)) - start[src]
+    pad = np.full((n, max(int(count.max(initial=0)), 1), x.shape[1]), np.nan)
+    pad[src, slot] = x[nbr]
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(pad[:, :, None, :] - pad[:, None, :, :], axis=3)
+    return np.nanmax(np.where(np.isnan(d), -np.inf, d), axis=(1, 2)).clip(min=0.0)
+
+
+#: how far removing a boundary particle of a 2D body may move its boundary: the particle's
+#: distance from the chord of its two boundary neighbours, relative to the chord [-] (5 %: a
+#: turn of the boundary of at most 11.4° there; the area lost, at most 2.5 % of the chord²)
+FLAT_SAGITTA = 0.05
+
+
+def flat_boundary_particles(x: np.ndarray, edges: np.ndarray, n: int, sagitta: float = FLAT_SAGITTA) -> np.ndarray:
+    """(n,) the particles of a 2D body's boundary polyline (boundary ``edges`` (m, 2)) that lie on
+    exactly two boundary edges, (j, i) and (i, k), and within ``sagitta`` × |x_k − x_j| of the
+    chord jk [mm], between its ends: removing one replaces its two edges by the chord and moves
+    the boundary by at most that."""
+    count = np.bincount(edges.ravel(), minlength=n)
+    other = np.full((n, 2), -1, dtype=np.int64)
+    ends = np.concatenate([edges, edges[:, ::-1]])  # (i, neighbour) both ways
+    ends = ends[np.argsort(ends[:, 0], kind="stable")]
+    first = np.searchsorted(ends[:, 0], np.arange(n))
+    two = np.flatnonzero(count == 2)
+    other[two, 0], other[two, 1] = ends[first[two], 1], ends[first[two] + 1, 1]
+    out = np.zeros(n, dtype=bool)
+    if len(two) == 0:
+        return out
+    p, a, b = x[two, :2], x[other[two, 0], :2], x[other[two, 1], :2]
+    chord = b - a
+    L2 = np.einsum("ij,ij->i", chord, chord)
+    r = p - a
+    cross = np.abs(chord[:, 0] * r[:, 1] - chord[:, 1] * r[:, 0])  # |chord| × distance from it
+    t = np.einsum("ij,ij->i", r, chord)
+    out[two] = (L2 > 0) & (cross <= sagitta * L2) & (t > 0) & (t < L2)
+    return out
+
+
+#: the widest hole a coarsening removal may leave: the star's diameter (the largest distance
+#: between two neighbours of the particle) relative to the smallest size field over the star [-].
+#: The diameter bounds the hole's new edges from above, by 2/√3 for a regular hexagonal star
+#: (diameter 2s, the triangulation by short diagonals √3 s); 1.3 lets a few new edges exceed h,
+#: which the next refinement splits again. On the plane-strain cut 1.0 kept 349 particles at the
+#: end with 8 cutbacks, 1.3 kept 320 with 3.
+HOLE_FACTOR = 1.3
+
+
+def coarsen_removals(x: np.ndarray, cells: np.ndarray, h: np.ndarray, fraction: float,
+                     removable: np.ndarray, hole: float = HOLE_FACTOR) -> np.ndarray:
+    """(n,) the particles that go where the mesh is finer than the size field h (n,) [mm]: of
+    those ``removable``, each whose mean edge (:func:`local_size`) is below ``fraction`` × h_i and
+    whose hole stays about within the field — every distance between two of its neighbours
+    (:func:`star_diameters`) at most ``hole`` × the smallest h over the particle and its
+    neighbours (the refinement splits an edge longer than the field; the guard also keeps the
+    coarsening off the border of a finer zone, so sizes change by no more than the field's
+    grading allows). A maximal independent set of them (:func:`independent_set`), the finest
+    relative to h first: no two neighbours go together, so no hole wider than one star opens."""
+    e = unique_rows(np.sort(cells[:, cell_edges(cells)].reshape(-1, 2), axis=1))
+    ratio = local_size(x, cells) / h
+    h_star = h.copy()
+    np.minimum.at(h_star, e[:, 0], h[e[:, 1]])
+    np.minimum.at(h_star, e[:, 1], h[e[:, 0]])
+    pool = removable & (ratio < fraction) & (star_diameters(x, e) <= hole * h_star)
+    order = np.empty(len(x), dtype=np.int64)
+    order[np.lexsort((np.arange(len(x)), ratio))] = np.arange(len(x))
+    return independent_set(e, pool, order)
 
 
 def sliver_removals(cells: np.ndarray, bad: np.ndarray, removable: np.ndarray) -> np.ndarray:

@@ -68,6 +68,11 @@ class RemeshCriteria:
     mean Zienkiewicz–Zhu error of that cell field ("ep" or "stress",
     :mod:`pfemx.remesh.estimator`) is below the tolerance, where the mesh is finer than half the
     size field (h_max without one), never two neighbours, nor particles within ½ h of an obstacle.
+    ``coarsen`` (None: off): also remove the interior particles (of a 2D body also those on a
+    flat stretch of its boundary) whose mean edge is below this fraction of the size field
+    (h_max without one), where the hole their removal leaves stays about within the field
+    (:func:`~pfemx.remesh.particles.coarsen_removals`), never two neighbours, nor particles within
+    half their spacing of an obstacle.
     ``transfer``: how the new elements get the Gauss-point history — "closest" (the old element
     containing the centroid), "sampled" (volume-weighted over sample points), "nodal" (recovered
     at the particles, then sampled); see :mod:`pfemx.remesh.transfer`.
@@ -94,6 +99,7 @@ class RemeshCriteria:
     size: SizeField | None = None
     zz_field: str | None = None
     zz_tolerance: float = 0.02
+    coarsen: float | None = None
 
 
 @dataclass
@@ -201,7 +207,7 @@ def fallbacks(criteria: RemeshCriteria) -> tuple[RemeshCriteria, RemeshCriteria]
     removal or smoothing."""
     first = dataclasses.replace(criteria, clip=criteria.alpha is None, refine_boundary=False)
     plain = dataclasses.replace(first, h_max=None, refine_field=None, remove_fraction=0.0, smooth_field=None,
-                                size=None, zz_field=None)
+                                size=None, zz_field=None, coarsen=None)
     return first, plain
 
 

@@ -3,12 +3,13 @@ material dissipates plastically (the primary and secondary shear zones), large f
 
 At each particle i (positions x [mm], the cells and their last-step plastic work w_e [MPa])
 
-    h⁰_i = min(h_edge + s d_i,  h_zone if max_{e ∋ i} w_e > w_zone,  h_far)
+    h⁰_i = min(h_edge + s ⟨d_i − b⟩,  h_zone if max_{e ∋ i} w_e > w_zone,  h_far)
     h_i  = clip(h⁰_i, h_lo, h_far),        h_lo = min(h_edge, h_zone)
 
 with d_i the distance to the nearest cutting edge (the tip cylinder of a
-:class:`~pfemx.tools.geometry.CuttingTool`, 0 on and inside it) and s the growth of h per mm of
-distance [-]. Then the grading is limited over the mesh edges (a Lipschitz bound),
+:class:`~pfemx.tools.geometry.CuttingTool`, 0 on and inside it), s the growth of h per mm of
+distance [-] and b [mm] the width of the band around the edge where h stays h_edge (0: none).
+Then the grading is limited over the mesh edges (a Lipschitz bound),
 
     h_i ≤ h_j + (γ − 1) |x_i − x_j|        for every edge ij,
 
@@ -44,7 +45,8 @@ class SizeField:
     bound); ``slope``: growth of h per mm of distance from the edge [-]; ``grading``: γ of the
     Lipschitz bound, the largest ratio of neighbouring sizes [-]; ``zone``: h where the last
     step's plastic work per unit volume exceeds ``work`` [MPa] (None: no zone criterion);
-    ``profile``: lengths measured in the tools' profile plane.
+    ``profile``: lengths measured in the tools' profile plane; ``band``: the distance from the
+    edge [mm] within which h stays ``edge`` (it grows by ``slope`` beyond).
     """
 
     edge: float | None
@@ -54,6 +56,7 @@ class SizeField:
     zone: float | None = None
     work: float | None = None
     profile: bool = False
+    band: float = 0.0
 
     @property
     def lower(self) -> float:
@@ -134,7 +137,10 @@ def size_at_particles(x: np.ndarray, cells: np.ndarray, cell_data: dict, obstacl
     n = len(x)
     h = np.full(n, float(spec.far))
     if spec.edge is not None:
-        h = np.minimum(h, spec.edge + spec.slope * edge_distance(x, obstacles))
+        d = edge_distance(x, obstacles)
+        if spec.band > 0.0:
+            d = np.maximum(d - spec.band, 0.0)
+        h = np.minimum(h, spec.edge + spec.slope * d)
     if spec.zone is not None and spec.work is not None and "work" in cell_data and len(cells):
         w = np.asarray(cell_data["work"]).reshape(len(cells), -1)[:, 0]
         h = np.where(nodal_max(cells, w, n) > spec.work, np.minimum(h, spec.zone), h)

@@ -35,7 +35,9 @@ from .delaunay import RemeshError, tetrahedralize
 from .estimator import field_values, zz_removals
 from .particles import (
     boundary_particles,
+    coarsen_removals,
     edge_lengths,
+    flat_boundary_particles,
     insertion_points,
     local_size,
     sliver_removals,
@@ -236,16 +238,42 @@ def _zz_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.ndarr
     return zz_removals(x, cells, values, c.zz_tolerance, removable, 2.0 * local_size(x, cells) <= h)
 
 
+def _coarsen_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """(n,) the old particles the coarsening removes (``criteria.coarsen``), besides ``drop``:
+    interior — of a 2D body also on its boundary where that is flat
+    (:func:`~pfemx.remesh.particles.flat_boundary_particles`) —, not fixed, no neighbour of one in
+    ``drop``, at least ½ h from every obstacle, where the mean edge is below ``coarsen`` × h and
+    the hole stays within h (:func:`~pfemx.remesh.particles.coarsen_removals`; h the size field,
+    ``h_max`` without one)."""
+    c, x, cells = src.criteria, src.x, src.cells
+    if c.coarsen is None or len(cells) == 0 or (src.h is None and c.h_max is None):
+        return np.zeros(len(x), dtype=bool)
+    h = src.h if src.h is not None else np.full(len(x), c.h_max)
+    e = mesh_edges(cells)
+    beside = np.zeros(len(x), dtype=bool)  # a neighbour of a particle that goes anyway stays
+    beside[e[drop[e[:, 0]], 1]] = True
+    beside[e[drop[e[:, 1]], 0]] = True
+    removable = ~keep_always & ~drop & ~beside
+    if cells.shape[1] == 3:  # a 2D body: its boundary particles too, where the boundary is flat
+        removable |= flat_boundary_particles(x, src.faces, len(x)) & ~src.cloud.fixed & ~drop & ~beside
+    spacing = local_size(x, cells)
+    for obstacle in c.obstacles:  # out of contact: half its spacing from every tool
+        removable &= obstacle.signed_distance(x) > 0.5 * spacing
+    return coarsen_removals(x, cells, h, c.coarsen, removable)
+
+
 def remove(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud, np.ndarray, int]:
     """2. Removal: the old interior particles closer to another than ``remove_fraction`` of the
     local size (with the size field: of h) go (boundary and fixed particles stay; the appended
     ones are all kept); with ``zz_field`` also those the error estimator finds resolved well
-    enough (:func:`~pfemx.remesh.estimator.zz_removals`). Returns the cloud, its boundary faces
+    enough (:func:`~pfemx.remesh.estimator.zz_removals`); with ``coarsen`` also those where the
+    mesh is finer than the field (:func:`_coarsen_drop`). Returns the cloud, its boundary faces
     renumbered, and how many went."""
     keep_always = src.on_boundary | src.cloud.fixed
     h = local_size(src.x, src.cells) if src.h is None else src.h
     drop = too_close(src.x, h, src.criteria.remove_fraction, keep_always)
     drop |= _zz_drop(src, keep_always, drop)
+    drop |= _coarsen_drop(src, keep_always, drop)
     keep = np.ones(cloud.n_particles, dtype=bool)
     keep[: len(drop)] = ~drop
     return cloud.take(keep), cloud.renumbering(keep)[faces], int(drop.sum())

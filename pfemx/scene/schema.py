@@ -281,13 +281,18 @@ class Remesh:
     (:mod:`pfemx.remesh.transfer`).
 
     The size field (:mod:`pfemx.remesh.sizing`, off unless ``size_edge`` or ``size_zone`` is
-    given): h = clip(min(``size_edge`` + ``size_slope`` × d, ``size_zone`` where the last step's
-    plastic work per unit volume exceeds ``size_work`` [MPa], ``size_far``), lower, far) [mm], d
-    the distance to the tools' cutting edges [mm], graded so that neighbouring sizes differ by at
+    given): h = clip(min(``size_edge`` + ``size_slope`` × ⟨d − ``size_band``⟩, ``size_zone`` where
+    the last step's plastic work per unit volume exceeds ``size_work`` [MPa], ``size_far``), lower,
+    far) [mm], d the distance to the tools' cutting edges [mm] (``size_band`` [mm]: the band
+    around the edge where h stays ``size_edge``), graded so that neighbouring sizes differ by at
     most ``size_grading`` (h_i ≤ h_j + (γ − 1)|x_i − x_j|); ``size_far`` None: the h_max above;
     ``size_profile``: lengths in the tool's profile plane (a plane-strain slab refines in its
     plane only). ``zz_field``: "ep" | "stress" (None: off), remove interior particles whose
     patch's mean Zienkiewicz–Zhu error is below ``zz_tolerance`` (:mod:`pfemx.remesh.estimator`).
+    ``coarsen``: a fraction in (0, 1] (None: off), remove the interior particles (of a 2D body
+    also those on a flat stretch of its boundary) whose mean edge is below it × the size field,
+    where the hole of their removal stays about within the field
+    (:func:`pfemx.remesh.particles.coarsen_removals`).
     """
 
     every: int = 1
@@ -309,8 +314,10 @@ class Remesh:
     size_zone: float | None = None
     size_work: float | None = None
     size_profile: bool = False
+    size_band: float = 0.0
     zz_field: str | None = None
     zz_tolerance: float = 0.02
+    coarsen: float | None = None
 
 
 @dataclass(frozen=True)
@@ -1178,15 +1185,21 @@ def _size_keys(r: _Reader, d: dict, key: str, D: Remesh, h_max: float | None, to
     out = {name: r.number(d, key, name, getattr(D, name), positive=True)
            for name in ("size_edge", "size_far", "size_zone", "size_work")}
     out["size_slope"] = r.number(d, key, "size_slope", D.size_slope, nonneg=True)
+    out["size_band"] = r.number(d, key, "size_band", D.size_band, nonneg=True)
     out["size_grading"] = r.number(d, key, "size_grading", D.size_grading)
     out["size_profile"] = r.flag(d, key, "size_profile", D.size_profile)
     out["zz_field"] = r.choice(d, key, "zz_field", ("ep", "stress"), D.zz_field)
     out["zz_tolerance"] = r.number(d, key, "zz_tolerance", D.zz_tolerance, positive=True)
+    out["coarsen"] = r.number(d, key, "coarsen", D.coarsen)
+    if out["coarsen"] is not None and not 0.0 < out["coarsen"] <= 1.0:
+        r.fail(f"{key}.coarsen", f"must be in (0, 1] (a fraction of the size field), got {out['coarsen']}")
     if out["size_grading"] <= 1.0:
         r.fail(f"{key}.size_grading", f"must be > 1 (the largest neighbour size ratio), got {out['size_grading']}")
     if (out["size_zone"] is None) != (out["size_work"] is None):
         given, missing = ("size_zone", "size_work") if out["size_zone"] is not None else ("size_work", "size_zone")
         r.fail(f"{key}.{given}", f"needs {key}.{missing} (the zone's size [mm] and its plastic-work threshold [MPa])")
+    if out["size_band"] > 0.0 and out["size_edge"] is None:
+        r.fail(f"{key}.size_band", "needs remesh.size_edge (the size held within the band around the edge [mm])")
     if (out["size_edge"] is not None or out["size_profile"]) and not tools:
         name = "size_edge" if out["size_edge"] is not None else "size_profile"
         r.fail(f"{key}.{name}", "needs a cutting tool ([[contact.tool]]): it refers to the tool's edge")
