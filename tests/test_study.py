@@ -173,8 +173,10 @@ def test_cut_study_links_the_step_to_the_element_size():
 
 def test_plane_cut_study_links_the_size_field_to_the_element_size():
     """demos/cutting_ti6al4v/cut_plane.toml declares 4 linked levels: each run's travel per step
-    equals its Newton step bound, 0.1 h, and its size field is h/4 at the edge and h far from it,
-    with h from its divisions (the rule bench/cut_convergence.py rebuilds the scene by)."""
+    equals its Newton step bound, 0.1 h, and its size field is h/4 at the edge (within h/10 of
+    it), h in the shear zones and 1.5 h far from them (the bulk keeps the initial mesh), the zone's
+    plastic work per step in proportion to the step, with h from its divisions (the rule
+    bench/cut_convergence.py rebuilds the scene by)."""
     s = load_scene(CUT.with_name("cut_plane.toml"))
     runs = resolve_runs(s, s.study.vary, link=s.study.link)
     assert len(runs) == 4
@@ -184,7 +186,10 @@ def test_plane_cut_study_links_the_size_field_to_the_element_size():
         h = (g.upper[0] - g.lower[0]) / g.divisions[0]
         assert t.dt == t.dt_max and t.dt * v == pytest.approx(sol.max_step, rel=2e-3)
         assert sol.max_step == pytest.approx(0.1 * h, rel=0.02)
-        assert rm.size_far == pytest.approx(h, rel=0.02) and rm.size_edge == pytest.approx(0.25 * rm.size_far, rel=1e-9)
+        assert rm.size_zone == pytest.approx(h, rel=0.02) and rm.size_edge == pytest.approx(0.25 * rm.size_zone, rel=1e-9)
+        assert rm.size_far == pytest.approx(1.5 * rm.size_zone, rel=1e-4)
+        assert rm.size_band == pytest.approx(0.1 * rm.size_zone, rel=1e-3)
+        assert rm.size_work == pytest.approx(15.0 * t.dt / 1.5e-6, rel=1e-3)  # MPa per step
     assert {q.name for q in s.study.quantities} == {"Fc", "Ff"}
 
 

@@ -127,10 +127,15 @@ def cut_scene(case: str = "2d", *, seed: bool = False, h: float | None = None, d
         c["thermal.expansion"], c["thermal.thermoelastic_volume"] = ALPHA_TI6AL4V, thermoelastic
     c["solver.max_step"] = 0.1 * h  # mm per Newton update
     if scene.remesh is not None and scene.remesh.size_edge is not None:  # the size field in proportion to h
-        ratio = h / PARAMETERS[path.name]["h"]
-        c["remesh.size_edge"] = scene.remesh.size_edge * ratio
-        if scene.remesh.size_far is not None:
-            c["remesh.size_far"] = scene.remesh.size_far * ratio
+        rm, ratio = scene.remesh, h / PARAMETERS[path.name]["h"]
+        c["remesh.size_edge"] = rm.size_edge * ratio
+        for key in ("size_far", "size_zone"):
+            if getattr(rm, key) is not None:
+                c[f"remesh.{key}"] = getattr(rm, key) * ratio
+        if rm.size_band > 0.0:
+            c["remesh.size_band"] = rm.size_band * ratio
+        if rm.size_work is not None:  # plastic work per step: in proportion to the step (the file's: h/10)
+            c["remesh.size_work"] = rm.size_work * step / (0.1 * PARAMETERS[path.name]["h"])
     if continuation:  # retry a failed step with the tool's penalty scaled by these factors first
         c["solver.penalty_continuation"] = list(continuation)
     dt = step / V_CUT
