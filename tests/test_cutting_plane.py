@@ -3,7 +3,8 @@ section, the tool's profile, a regeneration after every step with a size field g
 cutting edge, forces per unit thickness [N/mm].
 
 The CI version: the scene's conditions (Ti6Al4V Johnson–Cook, thermal, 200 m/min, depth
-0.1 mm, tip radius 0.05 mm, h 0.05 mm far from the edge and 0.0125 mm at it) on a 0.6 × 0.25 mm
+0.1 mm, tip radius 0.05 mm, h 0.0125 mm at the edge, 0.05 mm in the shear zones, 0.075 mm in the
+bulk, coarsening where the mesh is finer than that) on a 0.6 × 0.25 mm
 workpiece over 0.3 mm of travel. Asserted: no inverted element and no lost particle (exact
 bookkeeping), Newton's iterations and cutbacks, the resolution and grading the size field gives
 at the edge, the steady forces and their intervals, the chip, the heating, and that the steady
@@ -65,8 +66,9 @@ def test_plane_cut_particle_bookkeeping_is_exact(plane_cut):
 
 def test_plane_cut_newton_and_cutbacks(plane_cut):
     """Halving line search on the contact kink (as the slab cut): few iterations per step and few
-    cutbacks. Measured: median 10, 95th percentile 15, largest 22, 2 cutbacks in 62 steps; the
-    bounds leave room for other discrete decisions on another machine."""
+    cutbacks. Measured: median 10, 95th percentile 20, largest 25, 3 cutbacks in 63 steps (699
+    iterations; with the size field h far from the edge and no coarsening: 15, 22, 2 in 62, 648);
+    the bounds leave room for other discrete decisions on another machine."""
     n = plane_cut["history"]["newton_iterations"]
     assert np.median(n) <= 12 and np.percentile(n, 95) <= 20
     assert plane_cut["cutbacks"] <= 0.1 * plane_cut["steps"]
@@ -76,8 +78,9 @@ def test_size_field_resolves_the_cutting_edge(plane_cut):
     """At the edge the triangles are about size_edge = d/8 (longest edge within 25 % of it), the
     far field keeps h, neighbours differ in size by the grading of the field (95 % of the
     neighbour pairs within 1.5), and the particles stay within a small multiple of the uniform
-    mesh with three elements across the uncut chip. Measured: median longest edge 0.0137 mm at
-    the edge (7.3 across d), grading 1.41 (largest 1.84), 282 particles against 171."""
+    mesh with three elements across the uncut chip. Measured: median longest edge 0.0132 mm at
+    the edge (7.6 across d), grading 1.42 (largest 1.95), 206 particles against 171 (without the
+    band, the zone and the coarsening: 0.0137 mm, 7.3 across, 1.41, 282 particles)."""
     m = mesh_measures(plane_cut)
     edge = plane_cut["scene"].remesh.size_edge
     assert m["edge_size"] <= 1.25 * edge and m["across"] >= 6.4
@@ -94,7 +97,7 @@ def test_plane_cut_steady_forces(plane_cut):
     """The steady window leaves out the rise from first contact; Fc/d is a specific cutting energy
     of Ti6Al4V (1–5 GPa); the feed force pushes the tool off the machined surface; the 95 %
     interval of the mean is within a few % of it (the size field resolves the edge; without it
-    the coarse 2D force swings by ±40 % step to step). Measured: Fc 281.9 ± 11.6, Ff 143.4 ± 6.7
+    the coarse 2D force swings by ±40 % step to step). Measured: Fc 284.7 ± 3.5, Ff 144.9 ± 1.7
     N/mm over 0.15–0.30 mm of travel."""
     fc, ff = steady_stats(plane_cut["travel"], plane_cut["Fc"]), steady_stats(plane_cut["travel"], plane_cut["Ff"])
     d = plane_cut["depth"]
@@ -117,8 +120,8 @@ def test_plane_cut_chip_and_heat(plane_cut):
 def test_plane_cut_means_do_not_depend_on_the_last_bit_of_dt(plane_cut, shifted_cuts):
     """Reproducibility: Δt ± 1 ulp may change which particles the regenerations insert and remove;
     the steady means agree within their intervals and within 2 % (Fc) and 5 % (Ff) of each other.
-    Measured on the demo scene (Δt −2 … +2 ulps): every run took the same regeneration decisions
-    (532 particles at the end, Fc to 1e-12), unlike the slab and 3D cuts, whose decisions flip."""
+    Measured on the demo scene (Δt −1 … +1 ulps): every run took the same regeneration decisions
+    (320 particles at the end, Fc to 1e-12), unlike the slab and 3D cuts, whose decisions flip."""
     runs = [plane_cut, *shifted_cuts]
     for key, tol in (("Fc", 0.02), ("Ff", 0.05)):
         stats = [steady_stats(r["travel"], r[key]) for r in runs]
