@@ -186,7 +186,8 @@ def test_plane_cut_study_links_the_size_field_to_the_element_size():
         h = (g.upper[0] - g.lower[0]) / g.divisions[0]
         assert t.dt == t.dt_max and t.dt * v == pytest.approx(sol.max_step, rel=2e-3)
         assert sol.max_step == pytest.approx(0.1 * h, rel=0.02)
-        assert rm.size_zone == pytest.approx(h, rel=0.02) and rm.size_edge == pytest.approx(0.25 * rm.size_zone, rel=1e-9)
+        assert rm.size_zone == pytest.approx(h, rel=0.02)
+        assert rm.size_edge == pytest.approx(0.25 * rm.size_zone, rel=1e-9)
         assert rm.size_far == pytest.approx(1.5 * rm.size_zone, rel=1e-4)
         assert rm.size_band == pytest.approx(0.1 * rm.size_zone, rel=1e-3)
         assert rm.size_work == pytest.approx(15.0 * t.dt / 1.5e-6, rel=1e-3)  # MPa per step
