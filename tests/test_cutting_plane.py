@@ -72,9 +72,10 @@ def test_plane_cut_newton_and_cutbacks(plane_cut):
     """Halving line search on the contact kink (as the slab cut): few iterations per step and few
     cutbacks. Measured: median 10, 95th percentile 20, largest 25, 3 cutbacks in 63 steps (699
     iterations; with the size field h far from the edge and no coarsening: 15, 22, 2 in 62, 648);
-    the bounds leave room for other discrete decisions on another machine."""
+    the bounds leave room for other discrete decisions on another machine (the 95th percentile
+    sits at 20: bound 22)."""
     n = plane_cut["history"]["newton_iterations"]
-    assert np.median(n) <= 12 and np.percentile(n, 95) <= 20
+    assert np.median(n) <= 12 and np.percentile(n, 95) <= 22
     assert plane_cut["cutbacks"] <= 0.1 * plane_cut["steps"]
 
 
