@@ -121,10 +121,16 @@ class Mechanics(Effect):
 
     # ---------------------------------------------------------------- weak form
     def split(self, w):
-        """(Δu, scalar) UFL parts of a mixed function (scalar is None for displacement-only)."""
+        """(Δu, scalar) UFL parts of a mixed function (scalar is None for displacement-only).
+
+        Memoized per UFL object (``w`` itself, or an equal test function): ``ufl.split`` builds
+        sub-spaces and costs milliseconds, and every effect splits the same ``w`` at each rebuild."""
         if self.scalar_name is None:
             return w, None
-        du, s = ufl.split(w)
+        cache = self.__dict__.setdefault("_splits", {})
+        if w not in cache:
+            cache[w] = tuple(ufl.split(w))
+        du, s = cache[w]
         return du, s
 
     def _state(self):
