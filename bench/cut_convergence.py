@@ -19,7 +19,7 @@ thickness and max θ) and whether the successive differences shrink.
     .venv/bin/python bench/cut_convergence.py --h 0.05,0.035 --out /tmp/conv   # a quick look
 
 A run already in ``--out`` with the same scene is read back, not run again. Serial, one run
-after the other. Plane strain (the default, ``--case plane``): about 0.5, 1, 3, 5 and 13 min on
+after the other. Plane strain (the default, ``--case plane``): about 0.5, 1, 3, 4 and 8 min on
 a 2-core machine for h = 0.0707, 0.05, 0.0354, 0.025, 0.0177 mm (the default levels). The slab
 (``--case 2d --h 0.05,0.035,0.025``): about 2, 4 and 12 min; at h 0.0175 mm it took over 80 min
 and failed at 0.53 mm of travel (repeated cutbacks, PETSc's cubic line-search fit).
