@@ -124,11 +124,21 @@ def star_diameters(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
     count = np.bincount(src, minlength=n)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     slot = np.arange(len(src)) - start[src]
-    pad = np.full((n, max(int(count.max(initial=0)), 1), x.shape[1]), np.nan)
+    k = max(int(count.max(initial=0)), 1)
+    pad = np.full((n, k, x.shape[1]), np.nan)
     pad[src, slot] = x[nbr]
-    with np.errstate(invalid="ignore"):
-        d = np.linalg.norm(pad[:, :, None, :] - pad[:, None, :, :], axis=3)
-    return np.nanmax(np.where(np.isnan(d), -np.inf, d), axis=(1, 2)).clip(min=0.0)
+    out = np.zeros(n)
+    step = max(1, STAR_CHUNK // (k * k * x.shape[1]))  # the pairwise block is (chunk, k, k, dim)
+    for lo in range(0, n, step):  # chunks bound the memory (a 3D star has up to ~50 neighbours)
+        p = pad[lo:lo + step]
+        with np.errstate(invalid="ignore"):
+            d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)
+        out[lo:lo + step] = np.nanmax(np.where(np.isnan(d), -np.inf, d), axis=(1, 2)).clip(min=0.0)
+    return out
+
+
+#: entries of the pairwise-distance block :func:`star_diameters` builds at once (8 MB each 10⁶)
+STAR_CHUNK = 4_000_000
 
 
 #: how far removing a boundary particle of a 2D body may move its boundary: the particle's
