@@ -218,6 +218,18 @@ def _merge_points(pts, parents, more, more_parents):
     return np.vstack([pts, more[new]]), np.concatenate([parents, more_parents[new]])
 
 
+def _size_and_beside(src: Source, drop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The size field at the old particles [mm] (``h_max`` everywhere without one) and the mesh
+    neighbours of the particles in ``drop``: a neighbour of a particle that goes anyway stays."""
+    x = src.x
+    h = src.h if src.h is not None else np.full(len(x), src.criteria.h_max)
+    e = mesh_edges(src.cells)
+    beside = np.zeros(len(x), dtype=bool)
+    beside[e[drop[e[:, 0]], 1]] = True
+    beside[e[drop[e[:, 1]], 0]] = True
+    return h, beside
+
+
 def _zz_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.ndarray:
     """(n,) the old particles the error estimator removes (``criteria.zz_field``), besides ``drop``:
     interior, not fixed, no neighbour of one in ``drop``, at least ½ h from every obstacle, where
@@ -227,11 +239,7 @@ def _zz_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.ndarr
     values = field_values(src.cloud.cell_data, c.zz_field, len(cells)) if c.zz_field is not None else None
     if values is None or len(cells) == 0 or (src.h is None and c.h_max is None):
         return np.zeros(len(x), dtype=bool)
-    h = src.h if src.h is not None else np.full(len(x), c.h_max)
-    e = mesh_edges(cells)
-    beside = np.zeros(len(x), dtype=bool)  # a neighbour of a particle that goes anyway stays
-    beside[e[drop[e[:, 0]], 1]] = True
-    beside[e[drop[e[:, 1]], 0]] = True
+    h, beside = _size_and_beside(src, drop)
     removable = ~keep_always & ~drop & ~beside
     for obstacle in c.obstacles:
         removable &= obstacle.signed_distance(x) > 0.5 * h
@@ -248,11 +256,7 @@ def _coarsen_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.
     c, x, cells = src.criteria, src.x, src.cells
     if c.coarsen is None or len(cells) == 0 or (src.h is None and c.h_max is None):
         return np.zeros(len(x), dtype=bool)
-    h = src.h if src.h is not None else np.full(len(x), c.h_max)
-    e = mesh_edges(cells)
-    beside = np.zeros(len(x), dtype=bool)  # a neighbour of a particle that goes anyway stays
-    beside[e[drop[e[:, 0]], 1]] = True
-    beside[e[drop[e[:, 1]], 0]] = True
+    h, beside = _size_and_beside(src, drop)
     removable = ~keep_always & ~drop & ~beside
     if cells.shape[1] == 3:  # a 2D body: its boundary particles too, where the boundary is flat
         removable |= flat_boundary_particles(x, src.faces, len(x)) & ~src.cloud.fixed & ~drop & ~beside
