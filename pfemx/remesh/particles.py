@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .quality import boundary_faces, cell_edges, cell_faces, radius_ratio, unique_rows, volumes
+from .sizing import mesh_edges
 
 __all__ = ["FLAT_SAGITTA", "HOLE_FACTOR", "boundary_particles", "cavities", "circumcenters", "coarsen_removals",
            "edge_lengths", "flat_boundary_particles", "independent_set", "insertion_points", "local_size",
@@ -182,7 +183,8 @@ HOLE_FACTOR = 1.3
 
 
 def coarsen_removals(x: np.ndarray, cells: np.ndarray, h: np.ndarray, fraction: float,
-                     removable: np.ndarray, hole: float = HOLE_FACTOR) -> np.ndarray:
+                     removable: np.ndarray, hole: float = HOLE_FACTOR,
+                     spacing: np.ndarray | None = None) -> np.ndarray:
     """(n,) the particles that go where the mesh is finer than the size field h (n,) [mm]: of
     those ``removable``, each whose mean edge (:func:`local_size`) is below ``fraction`` × h_i and
     whose hole stays about within the field — every distance between two of its neighbours
@@ -190,9 +192,10 @@ def coarsen_removals(x: np.ndarray, cells: np.ndarray, h: np.ndarray, fraction: 
     neighbours (the refinement splits an edge longer than the field; the guard also keeps the
     coarsening off the border of a finer zone, so sizes change by no more than the field's
     grading allows). A maximal independent set of them (:func:`independent_set`), the finest
-    relative to h first: no two neighbours go together, so no hole wider than one star opens."""
-    e = unique_rows(np.sort(cells[:, cell_edges(cells)].reshape(-1, 2), axis=1))
-    ratio = local_size(x, cells) / h
+    relative to h first: no two neighbours go together, so no hole wider than one star opens.
+    ``spacing``: :func:`local_size` when the caller has it already."""
+    e = mesh_edges(cells)
+    ratio = (local_size(x, cells) if spacing is None else spacing) / h
     h_star = h.copy()
     np.minimum.at(h_star, e[:, 0], h[e[:, 1]])
     np.minimum.at(h_star, e[:, 1], h[e[:, 0]])

@@ -263,7 +263,7 @@ def _coarsen_drop(src: Source, keep_always: np.ndarray, drop: np.ndarray) -> np.
     spacing = local_size(x, cells)
     for obstacle in c.obstacles:  # out of contact: half its spacing from every tool
         removable &= obstacle.signed_distance(x) > 0.5 * spacing
-    return coarsen_removals(x, cells, h, c.coarsen, removable)
+    return coarsen_removals(x, cells, h, c.coarsen, removable, spacing=spacing)
 
 
 def remove(cloud: Cloud, faces: np.ndarray, src: Source) -> tuple[Cloud, np.ndarray, int]:
