@@ -327,8 +327,9 @@ class _Run:
         self.step, self.dt_prev, self.newton = 0, None, 0
         self.counts = dict.fromkeys(self._COUNTS, 0)
         # the Jacobians of the mechanics' Newton solves: factored, solved on a kept factorization,
-        # and kept but factored after all (solver.reuse_factorization; summary.json)
-        self.lu = {"factored": 0, "kept": 0, "kept_then_factored": 0}
+        # kept but factored after all (solver.reuse_factorization), and solved on a double LU
+        # where the single one failed (solver.lu_precision; summary.json)
+        self.lu = dict.fromkeys(self._LU, 0)
         self.continued = self.soft_left = 0  # steps that start with the penalty continuation
         self.fallback = None  # the model before the last regeneration
         self._regenerated = (0, 0)  # (inserted, removed) by the regeneration that made the current model
@@ -349,12 +350,14 @@ class _Run:
     # ---------------------------------------------------------------- checkpoints
     _COUNTERS = ("step", "dt_prev", "newton", "counts", "continued", "soft_left", "lu")
     _COUNTS = ("remesh_failures", "remesh_rollbacks", "remesh_fallbacks", "symmetry_joined")  # summary.json
+    _LU = ("factored", "kept", "kept_then_factored", "in_double")  # summary.json lu_factorizations
 
     def _resume(self, st: dict) -> None:
         """Continue from a checkpoint's state: counters, step control, history rows, field series."""
         for k in self._COUNTERS:
             setattr(self, k, st.get(k, getattr(self, k)))  # a checkpoint may predate a counter
         self.counts = {**dict.fromkeys(self._COUNTS, 0), **self.counts}  # a checkpoint may predate a counter
+        self.lu = {**dict.fromkeys(self._LU, 0), **self.lu}
         c = st["control"]
         self.control.t, self.control.dt = c["t"], c["dt"]
         self.control.consecutive_cutbacks, self.control.total_cutbacks = c["consecutive"], c["total"]
@@ -543,9 +546,9 @@ class _Run:
     def _solve(self, model: Model, soft_first: bool):
         """``model.solve``, counting its factorizations (``self.lu``)."""
         s = model.solver
-        before = (s.factorizations, s.reuses, s.refactored)
+        before = (s.factorizations, s.reuses, s.refactored, s.in_double)
         out = model.solve(soft_first)
-        for k, b, a in zip(self.lu, before, (s.factorizations, s.reuses, s.refactored), strict=True):
+        for k, b, a in zip(self.lu, before, (s.factorizations, s.reuses, s.refactored, s.in_double), strict=True):
             self.lu[k] += a - b
         return out
 
@@ -681,7 +684,8 @@ class _Run:
             "final_cells": model.n_cells, "final_particles": model.n_particles,
             **{k: (v if remeshed else None) for k, v in self.counts.items()},
             "penalty_continuations": self.continued if scene.solver.penalty_continuation else None,
-            "lu_factorizations": dict(self.lu) if scene.solver.reuse_factorization > 0 else None,
+            "lu_factorizations": (dict(self.lu) if scene.solver.reuse_factorization > 0
+                                  or scene.solver.lu_precision == "single" else None),
             "wall_time": wall, "wall_time_phases": {p: self.timers[p] for p in self.phases},
             "final": {k: v for k, v in last.items() if k != "residual_history"},
             "python": platform.python_version(),

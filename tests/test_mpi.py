@@ -29,10 +29,13 @@ def _serial(args, out):
 
 # the LU kept where Newton contracts (GMRES on it; MUMPS on 2 ranks): the same iterates
 KEPT_LU = [*FINITE, "--set", "solver.reuse_factorization=0.9"]
+# the LU factored in single precision, GMRES in double on it
+SINGLE_LU = [*FINITE, "--set", 'solver.lu_precision="single"']
 
 
-@pytest.mark.parametrize("args", [[], FINITE, PLASTIC, KEPT_LU],
-                         ids=["cook-linear-up", "cook-finite-uphi", "cook-linear-up-j2", "cook-finite-uphi-kept-lu"])
+@pytest.mark.parametrize("args", [[], FINITE, PLASTIC, KEPT_LU, SINGLE_LU],
+                         ids=["cook-linear-up", "cook-finite-uphi", "cook-linear-up-j2", "cook-finite-uphi-kept-lu",
+                              "cook-finite-uphi-single-lu"])
 def test_two_ranks_equal_serial(tmp_path, args):
     h1 = _serial(args, tmp_path / "serial")
     run_mpi(2, ["-m", "pfemx.cli", "run", str(COOK), "--out", str(tmp_path / "np2"), "--quiet", *args])

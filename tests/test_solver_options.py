@@ -79,6 +79,49 @@ def test_a_kept_factorization_that_gmres_cannot_use_is_replaced():
         s.destroy()
 
 
+def test_a_single_precision_lu_gives_the_newton_iterates_of_the_double_one():
+    """``solver.lu_precision = "single"``: MUMPS factors in single precision and GMRES on that LU
+    solves in double to 10⁻¹⁰: the same iterations and answer as the double LU. The single LU
+    alone is not the solution (about 10⁻⁷ of it): GMRES takes two iterations or more per
+    Newton iteration where on a double LU it takes one."""
+    plain, u0 = _nonlinear(Solver(rtol=1e-10, atol=1e-12), "lu_double_")
+    r0 = plain.solve()
+    single, u1 = _nonlinear(Solver(rtol=1e-10, atol=1e-12, lu_precision="single"), "lu_single_")
+    r1 = single.solve()
+    assert r0.converged and r1.converged and r0.iterations >= 5
+    assert r1.iterations == r0.iterations
+    assert r1.linear_iterations >= 2 * r1.iterations
+    assert single.factorizations == r1.iterations and single.in_double == 0 and single.reuses == 0
+    err = MPI.COMM_WORLD.allreduce(float(abs(u1.x.array - u0.x.array).max()), op=MPI.MAX)
+    assert err < 1e-9 * MPI.COMM_WORLD.allreduce(float(abs(u0.x.array).max()), op=MPI.MAX)
+    for s in (plain, single):
+        s.destroy()
+
+
+def test_a_single_precision_lu_that_gmres_cannot_use_is_replaced_by_a_double_one():
+    """GMRES on the single LU that misses its tolerance (here: one iteration to 1e-14) is replaced
+    by a solve on a double factorization: plain Newton, iteration by iteration. With kept
+    factorizations as well (GMRES to 10⁻⁵, two iterations: enough on a new single LU, not on a
+    kept one), a kept LU that fails is replaced by a new single one, refined in double."""
+    plain, u0 = _nonlinear(Solver(rtol=1e-10, atol=1e-12), "lu_double2_")
+    r0 = plain.solve()
+    strict = {"ksp_max_it": 1, "ksp_rtol": 1e-14}
+    single, u1 = _nonlinear(Solver(rtol=1e-10, atol=1e-12, lu_precision="single", petsc=strict), "lu_single2_")
+    r1 = single.solve()
+    assert r1.converged and r1.iterations == r0.iterations
+    assert single.in_double == single.factorizations == r1.iterations
+    assert np.allclose(u1.x.array, u0.x.array, rtol=0, atol=1e-12)
+    both, u2 = _nonlinear(Solver(rtol=1e-10, atol=1e-12, lu_precision="single", reuse_factorization=0.9,
+                                 petsc={"ksp_max_it": 2}), "lu_single3_")
+    r2 = both.solve()
+    assert r2.converged and r2.iterations == r0.iterations
+    assert both.reuses >= both.refactored >= 1 and both.in_double == 0
+    assert both.factorizations + both.reuses == r2.iterations
+    assert np.allclose(u2.x.array, u0.x.array, rtol=0, atol=1e-9)
+    for s in (plain, single, both):
+        s.destroy()
+
+
 def test_summary_counts_the_kept_factorizations():
     """``summary.json``'s ``lu_factorizations``: every Jacobian of a run without cutbacks is either
     factored or kept (one per Newton iteration); absent without the key."""
@@ -96,3 +139,7 @@ def test_summary_counts_the_kept_factorizations():
     assert kept["cutbacks"] == 0 and lu["kept"] > 0 and lu["kept_then_factored"] == 0
     assert lu["factored"] + lu["kept"] == kept["newton_iterations"] == plain["newton_iterations"]
     assert plain["lu_factorizations"] is None
+    single = pfemx.run(base.replace(**{"solver.lu_precision": "single"}), out=None, progress=False).summary
+    lu = single["lu_factorizations"]
+    assert lu["factored"] == single["newton_iterations"] == plain["newton_iterations"]
+    assert lu["kept"] == lu["in_double"] == 0

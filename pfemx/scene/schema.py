@@ -397,6 +397,7 @@ class Solver:
     max_step: float | None = None  # mm: largest particle move per Newton update (None: no limit)
     penalty_continuation: tuple = ()  # factors < 1 on the contact penalties for a failed step's retry
     reuse_factorization: float = 0.0  # mumps: keep the LU where ‖R‖ fell below this fraction of the last (0: never)
+    lu_precision: str = "double"  # mumps: "single" factors in single precision, GMRES refines in double
 
 
 @dataclass(frozen=True)
@@ -953,7 +954,16 @@ def _solver(r: _Reader, d: dict) -> Solver:
         petsc={str(k): v for k, v in petsc.items()},
         max_step=r.number(d, key, "max_step", D.max_step, positive=True),
         penalty_continuation=_continuation(r, d, key, D.penalty_continuation),
-        reuse_factorization=_reuse_factorization(r, d, key, D.reuse_factorization, linear))
+        reuse_factorization=_reuse_factorization(r, d, key, D.reuse_factorization, linear),
+        lu_precision=_lu_precision(r, d, key, D.lu_precision, linear))
+
+
+def _lu_precision(r: _Reader, d: dict, key: str, default: str, linear: str) -> str:
+    """``lu_precision``: "double" or "single", the second with ``linear = "mumps"`` only."""
+    v = r.choice(d, key, "lu_precision", ("double", "single"), default)
+    if v == "single" and linear != "mumps":
+        r.fail(f"{key}.lu_precision", f"applies to linear = 'mumps' (an LU to factor), not {linear!r}")
+    return v
 
 
 def _reuse_factorization(r: _Reader, d: dict, key: str, default: float, linear: str) -> float:

@@ -63,6 +63,16 @@ _LINEAR = {
 _REUSED_LU = {"ksp_type": "gmres", "ksp_pc_side": "right", "ksp_norm_type": "unpreconditioned",
               "ksp_rtol": 1e-5, "ksp_atol": 0.0, "ksp_max_it": 30, "ksp_gmres_restart": 30}
 
+#: ``solver.lu_precision = "single"``: MUMPS factors the Jacobian in single precision (PETSc's
+#: ``pc_precision``: about half the time and the memory of the double factorization) and GMRES,
+#: right-preconditioned by that LU, solves in double to 10⁻¹⁰ of the true linear residual (two
+#: iterations on a seed3d Jacobian: the single LU alone leaves 2·10⁻⁷, the second 10⁻¹³); a solve
+#: that does not get there in 30 iterations is done again on a double factorization
+#: (``StepSolver._after_linear_solve``). With ``reuse_factorization`` its 10⁻⁵ applies.
+_SINGLE_LU = {"pc_precision": "single", "ksp_type": "gmres", "ksp_pc_side": "right",
+              "ksp_norm_type": "unpreconditioned", "ksp_rtol": 1e-10, "ksp_atol": 0.0, "ksp_max_it": 30,
+              "ksp_gmres_restart": 30}
+
 
 def petsc_options(s: Solver) -> dict:
     """The SNES/KSP options a :class:`~pfemx.scene.schema.Solver` section stands for."""
@@ -72,6 +82,8 @@ def petsc_options(s: Solver) -> dict:
     if s.linesearch_order is not None:
         opts["snes_linesearch_order"] = s.linesearch_order
     opts.update(_LINEAR[s.linear])
+    if s.linear == "mumps" and s.lu_precision == "single":
+        opts.update(_SINGLE_LU)
     if s.linear == "mumps" and s.reuse_factorization > 0:
         opts.update(_REUSED_LU)
     opts.update(s.petsc)
@@ -165,8 +177,12 @@ class StepSolver:
         self._reuse = options.reuse_factorization if options.linear == "mumps" else 0.0
         self._norms: list[float] = []
         self._lagged, self._lagging = 0, False
-        self.factorizations = self.reuses = self.refactored = 0
-        if self._reuse > 0:
+        # a single-precision LU (``solver.lu_precision``): the solves done on a double one instead,
+        # and that one's KSP, made when first needed
+        self._single = options.linear == "mumps" and options.lu_precision == "single"
+        self._double = None
+        self.factorizations = self.reuses = self.refactored = self.in_double = 0
+        if self._reuse > 0 or self._single:
             snes.getKSP().setPreSolve(self._before_linear_solve)
             snes.getKSP().setPostSolve(self._after_linear_solve)
         self.max_step = options.max_step
@@ -300,7 +316,7 @@ class StepSolver:
         t0 = time.perf_counter()
         petsc.assemble_jacobian(snes, x, A, P, self.w, self.J, None, self.bcs)
         self.timers["assembly"] = self.timers.get("assembly", 0.0) + time.perf_counter() - t0
-        if self._reuse > 0:
+        if self._reuse > 0 or self._single:
             self._choose_factorization(within_snes=snes is not None)
 
     #: the most Jacobians solved in a row on one factorization
@@ -324,7 +340,7 @@ class StepSolver:
         arc-length iterations, :mod:`pfemx.solver.arclength`) is factored: the norms are SNES's.
         """
         n = self._norms
-        self._lagging = (within_snes and len(n) >= 2 and n[-1] <= self._reuse * n[-2]
+        self._lagging = (self._reuse > 0 and within_snes and len(n) >= 2 and n[-1] <= self._reuse * n[-2]
                          and self._lagged < self.REUSE_IN_A_ROW and self.factorizations > 0)
         if self._lagging:
             self._lagged += 1
@@ -338,24 +354,79 @@ class StepSolver:
         ksp.getPC().setReusePreconditioner(self._lagging)
 
     def _after_linear_solve(self, ksp, b, x):
-        """A GMRES solve on a kept factorization that missed its tolerance: factor and solve.
+        """A GMRES solve that missed its tolerance: on a kept factorization, factor and solve (on a
+        single LU: refined in double, :meth:`_refined`); a new single LU that GMRES could not use,
+        or a refinement that does not converge: solve on a double factorization.
 
-        On a new factorization GMRES's first iterate is the LU solution itself (what ``preonly``
-        gives): it stands even if it misses the tolerance (a PC failure stays a failure)."""
+        On a new double factorization GMRES's first iterate is the LU solution itself (what
+        ``preonly`` gives): it stands even if it misses the tolerance (a PC failure stays a failure)."""
         reason = ksp.getConvergedReason()
         if reason > 0:
             return
-        if not self._lagging:
+        if self._lagging:
+            self.refactored += 1
+            self._lagging, self._lagged = False, 0
+            pc = ksp.getPC()
+            pc.setReusePreconditioner(False)
+            try:
+                pc.setUp()
+                if not self._single:
+                    pc.apply(b, x)
+                    ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
+                    return
+                if self._refined(ksp, b, x):
+                    ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
+                    return
+            except PETSc.Error:
+                if not self._single:
+                    raise
+        elif not self._single:
             if reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT:
                 ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
             return
-        pc = ksp.getPC()
-        pc.setReusePreconditioner(False)
-        pc.setUp()
+        self._solve_in_double(ksp, b, x)
+
+    @staticmethod
+    def _refined(ksp, b, x) -> bool:
+        """x = M⁻¹b on the PC's new single LU M, corrected by x += M⁻¹(b − Ax) in double until
+        ‖b − Ax‖ ≤ the KSP's rtol · ‖b‖ (at most its max_it corrections): whether it got there."""
+        A, pc = ksp.getOperators()[0], ksp.getPC()
+        rtol, _, _, max_it = ksp.getTolerances()
+        r, d = b.duplicate(), b.duplicate()
         pc.apply(b, x)
-        ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
-        self._lagging, self._lagged = False, 0
-        self.refactored += 1
+        target, ok = rtol * b.norm(), False
+        for _ in range(max_it):
+            A.mult(x, r)
+            r.aypx(-1.0, b)
+            rn = r.norm()
+            if rn <= target or not np.isfinite(rn):
+                ok = rn <= target
+                break
+            pc.apply(r, d)
+            x.axpy(1.0, d)
+        r.destroy()
+        d.destroy()
+        return ok
+
+    def _solve_in_double(self, ksp, b, x):
+        """Solve ``ksp``'s system on a double-precision MUMPS LU (``lu_precision = "single"``, when
+        GMRES on the single one failed). The PC keeps its single LU, now not this Jacobian's: the
+        next Jacobian is factored."""
+        if self._double is None:
+            self._double = PETSc.KSP().create(ksp.getComm())
+            self._double.setType("preonly")
+            pc = self._double.getPC()
+            pc.setType("lu")
+            pc.setFactorSolverType("mumps")
+        self._double.setOperators(ksp.getOperators()[0])
+        try:
+            self._double.solve(b, x)
+            reason = self._double.getConvergedReason()
+        except PETSc.Error:
+            reason = PETSc.KSP.ConvergedReason.DIVERGED_PC_FAILED
+        ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS if reason > 0 else reason)
+        self._lagged = self.REUSE_IN_A_ROW
+        self.in_double += 1
 
     def solve(self) -> NewtonResult:
         """Newton from the current ``w``; on failure ``w`` holds the last iterate (caller restores)."""
@@ -383,7 +454,7 @@ class StepSolver:
 
     def destroy(self):
         """Free the PETSc objects of this mesh (matters over many remeshes) and its kept options."""
-        for o in (self.snes, self.A, self.b, self.x) + self._is:
+        for o in (self.snes, self.A, self.b, self.x) + self._is + ((self._double,) if self._double else ()):
             o.destroy()
         opts = PETSc.Options()
         for k in self._kept:
