@@ -363,37 +363,37 @@ class StepSolver:
         reason = ksp.getConvergedReason()
         if reason > 0:
             return
-        if self._lagging:
+        converged = PETSc.KSP.ConvergedReason.CONVERGED_ITS
+        kept, self._lagging = self._lagging, False
+        if kept:  # the kept LU did not do: this Jacobian is factored
             self.refactored += 1
-            self._lagging, self._lagged = False, 0
-            pc = ksp.getPC()
-            pc.setReusePreconditioner(False)
-            try:
-                pc.setUp()
-                if not self._single:
-                    pc.apply(b, x)
-                    ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
-                    return
-                if self._refined(ksp, b, x):
-                    ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
-                    return
-            except PETSc.Error:
-                if not self._single:
-                    raise
-        elif not self._single:
-            if reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT:
-                ksp.setConvergedReason(PETSc.KSP.ConvergedReason.CONVERGED_ITS)
+            self._lagged = 0
+            ksp.getPC().setReusePreconditioner(False)
+        if not self._single:
+            if kept:
+                ksp.getPC().setUp()
+                ksp.getPC().apply(b, x)
+            if kept or reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT:
+                ksp.setConvergedReason(converged)
+            return
+        if kept and self._refined(ksp, b, x):
+            ksp.setConvergedReason(converged)
             return
         self._solve_in_double(ksp, b, x)
 
     @staticmethod
     def _refined(ksp, b, x) -> bool:
-        """x = M⁻¹b on the PC's new single LU M, corrected by x += M⁻¹(b − Ax) in double until
-        ‖b − Ax‖ ≤ the KSP's rtol · ‖b‖ (at most its max_it corrections): whether it got there."""
+        """x = M⁻¹b on a new single LU M of the PC's operator, corrected by x += M⁻¹(b − Ax) in
+        double until ‖b − Ax‖ ≤ the KSP's rtol · ‖b‖ (at most its max_it corrections): whether it
+        got there (a factorization that fails does not)."""
         A, pc = ksp.getOperators()[0], ksp.getPC()
         rtol, _, _, max_it = ksp.getTolerances()
-        r, d = b.duplicate(), b.duplicate()
-        pc.apply(b, x)
+        try:
+            pc.setUp()
+            r, d = b.duplicate(), b.duplicate()
+            pc.apply(b, x)
+        except PETSc.Error:
+            return False
         target, ok = rtol * b.norm(), False
         for _ in range(max_it):
             A.mult(x, r)
