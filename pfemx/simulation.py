@@ -37,7 +37,6 @@ from .remesh.pipeline import FALLBACK_HOW
 from .scene import Scene, SceneError
 from .scene.errors import printable
 from .solver import StepControl, StepFailure
-from .solver.snes import reason_name
 
 __all__ = ["LIMIT_REACHED", "PHASES", "Model", "Result", "regenerate", "run"]
 
@@ -453,7 +452,7 @@ class _Run:
         res, used = self._solve(model, soft_first)
         self.continued += used and res.converged
         self.soft_left = max(self.soft_left - 1, 0) if soft_first else (SOFT_STEPS if used else 0)
-        why = None if res.converged else f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
+        why = res.failure()
         why = why or model.judge(dt)  # a converged step may still be too large for accuracy
         if why is not None:
             model.mech.w.x.array[:] = backup
@@ -560,7 +559,7 @@ class _Run:
         backup = model.mech.w.x.array.copy()
         model.predict(dt, None)
         res, _ = self._solve(model, False)
-        why = None if res.converged else f"SNES {reason_name(res.reason)} after {res.iterations} iterations"
+        why = res.failure()
         why = why or model.judge(dt)
         if why is not None:
             model.mech.w.x.array[:] = backup

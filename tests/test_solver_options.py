@@ -143,3 +143,49 @@ def test_summary_counts_the_kept_factorizations():
     lu = single["lu_factorizations"]
     assert lu["factored"] == single["newton_iterations"] == plain["newton_iterations"]
     assert lu["kept"] == lu["in_double"] == 0
+
+
+def _rootless(options: Solver, prefix: str):
+    """(u² + 1) v dx = 0 from u = 0.7: no root; backtracking Newton creeps towards the minimum of
+    ‖R‖ at u = 0, where the Jacobian 2u M vanishes, and ‖R‖ levels off at 0.67 of its start."""
+    m = mesh.create_unit_square(MPI.COMM_WORLD, 4, 4)
+    V = fem.functionspace(m, ("Lagrange", 1))
+    u, v = fem.Function(V), ufl.TestFunction(V)
+    u.x.array[:] = 0.7
+    F = (u**2 + 1) * v * ufl.dx
+    return StepSolver(F, ufl.derivative(F, u), u, [], options, prefix=prefix, timers={})
+
+
+def test_a_stalled_solve_is_given_up_after_the_stall_iterations():
+    """``solver.stall_iterations`` m: a solve whose ‖R‖ fell by less than ``stall_reduction`` (½)
+    over the last m iterations stops there (a cutback, as it would be after ``max_it``), with a
+    message that says so; without the key the same solve goes on until the line search has used
+    its residual evaluations."""
+    plain = _rootless(Solver(max_it=40, linesearch="bt", linesearch_order=1), "stall_off_")
+    r0 = plain.solve()
+    assert not r0.converged and r0.iterations > 12 and "stalled" not in r0.failure()
+    stalling = _rootless(Solver(max_it=40, linesearch="bt", linesearch_order=1, stall_iterations=6), "stall_on_")
+    r1 = stalling.solve()
+    R = r1.residuals
+    assert not r1.converged and r1.iterations == 6 and len(R) == 7
+    assert R[6] > 0.5 * R[0] and r1.failure() == "stalled: |R| fell by less than 2x over the last 6 of 6 iterations"
+    assert np.allclose(R, r0.residuals[:7], rtol=1e-12)  # the same iterates up to the stop
+    for s in (plain, stalling):
+        s.destroy()
+
+
+def test_the_stall_test_leaves_a_converging_solve_alone():
+    """Newton on −div((1 + u²)∇u) = 40 first raises ‖R‖ (3.2×), then converges in 6 iterations: a
+    stall test over 3 iterations lets it finish, to the same iterates; over 2 it gives up at the
+    second iterate (‖R₂‖ = 0.83 ‖R₀‖), which is why the test is meant for m of about 10."""
+    plain, u0 = _nonlinear(Solver(rtol=1e-10, atol=1e-12), "stall_plain_")
+    r0 = plain.solve()
+    watched, u1 = _nonlinear(Solver(rtol=1e-10, atol=1e-12, stall_iterations=3), "stall_watched_")
+    r1 = watched.solve()
+    assert r0.converged and r1.converged and r1.iterations == r0.iterations >= 5
+    assert np.array_equal(u1.x.array, u0.x.array)
+    eager, _ = _nonlinear(Solver(rtol=1e-10, atol=1e-12, stall_iterations=2), "stall_eager_")
+    r2 = eager.solve()
+    assert not r2.converged and r2.iterations == 2 and r2.residuals[2] > 0.5 * r2.residuals[0]
+    for s in (plain, watched, eager):
+        s.destroy()

@@ -398,6 +398,8 @@ class Solver:
     penalty_continuation: tuple = ()  # factors < 1 on the contact penalties for a failed step's retry
     reuse_factorization: float = 0.0  # mumps: keep the LU where ‖R‖ fell below this fraction of the last (0: never)
     lu_precision: str = "double"  # mumps: "single" factors in single precision, GMRES refines in double
+    stall_iterations: int = 0  # give a solve up when ‖R‖ fell by less than stall_reduction over these (0: never)
+    stall_reduction: float = 0.5  # the factor ‖R‖ must fall by over stall_iterations iterations
 
 
 @dataclass(frozen=True)
@@ -955,7 +957,22 @@ def _solver(r: _Reader, d: dict) -> Solver:
         max_step=r.number(d, key, "max_step", D.max_step, positive=True),
         penalty_continuation=_continuation(r, d, key, D.penalty_continuation),
         reuse_factorization=_reuse_factorization(r, d, key, D.reuse_factorization, linear),
-        lu_precision=_lu_precision(r, d, key, D.lu_precision, linear))
+        lu_precision=_lu_precision(r, d, key, D.lu_precision, linear),
+        **_stall(r, d, key, D))
+
+
+def _stall(r: _Reader, d: dict, key: str, D: Solver) -> dict:
+    """``stall_iterations`` (a whole number ≥ 0, below ``max_it``) and ``stall_reduction`` (in (0, 1))."""
+    m = r.number(d, key, "stall_iterations", D.stall_iterations, nonneg=True, integer=True)
+    rho = r.number(d, key, "stall_reduction", D.stall_reduction, positive=True)
+    max_it = d.get("max_it", D.max_it)
+    if m and m >= max_it:
+        r.fail(f"{key}.stall_iterations", f"must be below max_it = {max_it} (0 turns the stall test off), got {m!r}")
+    if rho >= 1.0:
+        r.fail(f"{key}.stall_reduction", f"expected a factor in (0, 1) that ‖R‖ must fall by, e.g. 0.5, got {rho!r}")
+    if "stall_reduction" in d and not m:
+        r.fail(f"{key}.stall_reduction", "needs solver.stall_iterations > 0 (the iterations it applies over)")
+    return {"stall_iterations": m, "stall_reduction": float(rho)}
 
 
 def _lu_precision(r: _Reader, d: dict, key: str, default: str, linear: str) -> str:

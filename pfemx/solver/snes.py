@@ -99,6 +99,13 @@ class NewtonResult:
     iterations: int
     residuals: np.ndarray
     linear_iterations: int
+    stalled: str = ""  # why the stall test (``solver.stall_iterations``) gave the solve up, else ""
+
+    def failure(self) -> str | None:
+        """Why the solve failed, in one line (None when it converged)."""
+        if self.converged:
+            return None
+        return self.stalled or f"SNES {reason_name(self.reason)} after {self.iterations} iterations"
 
 
 #: PETSc error codes a bad option raises (petscerror.h), for a one-line message
@@ -166,6 +173,8 @@ class StepSolver:
         self._prefix, self._kept = prefix, list(self._keys)
         self._max_it = int(self._keys["snes_max_it"])
         self._rtol, self._atol, self._stol = options.rtol, options.atol, options.stol
+        self._stall, self._stall_factor = options.stall_iterations, options.stall_reduction
+        self._stalled = ""
         self.force_scale = 0.0  # largest converged force norm (reactions + loads) so far [N], set by the driver
         self._r0 = 0.0
         self._gap = None  # work array of _lifting_vanishes
@@ -235,6 +244,14 @@ class StepSolver:
             return R.CONVERGED_FNORM_RELATIVE
         if it > 0 and self._stol > 0 and ynorm <= self._stol * xnorm:
             return R.CONVERGED_SNORM_RELATIVE
+        m = self._stall
+        if m and len(self._norms) > m and fnorm > self._stall_factor * self._norms[-1 - m]:
+            # the line search crawls along a kink of ‖R‖ (a particle entering or leaving a tool, a
+            # point switching between elastic and plastic): the remaining iterations up to max_it
+            # would be spent for a cutback all the same (PETSc's nearest reason: a local minimum)
+            self._stalled = (f"stalled: |R| fell by less than {1 / self._stall_factor:.3g}x over the last {m} "
+                             f"of {it} iterations")
+            return R.DIVERGED_LOCAL_MIN
         if it >= self._max_it:
             return R.DIVERGED_MAX_IT
         return R.ITERATING
@@ -436,6 +453,7 @@ class StepSolver:
         self.w.x.petsc_vec.copy(self.x)
         self._hooked_valid = False  # between solves the hooks' other inputs change (Δt, tool place, sets)
         self.snes.setConvergenceHistory(length=self._max_it + 1, reset=True)
+        self._stalled = ""
         try:
             self.snes.solve(None, self.x)
         except PETSc.Error:
@@ -450,7 +468,7 @@ class StepSolver:
         self.timers["solve"] = self.timers.get("solve", 0.0) + wall - inner
         ok = reason > 0 and np.all(np.isfinite(self.w.x.array))
         return NewtonResult(bool(ok), int(reason), int(self.snes.getIterationNumber()), np.array(rnorm),
-                            int(np.sum(lits)))
+                            int(np.sum(lits)), "" if ok else self._stalled)
 
     def destroy(self):
         """Free the PETSc objects of this mesh (matters over many remeshes) and its kept options."""
