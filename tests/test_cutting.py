@@ -383,6 +383,43 @@ def test_scene_files_are_the_cuts_they_state(seed, case):
             assert np.abs(s.geometry.transform[(axis + 1) % 3](0.0, pts) - pts[(axis + 1) % 3]).max() > 0.05 * h
 
 
+EDGE_LENGTHS = ("size_edge", "size_band", "size_far", "size_zone")  # mm; the other size keys have no unit
+
+
+@pytest.mark.unit
+def test_edge_scenes_are_their_uniform_cuts_with_one_size_field_in_units_of_d():
+    """cut3d_edge.toml and seed3d_edge.toml are cut3d.toml and seed3d.toml (material, tool, walls,
+    thermal, travel: value for value) with the same size field in units of the depth of cut d
+    (d/8 at the edge; the seed's d is 6 × the coarse one), an initial lattice of h ≈ d/2 whose
+    jitter stays on the faces, d/40 of travel per step and updates bounded by 0.1 h."""
+    folder = Path(__file__).resolve().parents[1] / "demos" / "cutting_ti6al4v"
+    sizes = {}
+    for uniform, edge in (("cut3d.toml", "cut3d_edge.toml"), ("seed3d.toml", "seed3d_edge.toml")):
+        u, s = (pfemx.load_scene(folder / n) for n in (uniform, edge))
+        for key in set(u.raw) | set(s.raw):
+            if key not in ("title", "geometry", "remesh", "time", "solver"):
+                assert s.raw.get(key) == u.raw.get(key), (edge, key)
+        assert s.raw["geometry"]["upper"] == u.raw["geometry"]["upper"]
+        assert {k: v for k, v in s.raw["time"].items() if k not in ("dt", "dt_max")} == \
+            {k: v for k, v in u.raw["time"].items() if k not in ("dt", "dt_max")}
+        tool = s.tools[0]
+        L, H, W = s.geometry.upper
+        d = H - (tool.tip[1] - tool.radius)
+        h = np.array([L, H, W]) / np.array(s.geometry.divisions)
+        assert h == pytest.approx(0.5 * d, rel=0.12)
+        assert s.time.dt * V_CUT == pytest.approx(d / 40, rel=1e-9) and s.time.dt_max == s.time.dt
+        assert s.solver.max_step == pytest.approx(0.1 * 0.5 * d, rel=1e-9)
+        remesh = s.raw["remesh"]
+        assert remesh["size_edge"] == pytest.approx(d / 8, rel=1e-12)
+        sizes[edge] = {k: (v / d if k in EDGE_LENGTHS else v) for k, v in remesh.items()}
+        rng = np.random.default_rng(0)
+        for axis, value in ((0, 0.0), (0, L), (1, 0.0), (1, H), (2, 0.0), (2, W)):
+            pts = rng.uniform(0.0, 1.0, (3, 50)) * np.array([[L], [H], [W]])
+            pts[axis] = value
+            np.testing.assert_allclose(s.geometry.transform[axis](0.0, pts), value, atol=1e-15)
+    assert sizes["seed3d_edge.toml"] == pytest.approx(sizes["cut3d_edge.toml"], rel=1e-12)
+
+
 # ------------------------------------------------------------------------------ the pictures' kernels
 def _cube_mesh(jitter: bool):
     """Delaunay tetrahedra of the unit cube [mm]: 300 random points plus the corners, or a 5³ lattice."""
