@@ -374,13 +374,22 @@ def test_scene_files_are_the_cuts_they_state(seed, case):
         :s.geometry.dimension]
     assert ("slab" in s.regions) == (case == "2d")  # plane strain: u_z = 0 at every particle
     if case == "3d":  # the lattice jitter moves no point off a face of the box
-        rng = np.random.default_rng(0)
-        for axis, value in ((0, 0.0), (0, L), (1, 0.0), (1, H), (2, 0.0), (2, W)):
-            pts = rng.uniform(0.0, 1.0, (3, 50)) * np.array([[L], [H], [W]])
-            pts[axis] = value
-            moved = s.geometry.transform[axis](0.0, pts)
-            np.testing.assert_allclose(moved, value, atol=1e-15)
+        for pts, axis in _face_points(s):
             assert np.abs(s.geometry.transform[(axis + 1) % 3](0.0, pts) - pts[(axis + 1) % 3]).max() > 0.05 * h
+
+
+def _face_points(s):
+    """(points on a face of the scene's box, the face's normal axis) for each of its six faces,
+    after asserting that the geometry's transform keeps them on that face."""
+    L, H, W = s.geometry.upper
+    rng = np.random.default_rng(0)
+    out = []
+    for axis, value in ((0, 0.0), (0, L), (1, 0.0), (1, H), (2, 0.0), (2, W)):
+        pts = rng.uniform(0.0, 1.0, (3, 50)) * np.array([[L], [H], [W]])
+        pts[axis] = value
+        np.testing.assert_allclose(s.geometry.transform[axis](0.0, pts), value, atol=1e-15)
+        out.append((pts, axis))
+    return out
 
 
 EDGE_LENGTHS = ("size_edge", "size_band", "size_far", "size_zone")  # mm; the other size keys have no unit
@@ -412,11 +421,7 @@ def test_edge_scenes_are_their_uniform_cuts_with_one_size_field_in_units_of_d():
         remesh = s.raw["remesh"]
         assert remesh["size_edge"] == pytest.approx(d / 8, rel=1e-12)
         sizes[edge] = {k: (v / d if k in EDGE_LENGTHS else v) for k, v in remesh.items()}
-        rng = np.random.default_rng(0)
-        for axis, value in ((0, 0.0), (0, L), (1, 0.0), (1, H), (2, 0.0), (2, W)):
-            pts = rng.uniform(0.0, 1.0, (3, 50)) * np.array([[L], [H], [W]])
-            pts[axis] = value
-            np.testing.assert_allclose(s.geometry.transform[axis](0.0, pts), value, atol=1e-15)
+        _face_points(s)
     assert sizes["seed3d_edge.toml"] == pytest.approx(sizes["cut3d_edge.toml"], rel=1e-12)
 
 

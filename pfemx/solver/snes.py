@@ -407,10 +407,10 @@ class StepSolver:
         rtol, _, _, max_it = ksp.getTolerances()
         try:
             pc.setUp()
-            r, d = b.duplicate(), b.duplicate()
             pc.apply(b, x)
         except PETSc.Error:
             return False
+        r, d = b.duplicate(), b.duplicate()
         target, ok = rtol * b.norm(), False
         for _ in range(max_it):
             A.mult(x, r)
