@@ -86,7 +86,8 @@ class Model:
                                  mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
                                  timers=timers, admissible=self._admissibility(),
                                  hooks=tuple(e.iterate for e in self.effects if _overrides(e, "iterate")),
-                                 step_dofs=mech.u_map, fields=self._fieldsplit())
+                                 step_dofs=mech.u_map, step_points=mech.Vu.tabulate_dof_coordinates(),
+                                 fields=self._fieldsplit())
         self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
         self.energy_form = kernels.form("model.strain_energy", mech.strain_energy())
         self.volume_form = kernels.form("model.volume", fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)

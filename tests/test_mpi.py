@@ -219,3 +219,12 @@ def test_two_ranks_hold_a_particle_that_reaches_a_symmetry_plane(tmp_path, dimen
     x, *_ = read_last_snapshot(tmp_path / "np2")
     assert x[:, axis].min() > -1e-9
     assert s["ranks"] == 2 and s["symmetry_joined"] >= (9 if dimension == 3 else 3)
+
+
+def test_a_failed_solve_names_the_largest_move_on_two_ranks():
+    """tests/test_solver_options.py's report of the largest particle move, on 2 ranks: the move and
+    the position come from the rank that owns the node (a reduction over (move, position))."""
+    test = Path(__file__).with_name("test_solver_options.py")
+    p = run_mpi(2, ["-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
+                    f"{test}::test_a_failed_solve_names_the_largest_particle_move_and_where_it_is"])
+    assert p.stdout.count("1 passed") == 2, p.stdout

@@ -189,3 +189,37 @@ def test_the_stall_test_leaves_a_converging_solve_alone():
     assert not r2.converged and r2.iterations == 2 and r2.residuals[2] > 0.5 * r2.residuals[0]
     for s in (plain, watched, eager):
         s.destroy()
+
+
+def test_a_failed_solve_names_the_largest_particle_move_and_where_it_is():
+    """A failed solve's message gives the last Newton update's largest particle move [mm], the
+    particle's position and how many updates ``max_step`` cut. (u + |u|²u − g)·v dx = 0 from u = 0:
+    the tangent there is the mass matrix, so the first update is g itself, 1 mm along x at the one
+    node where g is set; one iteration allowed, the solve fails after it."""
+    m = mesh.create_unit_cube(MPI.COMM_WORLD, 2, 2, 2)
+    V = fem.functionspace(m, ("Lagrange", 1, (3,)))
+    u, v, g = fem.Function(V), ufl.TestFunction(V), fem.Function(V)
+    X = V.tabulate_dof_coordinates()
+    n_owned = V.dofmap.index_map.size_local
+    target = np.array([1.0, 0.5, 0.5])
+    hit = np.flatnonzero(np.linalg.norm(X - target, axis=1) < 1e-12)
+    g.x.array[3 * hit] = 1.0  # owned or ghost copy of the node: the same value
+    F = ufl.inner(u + ufl.inner(u, u) * u - g, v) * ufl.dx
+    dofs = np.arange(3 * (n_owned + V.dofmap.index_map.num_ghosts), dtype=np.int32)
+    for max_step, cut in ((None, ""), (0.25, ", cut to max_step in 1 of 1 updates")):
+        s = StepSolver(F, ufl.derivative(F, u), u, [], Solver(max_it=1, max_step=max_step),
+                       prefix=f"move_{max_step}_", timers={}, step_dofs=dofs, step_points=X)
+        u.x.array[:] = 0.0
+        r = s.solve()
+        assert not r.converged and r.iterations == 1
+        assert r.failure() == ("SNES DIVERGED_MAX_IT after 1 iterations; largest particle move of the last "
+                               f"Newton update 1 mm at (1, 0.5, 0.5) mm{cut}")
+        moved = np.linalg.norm(u.x.array.reshape(-1, 3), axis=1)
+        assert moved.max() == pytest.approx(1.0 if max_step is None else 0.25, rel=1e-12)
+        s.destroy()
+    ok = StepSolver(F, ufl.derivative(F, u), u, [], Solver(max_it=20), prefix="move_ok_", timers={},
+                    step_dofs=dofs, step_points=X)
+    u.x.array[:] = 0.0
+    r = ok.solve()
+    assert r.converged and r.failure() is None and r.largest_move == ""
+    ok.destroy()

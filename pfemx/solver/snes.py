@@ -100,12 +100,15 @@ class NewtonResult:
     residuals: np.ndarray
     linear_iterations: int
     stalled: str = ""  # why the stall test (``solver.stall_iterations``) gave the solve up, else ""
+    largest_move: str = ""  # the last Newton update's largest particle move and where (mechanics), else ""
 
     def failure(self) -> str | None:
-        """Why the solve failed, in one line (None when it converged)."""
+        """Why the solve failed, in one line (None when it converged), with the last update's
+        largest particle move when the solver knows the displacement dofs."""
         if self.converged:
             return None
-        return self.stalled or f"SNES {reason_name(self.reason)} after {self.iterations} iterations"
+        why = self.stalled or f"SNES {reason_name(self.reason)} after {self.iterations} iterations"
+        return f"{why}; {self.largest_move}" if self.largest_move else why
 
 
 #: PETSc error codes a bad option raises (petscerror.h), for a one-line message
@@ -145,6 +148,7 @@ class StepSolver:
     def __init__(self, F, J, w: fem.Function, bcs, options: Solver, *, prefix: str,
                  timers: dict[str, float], admissible: Callable[[], bool] | None = None,
                  hooks: tuple[Callable[[], None], ...] = (), step_dofs: np.ndarray | None = None,
+                 step_points: np.ndarray | None = None,
                  fields: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
         self.w, self.bcs, self.timers, self.admissible = w, bcs, timers, admissible
         self.hooks = hooks  # run on the new iterate before any assembly (e.g. the return map)
@@ -195,28 +199,52 @@ class StepSolver:
             snes.getKSP().setPreSolve(self._before_linear_solve)
             snes.getKSP().setPostSolve(self._after_linear_solve)
         self.max_step = options.max_step
-        if self.max_step is not None and step_dofs is not None:
+        # the largest particle move of each Newton update, where it is, and how many updates
+        # max_step cut this solve: the failure message names them (a weakly held particle whose
+        # move dwarfs the others' is what most failed cut solves crawl on, docs/scenes.md)
+        self._move, self._cut, self._updates = None, 0, 0
+        if step_dofs is not None:
             # displacement dofs (x, y, z; x, y in 2D) per owned node, as indices into the local PETSc array
+            gdim = w.function_space.mesh.geometry.dim
             n_owned = w.function_space.dofmap.index_map.size_local * w.function_space.dofmap.index_map_bs
-            triples = np.asarray(step_dofs).reshape(-1, w.function_space.mesh.geometry.dim)
-            self._step_dofs = triples[np.all(triples < n_owned, axis=1)]
+            triples = np.asarray(step_dofs).reshape(-1, gdim)
+            owned = np.all(triples < n_owned, axis=1)
+            self._step_dofs = triples[owned]
+            self._step_points = None if step_points is None else np.asarray(step_points)[owned, :gdim]
             snes.setLineSearchPreCheck(self._limit_step)
         self.snes = snes
 
     def _limit_step(self, x, y):
-        """Scale the Newton update so that no particle moves more than ``max_step`` [mm].
+        """Record the Newton update's largest particle move and scale the update so that no
+        particle moves more than ``max_step`` [mm] (when set).
 
-        Why: with penalty contact and softening plastic zones one Newton update can throw a
+        Why the bound: with penalty contact and softening plastic zones one Newton update can throw a
         particle that is not yet in contact (no contact stiffness in the exact tangent) deep into
         a tool, and the next update throws it back: Newton cycles. A bounded update lets the
         particle reach the tool within a few iterates, where the tangent knows about it; once
         the updates are small (near convergence) the limit is inactive and Newton is quadratic.
         """
         d = y.getArray(readonly=True)[self._step_dofs]
-        local = float(np.sqrt((d * d).sum(axis=1)).max()) if len(d) else 0.0
-        m = y.getComm().tompi4py().allreduce(local, op=_MAX)
-        if m > self.max_step:
+        n = np.sqrt((d * d).sum(axis=1))
+        k = int(n.argmax()) if len(n) else -1
+        where = () if k < 0 or self._step_points is None else tuple(float(c) for c in self._step_points[k])
+        # (move, position) of the largest move over the ranks: tuples compare by the move first
+        m, where = y.getComm().tompi4py().allreduce((float(n[k]) if k >= 0 else 0.0, where), op=_MAX)
+        self._move = (m, where)
+        self._updates += 1
+        if self.max_step is not None and m > self.max_step:
             y.scale(self.max_step / m)
+            self._cut += 1
+
+    def _largest_move(self) -> str:
+        """The last Newton update's largest particle move [mm], where the particle was at the start
+        of the step, and how many updates of the solve ``max_step`` cut (one line; "" if unknown)."""
+        if self._move is None:
+            return ""
+        m, where = self._move
+        at = f" at ({', '.join(f'{c:.4g}' for c in where)}) mm" if where else ""
+        cut = "" if self.max_step is None else f", cut to max_step in {self._cut} of {self._updates} updates"
+        return f"largest particle move of the last Newton update {m:.3g} mm{at}{cut}"
 
     def _converged(self, snes, it, norms):
         """‖R‖ ≤ atol, or ‖R‖ ≤ rtol · max(‖R₀‖ of this step, force scale of the run).
@@ -454,6 +482,7 @@ class StepSolver:
         self._hooked_valid = False  # between solves the hooks' other inputs change (Δt, tool place, sets)
         self.snes.setConvergenceHistory(length=self._max_it + 1, reset=True)
         self._stalled = ""
+        self._move, self._cut, self._updates = None, 0, 0
         try:
             self.snes.solve(None, self.x)
         except PETSc.Error:
@@ -468,7 +497,7 @@ class StepSolver:
         self.timers["solve"] = self.timers.get("solve", 0.0) + wall - inner
         ok = reason > 0 and np.all(np.isfinite(self.w.x.array))
         return NewtonResult(bool(ok), int(reason), int(self.snes.getIterationNumber()), np.array(rnorm),
-                            int(np.sum(lits)), "" if ok else self._stalled)
+                            int(np.sum(lits)), "" if ok else self._stalled, "" if ok else self._largest_move())
 
     def destroy(self):
         """Free the PETSc objects of this mesh (matters over many remeshes) and its kept options."""
