@@ -82,12 +82,12 @@ class Model:
                 F = F + term
         J = ufl.derivative(F, mech.w)
         self.forms_built = ["residual", "jacobian"] + [f for e in self.effects for f in e.forms]
+        points = mech.Vu.tabulate_dof_coordinates()  # the particles at the start of the step [mm]
         self.solver = StepSolver(kernels.form("model.residual", F), kernels.form("model.jacobian", J), mech.w,
                                  mech.bcs, scene.solver, prefix=f"pfemx_{id(mech)}_",
                                  timers=timers, admissible=self._admissibility(),
                                  hooks=tuple(e.iterate for e in self.effects if _overrides(e, "iterate")),
-                                 step_dofs=mech.u_map, step_points=mech.Vu.tabulate_dof_coordinates(),
-                                 fields=self._fieldsplit())
+                                 step_dofs=mech.u_map, step_points=points, fields=self._fieldsplit(points))
         self.reaction_dofs = {name: mech.region_dofs(name) for name in scene.output.reactions}
         self.energy_form = kernels.form("model.strain_energy", mech.strain_energy())
         self.volume_form = kernels.form("model.volume", fem.Constant(mech.mesh, PETSc.ScalarType(1.0)) * mech.dx1)
@@ -114,16 +114,16 @@ class Model:
 
         return admissible
 
-    def _fieldsplit(self):
+    def _fieldsplit(self, points):
         """Owned u dofs (Vu node order), p dofs of W and u coordinates (gdim columns: 3 in 3D, 2 for
-        a 2D body), for ``solver.linear = "fieldsplit"``."""
+        a 2D body; ``points`` the Vu dof coordinates), for ``solver.linear = "fieldsplit"``."""
         mech = self.mech
         if self.scene.solver.linear != "fieldsplit":
             return None
         n_u = mech.Vu.dofmap.index_map.size_local
         gdim = mech.mesh.geometry.dim
         return (mech.u_map[:gdim * n_u], mech.s_map[:mech.Vs.dofmap.index_map.size_local],
-                mech.Vu.tabulate_dof_coordinates()[:n_u, :gdim])
+                points[:n_u, :gdim])
 
     # ---------------------------------------------------------------- effects
     def find(self, key: str) -> Effect | None:
